@@ -1,0 +1,26 @@
+"""duel2d: a PettingZoo environment for two-agent 2D duels (SPEC §1).
+
+``duel2d.duel_v0`` is the env module (``parallel_env``, ``env``, ``raw_env``);
+``DuelVectorEnv`` steps many arenas at once for training; ``EgoEnv`` is the
+Gymnasium single-agent view, registered as ``duel2d/Ego-v0``.
+"""
+
+import gymnasium
+import pettingzoo
+
+from duel2d import duel_v0
+from duel2d.config import ConfigError
+from duel2d.ego import EgoEnv
+from duel2d.physics import DuelConfig
+from duel2d.render import save_gif
+from duel2d.vector import DuelVectorEnv
+
+__all__ = ["ConfigError", "DuelConfig", "DuelVectorEnv", "EgoEnv", "duel_v0", "save_gif"]
+
+if "duel2d/Ego-v0" not in gymnasium.registry:
+    gymnasium.register(id="duel2d/Ego-v0", entry_point="duel2d.ego:EgoEnv")
+
+# PettingZoo grew an env registry in 1.27; older releases have none.
+if hasattr(pettingzoo, "register") and "duel2d/duel-v0" not in getattr(pettingzoo, "parallel_registry", {}):
+    pettingzoo.register("parallel", "duel2d/duel-v0", entry_point="duel2d.duel_v0:parallel_env")
+    pettingzoo.register("aec", "duel2d/duel-v0", entry_point="duel2d.duel_v0:env")

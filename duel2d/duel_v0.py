@@ -1,0 +1,319 @@
+"""duel_v0: a two-agent 2D duel with line of sight, attack angles and obstacles.
+
+| Import             | ``from duel2d import duel_v0``                                   |
+|--------------------|------------------------------------------------------------------|
+| Actions            | Continuous                                                       |
+| Parallel API       | Yes (``duel_v0.parallel_env()``; ``duel_v0.env()`` is the AEC form)|
+| Agents             | ``agents = ["a", "b"]``                                          |
+| Action shape       | (2,)                                                             |
+| Action values      | Box(-a_max, a_max, (2,), float32), a_max = 2 m/s^2              |
+| Observation shape  | (28,)                                                            |
+| Observation values | Box(-1, 1, (28,), float32) with the default arena                |
+| State shape        | (28,)                                                            |
+
+Two point masses (radius 0.2 m) fly in the square [-10, 10]^2 m with two box obstacles
+O1 = [-5, -1] x [-2, 4] and O2 = [1, 5] x [-4, 2]. Seat ``a`` spawns uniformly in
+[-9, -6]^2, seat ``b`` in [6, 9]^2, at rest, each heading toward the centre.
+
+**Actions.** An acceleration (ax, ay) in the agent's own frame. Finite values outside the
+box are clipped (a Gaussian policy samples unbounded raw actions); NaN or inf is an error.
+Speed is clamped to v_max = 2 m/s. Walls and obstacles reflect an agent with the damped
+mirror ``v <- eta (v - 2 (v . n) n)``, eta = 0.8. Agents pass through each other.
+
+**Observations** (own frame: seat ``a`` sees world coordinates, seat ``b`` sees them
+rotated by 180 degrees, and its action is rotated back). In order: own position / 10, own
+velocity / v_max, own heading, the opponent's position / 10, velocity / v_max and heading,
+then the environment encoding: both obstacles (xmin, xmax, ymin, ymax) / 10 sorted by
+(xmin, ymin), and the arena's corners / 10 counter-clockwise from the lowest. The heading is
+the unit velocity while the speed exceeds 1e-3 m/s, else the last heading.
+
+**Firing and termination.** Agent i can fire when its attack angle
+theta_i = arccos(h_i . (p_j - p_i) / |p_j - p_i|) is at most 30 degrees, the distance is at
+most 3 m and the segment between them crosses no obstacle. If both can fire: draw; if one
+can: it wins. The episode then terminates. After 300 steps with no shot it is truncated
+(a draw; learners should bootstrap).
+
+**Rewards** (each from its own view): +10 / -10 / 0 on win / loss / draw, plus every step
+``0.02 r_ang + 0.03 w(d) r_ang`` with ``r_ang = (cos theta_self - cos theta_opp) / 2`` and
+``w(d) = exp(-(d - 3.5)^2 / 2)``. ``infos[agent]`` splits it into ``reward_terminal`` and
+``reward_shaping`` and carries ``theta_self``, ``theta_opp``, ``distance``,
+``line_of_sight``, ``can_fire`` and, on the last step, ``outcome`` ("win"/"lose"/"draw").
+
+**Arguments.** ``parallel_env(render_mode=None, config=None, **overrides)``: ``config`` is
+a :class:`duel2d.DuelConfig` (``configs/duel2d.toml``); keyword overrides name its keys,
+e.g. ``max_cycles=100``. ``reset(seed, options)`` takes ``options`` with any of
+``positions``, ``velocities``, ``headings``, each a dict from agent to a world-frame pair.
+
+Every constant and formula is fixed by ``shared/SPEC.md`` §1.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import OrderEnforcingWrapper
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, build_space, draw_spawns, encoding,
+                            initial_heading, observation_bounds, shaping_reward)
+
+AGENTS = ("a", "b")
+# Seat b's frame is the world rotated by 180 degrees: every vector negated.
+FRAME_SIGN = {"a": 1.0, "b": -1.0}
+
+
+def parallel_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any) -> "DuelEnv":
+    return DuelEnv(render_mode=render_mode, config=config, **overrides)
+
+
+def raw_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
+    """The AEC form, converted from the parallel env by PettingZoo's own wrapper."""
+    return parallel_to_aec(parallel_env(render_mode=render_mode, config=config, **overrides))
+
+
+def env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
+    return OrderEnforcingWrapper(raw_env(render_mode=render_mode, config=config, **overrides))
+
+
+class DuelEnv(ParallelEnv):
+    metadata = {"render_modes": ["human", "rgb_array"], "name": "duel_v0", "is_parallelizable": True,
+                "render_fps": 10}
+    possible_agents = list(AGENTS)
+
+    def __init__(self, render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
+        config = config if config is not None else DuelConfig()
+        if overrides:
+            config = config.replace(**overrides)
+        self.config = config
+        self.render_mode = render_mode
+        low, high = observation_bounds(config)
+        self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in AGENTS}
+        self.action_spaces = {a: spaces.Box(-config.a_max, config.a_max, (2,), np.float32) for a in AGENTS}
+        self.state_space = spaces.Box(low, high, dtype=np.float32)
+        self.space, (body_a, body_b) = build_space(config, 2)
+        self._bodies = (body_a, body_b)
+        self._contacts = Contacts(self.space, [body_a, body_b], config.eta)
+        self._encoding = {a: encoding(config, FRAME_SIGN[a]).tolist() for a in AGENTS}
+        self._cos_phi_max = math.cos(math.radians(config.phi_max))
+        self._renderer = None
+        self._np_random = None
+        self.agents: list[str] = []
+        self._p = [[0.0, 0.0], [0.0, 0.0]]
+        self._v = [[0.0, 0.0], [0.0, 0.0]]
+        self._h = [[1.0, 0.0], [-1.0, 0.0]]
+        self._steps = 0
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    # --- episode ---------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._np_random is None:
+            self._np_random, _ = seeding.np_random(seed)
+        positions = draw_spawns(self._np_random, self.config)
+        self._p = [list(p) for p in positions]
+        self._v = [[0.0, 0.0], [0.0, 0.0]]
+        self._apply_options(options or {})
+        for body, p, v in zip(self._bodies, self._p, self._v):
+            body.position, body.velocity = p, v
+        self._steps = 0
+        self.agents = list(AGENTS)
+        geometry = self._geometry()
+        observations = self._observations()
+        infos = {agent: self._info(i, geometry) for i, agent in enumerate(AGENTS)}
+        if self.render_mode == "human":
+            self.render()
+        return observations, infos
+
+    def _option_pairs(self, options: dict, key: str):
+        table = options.get(key, {})
+        if not isinstance(table, dict):
+            raise ValueError(f"options[{key!r}] must be a dict from agent to an (x, y) pair, got {table!r}")
+        for agent, pair in table.items():
+            if agent not in AGENTS:
+                raise ValueError(f"options[{key!r}] names unknown agent {agent!r}; agents are {list(AGENTS)}")
+            values = np.asarray(pair, dtype=np.float64)
+            if values.shape != (2,) or not np.all(np.isfinite(values)):
+                raise ValueError(f"options[{key!r}][{agent!r}] must be two finite numbers, got {pair!r}")
+            yield AGENTS.index(agent), values.tolist()
+
+    def _apply_options(self, options: dict) -> None:
+        unknown = set(options) - {"positions", "velocities", "headings"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: positions, velocities, headings")
+        for i, (x, y) in self._option_pairs(options, "positions"):
+            if not self.config.disc_fits(x, y):
+                raise ValueError(f"options['positions'][{AGENTS[i]!r}] = ({x}, {y}) puts agent {AGENTS[i]!r} "
+                                 f"(radius {self.config.agent_radius}) inside an obstacle or outside the arena")
+            self._p[i] = [x, y]
+        for i, (vx, vy) in self._option_pairs(options, "velocities"):
+            if math.hypot(vx, vy) > self.config.v_max:
+                raise ValueError(f"options['velocities'][{AGENTS[i]!r}] = ({vx}, {vy}) exceeds "
+                                 f"v_max = {self.config.v_max}")
+            self._v[i] = [vx, vy]
+        self._h = [list(initial_heading(*p)) for p in self._p]
+        for i, (hx, hy) in self._option_pairs(options, "headings"):
+            norm = math.hypot(hx, hy)
+            if norm == 0.0:
+                raise ValueError(f"options['headings'][{AGENTS[i]!r}] must be a non-zero vector")
+            self._h[i] = [hx / norm, hy / norm]
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise ValueError("step() called with no live agents: the episode has ended (or never began); "
+                             "call reset() first")
+        for agent in actions:
+            if agent not in AGENTS:
+                raise ValueError(f"action for unknown agent {agent!r}; agents are {list(AGENTS)}")
+        cfg = self.config
+        dt, a_max, v_max = cfg.dt, cfg.a_max, cfg.v_max
+        for i, agent in enumerate(AGENTS):
+            if agent not in actions:
+                raise ValueError(f"missing action for live agent {agent!r}")
+            ux, uy = _action_pair(agent, actions[agent])
+            if i == 1:
+                ux, uy = -ux, -uy
+            v = self._v[i]
+            vx = v[0] + min(max(ux, -a_max), a_max) * dt
+            vy = v[1] + min(max(uy, -a_max), a_max) * dt
+            speed = math.hypot(vx, vy)
+            if speed > v_max:
+                vx, vy = vx * (v_max / speed), vy * (v_max / speed)
+            v[0], v[1] = vx, vy
+            self._bodies[i].velocity = (vx, vy)
+        self.space.step(dt)
+        for body, p in zip(self._bodies, self._p):
+            p[0], p[1] = body.position
+        if self._contacts.has_contacts():
+            self._resolve_contacts()
+        eps = cfg.heading_eps
+        for v, h in zip(self._v, self._h):
+            speed = math.hypot(v[0], v[1])
+            if speed > eps:
+                h[0], h[1] = v[0] / speed, v[1] / speed
+        self._steps += 1
+
+        geometry = self._geometry()
+        can_a, can_b = geometry[5], geometry[6]
+        shaping = shaping_reward(geometry[0], geometry[1], geometry[2], cfg)
+        if can_a or can_b:
+            terminal = 0.0 if can_a == can_b else (cfg.win_reward if can_a else -cfg.win_reward)
+            terminated, truncated = True, False
+        else:
+            terminal = 0.0
+            terminated, truncated = False, self._steps >= cfg.max_cycles
+        observations = self._observations()
+        rewards = {"a": shaping + terminal, "b": -shaping - terminal}
+        terminations = {"a": terminated, "b": terminated}
+        truncations = {"a": truncated, "b": truncated}
+        infos = {agent: self._info(i, geometry) for i, agent in enumerate(AGENTS)}
+        infos["a"]["reward_terminal"], infos["b"]["reward_terminal"] = terminal, -terminal
+        infos["a"]["reward_shaping"], infos["b"]["reward_shaping"] = shaping, -shaping
+        if terminated or truncated:
+            outcome = "draw" if terminal == 0.0 else ("win" if terminal > 0.0 else "lose")
+            infos["a"]["outcome"] = outcome
+            infos["b"]["outcome"] = {"win": "lose", "lose": "win", "draw": "draw"}[outcome]
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _resolve_contacts(self) -> None:
+        positions, velocities = np.array(self._p), np.array(self._v)
+        for i in self._contacts.resolve(positions, velocities).tolist():
+            self._p[i] = positions[i].tolist()
+            self._v[i] = velocities[i].tolist()
+            self._bodies[i].position = self._p[i]
+            self._bodies[i].velocity = self._v[i]
+
+    # --- what the agents see -----------------------------------------------------------
+
+    def _geometry(self) -> tuple:
+        """(cos theta_a, cos theta_b, distance, theta_a, theta_b, can_fire_a, can_fire_b, line_of_sight)."""
+        (pax, pay), (pbx, pby) = self._p
+        (hax, hay), (hbx, hby) = self._h
+        dx, dy = pbx - pax, pby - pay
+        distance = math.hypot(dx, dy)
+        if distance > 0.0:
+            dx, dy = dx / distance, dy / distance
+            cos_a = min(max(hax * dx + hay * dy, -1.0), 1.0)
+            cos_b = min(max(-(hbx * dx + hby * dy), -1.0), 1.0)
+            clear = self.space.segment_query_first((pax, pay), (pbx, pby), 0.0, LINE_OF_SIGHT_FILTER) is None
+        else:
+            cos_a = cos_b = 1.0
+            clear = True
+        in_range = clear and distance <= self.config.d_max
+        can_a = in_range and cos_a >= self._cos_phi_max
+        can_b = in_range and cos_b >= self._cos_phi_max
+        return cos_a, cos_b, distance, math.acos(cos_a), math.acos(cos_b), can_a, can_b, clear
+
+    def _info(self, i: int, geometry: tuple) -> dict:
+        return {"theta_self": geometry[3 + i], "theta_opp": geometry[4 - i], "distance": geometry[2],
+                "line_of_sight": geometry[7], "can_fire": geometry[5 + i]}
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
+        w = 1.0 / self.config.v_max
+        own_a = [pa[0] * 0.1, pa[1] * 0.1, va[0] * w, va[1] * w, ha[0], ha[1]]
+        own_b = [pb[0] * 0.1, pb[1] * 0.1, vb[0] * w, vb[1] * w, hb[0], hb[1]]
+        return {"a": np.array(own_a + own_b + self._encoding["a"], dtype=np.float32),
+                "b": np.array([-x for x in own_b + own_a] + self._encoding["b"], dtype=np.float32)}
+
+    def state(self) -> np.ndarray:
+        """World-frame state: positions / 10, velocities / v_max and headings of a then b, then e."""
+        (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
+        w = 1.0 / self.config.v_max
+        return np.array([pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1, va[0] * w, va[1] * w,
+                         vb[0] * w, vb[1] * w, *ha, *hb, *self._encoding["a"]], dtype=np.float32)
+
+    # --- rendering ---------------------------------------------------------------------
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from duel2d.render import Renderer
+            self._renderer = Renderer(self.config, human=self.render_mode == "human",
+                                      fps=self.metadata["render_fps"])
+        geometry = self._geometry()
+        return self._renderer.draw(self._p, self._h, line_of_sight=geometry[7], can_fire=geometry[5:7],
+                                   step=self._steps)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+
+def _action_pair(agent: str, action: Any) -> tuple[float, float]:
+    """The action as two finite floats, or a ValueError that names the agent."""
+    if type(action) is np.ndarray and action.shape == (2,):
+        ux, uy = action.tolist()
+    else:
+        try:
+            values = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action for agent {agent!r} must be two numbers, got {action!r}") from None
+        if values.shape != (2,):
+            raise ValueError(f"action for agent {agent!r} must have shape (2,), got shape {values.shape}")
+        ux, uy = values.tolist()
+    if not (math.isfinite(ux) and math.isfinite(uy)):
+        raise ValueError(f"action for agent {agent!r} is not finite: {action!r}")
+    return float(ux), float(uy)

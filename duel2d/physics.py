@@ -1,0 +1,262 @@
+"""The arena's constants and physics, shared by the parallel env and the vector env.
+
+Everything here follows ``shared/SPEC.md`` §1. The motion of one step is, per agent:
+
+1. ``a = clip(u, -a_max, a_max)``; ``v' = v + a dt``, clamped to ``|v'| <= v_max`` (§1.1);
+2. ``p' = p + v' dt``, integrated by pymunk's ``Space.step(dt)``, which also finds the contacts;
+3. at each contact with a wall or an obstacle, the agent is moved back out along the contact
+   normal to touching distance and, if it was moving into the surface, its velocity becomes
+   ``eta (v' - 2 (v' . n) n)`` (§1.2). Pymunk's own contact response is switched off
+   (no restitution, no friction, no position bias): pymunk only finds the contacts.
+
+The agent ends the step touching the surface rather than at the mirror image of its path: a
+first-order contact model whose position error is at most ``|v'| dt`` on the impact step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+import pymunk.batch
+
+from duel2d.config import ConfigError, TomlConfig, param
+
+Box = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class DuelConfig(TomlConfig):
+    """Every constant of SPEC §1, mirrored one to one by ``configs/duel2d.toml``."""
+
+    arena: tuple[float, float] = param((-10.0, 10.0), "the square arena: x and y in [low, high], m")
+    obstacles: tuple[Box, ...] = param(((-5.0, -1.0, -2.0, 4.0), (1.0, 5.0, -4.0, 2.0)),
+                                       "axis-aligned boxes [xmin, xmax, ymin, ymax], m")
+    spawn_a: Box = param((-9.0, -6.0, -9.0, -6.0), "seat a starts uniformly in [xmin, xmax, ymin, ymax], m")
+    spawn_b: Box = param((6.0, 9.0, 6.0, 9.0), "seat b starts uniformly in [xmin, xmax, ymin, ymax], m")
+    agent_radius: float = param(0.2, "contact radius of an agent, m", low=0.0, high=5.0, low_open=True)
+    dt: float = param(0.1, "step length, s", low=0.0, high=1.0, low_open=True)
+    a_max: float = param(2.0, "per-component bound on acceleration, m/s^2", low=0.0, low_open=True)
+    v_max: float = param(2.0, "bound on speed, m/s", low=0.0, low_open=True)
+    eta: float = param(0.8, "damping factor of a reflection", low=0.0, high=1.0, low_open=True)
+    d_max: float = param(3.0, "weapon range, m", low=0.0, low_open=True)
+    phi_max: float = param(30.0, "weapon half-angle, degrees", low=0.0, high=180.0)
+    max_cycles: int = param(300, "time limit of an episode, steps", low=1)
+    heading_eps: float = param(1e-3, "below this speed the heading is kept, m/s", low=0.0)
+    win_reward: float = param(10.0, "terminal reward: +win_reward on a win, -win_reward on a loss", low=0.0)
+    d_safe: float = param(3.5, "safety radius, the centre of the distance window, m", low=0.0)
+    sigma: float = param(1.0, "width of the distance window, m", low=0.0, low_open=True)
+    k_ang: float = param(0.02, "weight of the angular shaping term", low=0.0)
+    k_dist: float = param(0.03, "weight of the distance-window shaping term", low=0.0)
+
+    def check(self) -> None:
+        low, high = self.arena
+        if not (low < high and low == -high):
+            raise ConfigError(f"arena: must be [-L, L] with L > 0 (own frames rotate about the origin), "
+                              f"got {list(self.arena)}")
+        for name in ("obstacles", "spawn_a", "spawn_b"):
+            boxes = self.obstacles if name == "obstacles" else (getattr(self, name),)
+            for box in boxes:
+                xmin, xmax, ymin, ymax = box
+                if not (xmin < xmax and ymin < ymax):
+                    raise ConfigError(f"{name}: {box} needs xmin < xmax and ymin < ymax")
+                if not (low <= xmin and xmax <= high and low <= ymin and ymax <= high):
+                    raise ConfigError(f"{name}: {box} lies outside the arena {self.arena}")
+        for name in ("spawn_a", "spawn_b"):
+            xmin, xmax, ymin, ymax = getattr(self, name)
+            corners = [(x, y) for x in (xmin, xmax) for y in (ymin, ymax)]
+            if any(not self.disc_fits(x, y) for x, y in corners) or any(
+                    _boxes_overlap(getattr(self, name), box, self.agent_radius) for box in self.obstacles):
+                raise ConfigError(f"{name}: an agent of radius {self.agent_radius} spawned in "
+                                  f"{getattr(self, name)} could touch a wall or an obstacle")
+        thinnest = min([high - low] + [min(b[1] - b[0], b[3] - b[2]) for b in self.obstacles])
+        if self.v_max * self.dt >= self.agent_radius + thinnest / 2:
+            raise ConfigError(f"v_max * dt = {self.v_max * self.dt} must stay below agent_radius + half "
+                              f"the thinnest obstacle ({self.agent_radius + thinnest / 2}) or agents tunnel")
+
+    def disc_fits(self, x: float, y: float) -> bool:
+        """Whether an agent centred at (x, y) lies inside the arena and clear of every obstacle."""
+        low, high = self.arena
+        r = self.agent_radius
+        if not (low + r <= x <= high - r and low + r <= y <= high - r):
+            return False
+        return all(_point_box_distance(x, y, box) >= r for box in self.obstacles)
+
+
+def _point_box_distance(x: float, y: float, box: Box) -> float:
+    xmin, xmax, ymin, ymax = box
+    dx = max(xmin - x, 0.0, x - xmax)
+    dy = max(ymin - y, 0.0, y - ymax)
+    return math.hypot(dx, dy)
+
+
+def _boxes_overlap(a: Box, b: Box, margin: float) -> bool:
+    return a[0] < b[1] + margin and b[0] - margin < a[1] and a[2] < b[3] + margin and b[2] - margin < a[3]
+
+
+# --- the pymunk world ------------------------------------------------------------------
+
+AGENT_CATEGORY = 0b001
+WALL_CATEGORY = 0b010
+OBSTACLE_CATEGORY = 0b100
+# Agents share a group, so pymunk never makes contacts between them (SPEC §1: they pass through).
+AGENT_FILTER = pymunk.ShapeFilter(group=1, categories=AGENT_CATEGORY, mask=WALL_CATEGORY | OBSTACLE_CATEGORY)
+LINE_OF_SIGHT_FILTER = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
+ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFields.BODY_B_ID
+                  | pymunk.batch.ArbiterFields.NORMAL | pymunk.batch.ArbiterFields.DISTANCE_1)
+
+
+def build_space(config: DuelConfig, num_agents: int) -> tuple[pymunk.Space, list[pymunk.Body]]:
+    """One pymunk space holding the walls, the obstacles and ``num_agents`` agent discs.
+
+    Many arenas share one space: their geometry is identical and agents never touch
+    each other, so the contacts of every agent are those of its own arena.
+    The walls are boxes as thick as the arena, so nothing can pass through them.
+    """
+    space = pymunk.Space()
+    space.collision_bias = 1.0  # no position correction by pymunk: we move agents out ourselves
+    space.collision_persistence = 1  # keep no contact past its step: the batch API reports cached ones too
+    low, high = config.arena
+    size = high - low
+    walls = [(low - size, low, low - size, high + size), (high, high + size, low - size, high + size),
+             (low, high, low - size, low), (low, high, high, high + size)]
+    for box, category in [(w, WALL_CATEGORY) for w in walls] + [(o, OBSTACLE_CATEGORY) for o in config.obstacles]:
+        xmin, xmax, ymin, ymax = box
+        shape = pymunk.Poly(space.static_body, [(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)])
+        shape.elasticity, shape.friction = 0.0, 0.0
+        shape.filter = pymunk.ShapeFilter(categories=category)
+        space.add(shape)
+    bodies = []
+    for _ in range(num_agents):
+        body = pymunk.Body(1.0, math.inf)
+        disc = pymunk.Circle(body, config.agent_radius)
+        disc.elasticity, disc.friction = 0.0, 0.0
+        disc.filter = AGENT_FILTER
+        space.add(body, disc)
+        bodies.append(body)
+    return space, bodies
+
+
+def body_order(space: pymunk.Space, bodies: list[pymunk.Body]) -> tuple[int, np.ndarray, np.ndarray]:
+    """How pymunk's batch API orders the bodies: (record count, rows, agent index of each row).
+
+    The batch records also cover the space's static body, which is no agent.
+    """
+    buffer = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, buffer)
+    native_ids = np.frombuffer(buffer.int_buf(), dtype=np.uintp).tolist()
+    index_of = {body.id: i for i, body in enumerate(bodies)}
+    rows = [row for row, body_id in enumerate(native_ids) if body_id in index_of]
+    agents = [index_of[native_ids[row]] for row in rows]
+    return len(native_ids), np.array(rows, dtype=np.intp), np.array(agents, dtype=np.intp)
+
+
+class Contacts:
+    """Reads the contacts of the last ``Space.step`` and applies SPEC §1.2 to them."""
+
+    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body], eta: float):
+        self.space = space
+        self.eta = eta
+        self.agent_of_id = {body.id: i for i, body in enumerate(bodies)}
+        self._buffer = pymunk.batch.Buffer()
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_buffer"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._buffer = pymunk.batch.Buffer()
+
+    def has_contacts(self) -> bool:
+        """Fetch the contacts of the last ``Space.step``; whether there are any."""
+        self._buffer.clear()
+        pymunk.batch.get_space_arbiters(self.space, ARBITER_FIELDS, self._buffer)
+        return len(self._buffer.float_buf()) > 0
+
+    def _rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Agent index, outward unit normal (surface to agent) and signed gap of each fetched contact."""
+        floats = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 3)
+        ids = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).reshape(-1, 2).tolist()
+        agents, normals = [], floats[:, :2].copy()
+        for row, (id_a, id_b) in enumerate(ids):
+            # pymunk's normal points from shape A to shape B; we want it pointing at the agent.
+            if id_a in self.agent_of_id:
+                agents.append(self.agent_of_id[id_a])
+                normals[row] *= -1.0
+            else:
+                agents.append(self.agent_of_id[id_b])
+        return np.array(agents, dtype=np.intp), normals, floats[:, 2]
+
+    def resolve(self, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
+        """Apply the fetched contacts to ``positions``/``velocities`` (agents x 2) in place.
+
+        Returns the indices of the agents that touched something. An agent in a corner of
+        the arena touches two walls: each contact pushes it out along its own normal, and
+        each reflection whose surface it moves into applies in turn.
+        """
+        agents, normals, gaps = self._rows()
+        np.add.at(positions, agents, -np.minimum(gaps, 0.0)[:, None] * normals)
+        for agent, normal in zip(agents.tolist(), normals):
+            velocities[agent] = reflect(velocities[agent], normal, self.eta)
+        return np.unique(agents)
+
+
+def reflect(v: np.ndarray, n: np.ndarray, eta: float) -> np.ndarray:
+    """Damped specular reflection ``eta (v - 2 (v . n) n)`` if ``v`` moves into the surface (SPEC §1.2)."""
+    v_dot_n = float(v @ n)
+    if v_dot_n >= 0.0:
+        return v
+    return eta * (v - 2.0 * v_dot_n * n)
+
+
+# --- rewards and observations ----------------------------------------------------------
+
+def shaping_reward(cos_self, cos_opp, distance, config: DuelConfig, exp=math.exp):
+    """Per-step preset shaping ``k_ang r_ang + k_dist w(d) r_ang`` (SPEC §1.5).
+
+    ``r_ang = (cos theta_self - cos theta_opp) / 2`` and
+    ``w(d) = exp(-(d - d_safe)^2 / (2 sigma^2))``. Works on floats (``exp=math.exp``)
+    and on arrays (``exp=np.exp``).
+    """
+    r_ang = (cos_self - cos_opp) * 0.5
+    window = exp(-((distance - config.d_safe) ** 2) / (2.0 * config.sigma ** 2))
+    return config.k_ang * r_ang + config.k_dist * window * r_ang
+
+
+def encoding(config: DuelConfig, sign: float) -> np.ndarray:
+    """The environment encoding ``e`` in a frame rotated by 0 (sign +1) or 180 degrees (sign -1).
+
+    Each obstacle's (xmin, xmax, ymin, ymax) / 10, boxes sorted by (xmin, ymin), then the
+    arena's corners / 10 counter-clockwise from the one of smallest x and y (SPEC §1.6).
+    """
+    boxes = []
+    for xmin, xmax, ymin, ymax in config.obstacles:
+        xs, ys = sorted((sign * xmin, sign * xmax)), sorted((sign * ymin, sign * ymax))
+        boxes.append((xs[0], xs[1], ys[0], ys[1]))
+    boxes.sort(key=lambda b: (b[0], b[2]))
+    low, high = sorted((sign * config.arena[0], sign * config.arena[1]))
+    corners = [(low, low), (high, low), (high, high), (low, high)]
+    return np.array([v / 10.0 for box in boxes for v in box] + [v / 10.0 for c in corners for v in c])
+
+
+def draw_spawns(rng: np.random.Generator, config: DuelConfig) -> tuple[list[float], list[float]]:
+    """Start positions of seats a and b, uniform in their spawn boxes (SPEC §1), drawn in that order."""
+    spawns = []
+    for xmin, xmax, ymin, ymax in (config.spawn_a, config.spawn_b):
+        spawns.append(rng.uniform((xmin, ymin), (xmax, ymax)).tolist())
+    return spawns[0], spawns[1]
+
+
+def observation_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the 28 observation entries: positions and e scale with the arena, the rest is unit."""
+    half = config.arena[1] / 10.0
+    high = np.array([half, half, 1, 1, 1, 1] * 2 + [half] * 16, dtype=np.float32)
+    return -high, high
+
+
+def initial_heading(x: float, y: float) -> tuple[float, float]:
+    """Unit vector from (x, y) toward the arena centre, the origin (SPEC §1.3); +x at the centre itself."""
+    norm = math.hypot(x, y)
+    return (-x / norm, -y / norm) if norm > 0.0 else (1.0, 0.0)

@@ -1,0 +1,99 @@
+"""Drawing the arena with matplotlib: RGB frames with no display, a window on request, GIFs."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Polygon, Rectangle, Wedge
+
+from duel2d.physics import DuelConfig
+
+SEAT_COLOURS = ("tab:blue", "tab:red")
+
+
+class Renderer:
+    """Draws frames of one arena. ``human=True`` also shows them in a pyplot window."""
+
+    def __init__(self, config: DuelConfig, human: bool = False, fps: int = 10, size_px: int = 400):
+        self.config, self.human, self.fps = config, human, fps
+        if human:
+            import matplotlib.pyplot as plt
+            self._plt = plt
+            self.figure = plt.figure(figsize=(4, 4), dpi=size_px / 4)
+        else:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            self.figure = Figure(figsize=(4, 4), dpi=size_px / 4)
+            FigureCanvasAgg(self.figure)
+        ax = self.figure.add_axes((0.0, 0.0, 1.0, 1.0))
+        low, high = config.arena
+        ax.set_xlim(low, high), ax.set_ylim(low, high), ax.set_aspect("equal"), ax.axis("off")
+        ax.add_patch(Rectangle((low, low), high - low, high - low, facecolor="#f4f4f0", edgecolor="black", lw=3))
+        for xmin, xmax, ymin, ymax in config.obstacles:
+            ax.add_patch(Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, facecolor="#777777"))
+        self._sight, = ax.plot([], [], lw=1.5, ls="--")
+        self._cones, self._discs, self._noses = [], [], []
+        for colour in SEAT_COLOURS:
+            cone = Wedge((0, 0), config.d_max, 0, 0, facecolor=colour, alpha=0.15)
+            disc = Circle((0, 0), max(config.agent_radius, 0.25), facecolor=colour, edgecolor="black")
+            nose = Polygon(np.zeros((3, 2)), closed=True, facecolor="black")
+            for patch in (cone, disc, nose):
+                ax.add_patch(patch)
+            self._cones.append(cone), self._discs.append(disc), self._noses.append(nose)
+        self._label = ax.text(low + 0.3, high - 0.8, "", fontsize=9)
+        self._axes = ax
+
+    def draw(self, positions, headings, line_of_sight: bool, can_fire, step: int):
+        """Draw one state; returns an H x W x 3 uint8 frame (``None`` in human mode)."""
+        r = max(self.config.agent_radius, 0.25)
+        for i, ((x, y), (hx, hy)) in enumerate(zip(positions, headings)):
+            angle = math.degrees(math.atan2(hy, hx))
+            self._cones[i].set_center((x, y))
+            self._cones[i].set_theta1(angle - self.config.phi_max)
+            self._cones[i].set_theta2(angle + self.config.phi_max)
+            self._cones[i].set_alpha(0.4 if can_fire[i] else 0.15)
+            self._discs[i].set_center((x, y))
+            tip = (x + 2.2 * r * hx, y + 2.2 * r * hy)
+            side = (-hy * r * 0.6, hx * r * 0.6)
+            base = (x + r * hx, y + r * hy)
+            self._noses[i].set_xy([tip, (base[0] + side[0], base[1] + side[1]), (base[0] - side[0], base[1] - side[1])])
+        (xa, ya), (xb, yb) = positions
+        self._sight.set_data([xa, xb], [ya, yb])
+        self._sight.set_color("tab:green" if line_of_sight else "tab:gray")
+        self._label.set_text(f"step {step}")
+        if self.human:
+            self._plt.figure(self.figure.number)
+            self._plt.pause(1.0 / self.fps)
+            return None
+        self.figure.canvas.draw()
+        return np.asarray(self.figure.canvas.buffer_rgba())[..., :3].copy()
+
+    def close(self) -> None:
+        if self.human:
+            self._plt.close(self.figure)
+
+
+def save_gif(frames, path: str | Path, fps: int = 10) -> Path:
+    """Write RGB frames (each H x W x 3 uint8) as an animated GIF with matplotlib's Pillow writer."""
+    from matplotlib.animation import PillowWriter
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    frames = [np.asarray(f) for f in frames]
+    if not frames:
+        raise ValueError("save_gif needs at least one frame")
+    height, width = frames[0].shape[:2]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure = Figure(figsize=(width / 100, height / 100), dpi=100)
+    FigureCanvasAgg(figure)
+    ax = figure.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.axis("off")
+    image = ax.imshow(frames[0])
+    writer = PillowWriter(fps=fps)
+    with writer.saving(figure, str(path), dpi=100):
+        for frame in frames:
+            image.set_data(frame)
+            writer.grab_frame()
+    return path
