@@ -1,0 +1,119 @@
+"""Scripted policies: the league's partners (SPEC §3) and simple baselines.
+
+Every policy maps a batch of own-frame observations (m, 28) to own-frame actions (m, 2).
+``policy.reset(done)`` is called with a boolean mask (m,) of the arenas whose episode just
+ended (and once with all True before the first step): stateful policies draw their
+per-episode state there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from duel2d.physics import DuelConfig
+
+# Slices of the own-frame observation (SPEC §1.6).
+OWN_POSITION, OWN_VELOCITY, OWN_HEADING = slice(0, 2), slice(2, 4), slice(4, 6)
+OPP_POSITION = slice(6, 8)
+
+
+class Still:
+    """Stage 1's partner: never accelerates, so it stays at its spawn."""
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.zeros((len(obs), 2), dtype=np.float32)
+
+    def reset(self, done: np.ndarray) -> None:
+        pass
+
+
+class RandomPolicy:
+    """Uniform random accelerations in [-a_max, a_max]^2."""
+
+    def __init__(self, seed: int | None = None, config: DuelConfig | None = None):
+        self.a_max = (config or DuelConfig()).a_max
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.rng.uniform(-self.a_max, self.a_max, (len(obs), 2)).astype(np.float32)
+
+    def reset(self, done: np.ndarray) -> None:
+        pass
+
+
+class Bouncing:
+    """Stage 2's partner: straight lines at a constant speed, reflecting off walls and obstacles.
+
+    Each episode draws a speed uniformly in ``speed_range`` x v_max and a start direction.
+    Every step it accelerates along its own velocity (its start direction while at rest) by
+    ``(target - speed) / dt``, bounded by a_max, so it holds the target speed and regains it
+    after the damped reflections of the env.
+    """
+
+    def __init__(self, seed: int | None = None, config: DuelConfig | None = None,
+                 speed_range: tuple[float, float] = (0.5, 1.0)):
+        self.config = config or DuelConfig()
+        self.speed_range = speed_range
+        self.rng = np.random.default_rng(seed)
+        self.target_speed = np.empty(0)
+        self.start_direction = np.empty((0, 2))
+
+    def reset(self, done: np.ndarray) -> None:
+        done = np.asarray(done, dtype=bool)
+        if len(self.target_speed) != len(done):
+            self.target_speed = np.zeros(len(done))
+            self.start_direction = np.zeros((len(done), 2))
+            done = np.ones(len(done), dtype=bool)
+        count = int(done.sum())
+        low, high = self.speed_range
+        self.target_speed[done] = self.rng.uniform(low, high, count) * self.config.v_max
+        angle = self.rng.uniform(0.0, 2.0 * np.pi, count)
+        self.start_direction[done] = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if len(self.target_speed) != len(obs):
+            self.reset(np.ones(len(obs), dtype=bool))
+        cfg = self.config
+        velocity = obs[:, OWN_VELOCITY].astype(np.float64) * cfg.v_max
+        speed = np.linalg.norm(velocity, axis=1)
+        moving = speed > cfg.heading_eps
+        direction = self.start_direction.copy()
+        direction[moving] = velocity[moving] / speed[moving, None]
+        push = np.clip((self.target_speed - speed) / cfg.dt, -cfg.a_max, cfg.a_max)
+        return (push[:, None] * direction).astype(np.float32)
+
+
+class Chase:
+    """An aiming heuristic: fly at the opponent (the heading follows the velocity), slowing near it."""
+
+    def __init__(self, config: DuelConfig | None = None, stop_distance: float = 1.5):
+        self.config = config or DuelConfig()
+        self.stop_distance = stop_distance
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        delta = (obs[:, OPP_POSITION] - obs[:, OWN_POSITION]).astype(np.float64) * 10.0
+        distance = np.linalg.norm(delta, axis=1, keepdims=True)
+        direction = delta / np.maximum(distance, 1e-9)
+        desired_speed = np.where(distance > self.stop_distance, cfg.v_max, 0.2 * cfg.v_max)
+        velocity = obs[:, OWN_VELOCITY].astype(np.float64) * cfg.v_max
+        return np.clip((desired_speed * direction - velocity) / cfg.dt, -cfg.a_max, cfg.a_max).astype(np.float32)
+
+    def reset(self, done: np.ndarray) -> None:
+        pass
+
+
+SCRIPTED = ("stationary", "bouncing", "random", "chase")
+
+
+def make_policy(name: str, seed: int | None = None, config: DuelConfig | None = None):
+    """A scripted policy by name: one of :data:`SCRIPTED`."""
+    if name == "stationary":
+        return Still()
+    if name == "bouncing":
+        return Bouncing(seed, config)
+    if name == "random":
+        return RandomPolicy(seed, config)
+    if name == "chase":
+        return Chase(config)
+    raise ValueError(f"unknown scripted policy {name!r}; choose one of {', '.join(SCRIPTED)}")
