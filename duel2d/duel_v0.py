@@ -65,6 +65,7 @@ from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, build_sp
 AGENTS = ("a", "b")
 # Seat b's frame is the world rotated by 180 degrees: every vector negated.
 FRAME_SIGN = {"a": 1.0, "b": -1.0}
+OPPOSITE_OUTCOME = {"win": "lose", "lose": "win", "draw": "draw"}
 
 
 def parallel_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any) -> "DuelEnv":
@@ -132,7 +133,7 @@ class DuelEnv(ParallelEnv):
         self.agents = list(AGENTS)
         geometry = self._geometry()
         observations = self._observations()
-        infos = {agent: self._info(i, geometry) for i, agent in enumerate(AGENTS)}
+        infos = self._infos(geometry, 0.0, 0.0)
         if self.render_mode == "human":
             self.render()
         return observations, infos
@@ -174,69 +175,52 @@ class DuelEnv(ParallelEnv):
         if not self.agents:
             raise ValueError("step() called with no live agents: the episode has ended (or never began); "
                              "call reset() first")
-        for agent in actions:
-            if agent not in AGENTS:
-                raise ValueError(f"action for unknown agent {agent!r}; agents are {list(AGENTS)}")
+        if len(actions) != 2 or "a" not in actions or "b" not in actions:
+            _check_action_keys(actions)
         cfg = self.config
-        dt, a_max, v_max = cfg.dt, cfg.a_max, cfg.v_max
-        for i, agent in enumerate(AGENTS):
-            if agent not in actions:
-                raise ValueError(f"missing action for live agent {agent!r}")
-            ux, uy = _action_pair(agent, actions[agent])
-            if i == 1:
-                ux, uy = -ux, -uy
-            v = self._v[i]
-            vx = v[0] + min(max(ux, -a_max), a_max) * dt
-            vy = v[1] + min(max(uy, -a_max), a_max) * dt
-            speed = math.hypot(vx, vy)
-            if speed > v_max:
-                vx, vy = vx * (v_max / speed), vy * (v_max / speed)
-            v[0], v[1] = vx, vy
-            self._bodies[i].velocity = (vx, vy)
-        self.space.step(dt)
-        for body, p in zip(self._bodies, self._p):
-            p[0], p[1] = body.position
+        body_a, body_b = self._bodies
+        (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
+        ux, uy = _action_pair("a", actions["a"])
+        body_a.velocity = _accelerate(va, ha, ux, uy, cfg)
+        ux, uy = _action_pair("b", actions["b"])
+        body_b.velocity = _accelerate(vb, hb, -ux, -uy, cfg)  # seat b's frame is rotated by 180 degrees
+        self.space.step(cfg.dt)
+        pa[0], pa[1] = body_a.position
+        pb[0], pb[1] = body_b.position
         if self._contacts.has_contacts():
             self._resolve_contacts()
-        eps = cfg.heading_eps
-        for v, h in zip(self._v, self._h):
-            speed = math.hypot(v[0], v[1])
-            if speed > eps:
-                h[0], h[1] = v[0] / speed, v[1] / speed
         self._steps += 1
 
         geometry = self._geometry()
-        can_a, can_b = geometry[5], geometry[6]
-        shaping = shaping_reward(geometry[0], geometry[1], geometry[2], cfg)
+        cos_a, cos_b, distance, _, _, can_a, can_b, _ = geometry
+        shaping = shaping_reward(cos_a, cos_b, distance, cfg)
+        terminal = 0.0
         if can_a or can_b:
-            terminal = 0.0 if can_a == can_b else (cfg.win_reward if can_a else -cfg.win_reward)
+            if can_a != can_b:
+                terminal = cfg.win_reward if can_a else -cfg.win_reward
             terminated, truncated = True, False
         else:
-            terminal = 0.0
             terminated, truncated = False, self._steps >= cfg.max_cycles
-        observations = self._observations()
-        rewards = {"a": shaping + terminal, "b": -shaping - terminal}
-        terminations = {"a": terminated, "b": terminated}
-        truncations = {"a": truncated, "b": truncated}
-        infos = {agent: self._info(i, geometry) for i, agent in enumerate(AGENTS)}
-        infos["a"]["reward_terminal"], infos["b"]["reward_terminal"] = terminal, -terminal
-        infos["a"]["reward_shaping"], infos["b"]["reward_shaping"] = shaping, -shaping
+        infos = self._infos(geometry, terminal, shaping)
         if terminated or truncated:
             outcome = "draw" if terminal == 0.0 else ("win" if terminal > 0.0 else "lose")
             infos["a"]["outcome"] = outcome
-            infos["b"]["outcome"] = {"win": "lose", "lose": "win", "draw": "draw"}[outcome]
+            infos["b"]["outcome"] = OPPOSITE_OUTCOME[outcome]
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return observations, rewards, terminations, truncations, infos
+        reward = shaping + terminal
+        return (self._observations(), {"a": reward, "b": -reward}, {"a": terminated, "b": terminated},
+                {"a": truncated, "b": truncated}, infos)
 
     def _resolve_contacts(self) -> None:
         positions, velocities = np.array(self._p), np.array(self._v)
         for i in self._contacts.resolve(positions, velocities).tolist():
-            self._p[i] = positions[i].tolist()
-            self._v[i] = velocities[i].tolist()
+            self._p[i][:] = positions[i].tolist()
+            self._v[i][:] = velocities[i].tolist()
             self._bodies[i].position = self._p[i]
             self._bodies[i].velocity = self._v[i]
+            _update_heading(self._h[i], self._v[i], self.config.heading_eps)
 
     # --- what the agents see -----------------------------------------------------------
 
@@ -259,17 +243,25 @@ class DuelEnv(ParallelEnv):
         can_b = in_range and cos_b >= self._cos_phi_max
         return cos_a, cos_b, distance, math.acos(cos_a), math.acos(cos_b), can_a, can_b, clear
 
-    def _info(self, i: int, geometry: tuple) -> dict:
-        return {"theta_self": geometry[3 + i], "theta_opp": geometry[4 - i], "distance": geometry[2],
-                "line_of_sight": geometry[7], "can_fire": geometry[5 + i]}
+    @staticmethod
+    def _infos(geometry: tuple, terminal: float, shaping: float) -> dict[str, dict]:
+        """Each seat's info: its view of the geometry and its reward split (SPEC §1.4)."""
+        _, _, distance, theta_a, theta_b, can_a, can_b, clear = geometry
+        return {"a": {"theta_self": theta_a, "theta_opp": theta_b, "distance": distance, "line_of_sight": clear,
+                      "can_fire": can_a, "reward_terminal": terminal, "reward_shaping": shaping},
+                "b": {"theta_self": theta_b, "theta_opp": theta_a, "distance": distance, "line_of_sight": clear,
+                      "can_fire": can_b, "reward_terminal": -terminal, "reward_shaping": -shaping}}
 
     def _observations(self) -> dict[str, np.ndarray]:
         (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
         w = 1.0 / self.config.v_max
-        own_a = [pa[0] * 0.1, pa[1] * 0.1, va[0] * w, va[1] * w, ha[0], ha[1]]
-        own_b = [pb[0] * 0.1, pb[1] * 0.1, vb[0] * w, vb[1] * w, hb[0], hb[1]]
-        return {"a": np.array(own_a + own_b + self._encoding["a"], dtype=np.float32),
-                "b": np.array([-x for x in own_b + own_a] + self._encoding["b"], dtype=np.float32)}
+        pax, pay, pbx, pby = pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1
+        vax, vay, vbx, vby = va[0] * w, va[1] * w, vb[0] * w, vb[1] * w
+        # Seat b sees the world rotated by 180 degrees: its vectors negated.
+        both = np.array([pax, pay, vax, vay, ha[0], ha[1], pbx, pby, vbx, vby, hb[0], hb[1], *self._encoding["a"],
+                         -pbx, -pby, -vbx, -vby, -hb[0], -hb[1], -pax, -pay, -vax, -vay, -ha[0], -ha[1],
+                         *self._encoding["b"]], dtype=np.float32).reshape(2, 28)
+        return {"a": both[0], "b": both[1]}
 
     def state(self) -> np.ndarray:
         """World-frame state: positions / 10, velocities / v_max and headings of a then b, then e."""
@@ -300,6 +292,37 @@ class DuelEnv(ParallelEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None
         return state
+
+
+def _accelerate(v: list[float], h: list[float], ux: float, uy: float, cfg: DuelConfig) -> list[float]:
+    """Semi-implicit Euler's velocity half, in place: ``v += clip(u, -a_max, a_max) dt``, then
+    the speed clamp ``|v| <= v_max`` (SPEC §1.1); the heading follows (SPEC §1.3)."""
+    a_max, dt = cfg.a_max, cfg.dt
+    vx = v[0] + min(max(ux, -a_max), a_max) * dt
+    vy = v[1] + min(max(uy, -a_max), a_max) * dt
+    speed = math.hypot(vx, vy)
+    if speed > cfg.v_max:
+        vx, vy, speed = vx * (cfg.v_max / speed), vy * (cfg.v_max / speed), cfg.v_max
+    if speed > cfg.heading_eps:
+        h[0], h[1] = vx / speed, vy / speed
+    v[0], v[1] = vx, vy
+    return v
+
+
+def _update_heading(h: list[float], v: list[float], eps: float) -> None:
+    """``h = v / |v|`` while ``|v| > heading_eps``, else the last heading (SPEC §1.3)."""
+    speed = math.hypot(v[0], v[1])
+    if speed > eps:
+        h[0], h[1] = v[0] / speed, v[1] / speed
+
+
+def _check_action_keys(actions: dict) -> None:
+    for agent in actions:
+        if agent not in AGENTS:
+            raise ValueError(f"action for unknown agent {agent!r}; agents are {list(AGENTS)}")
+    for agent in AGENTS:
+        if agent not in actions:
+            raise ValueError(f"missing action for live agent {agent!r}")
 
 
 def _action_pair(agent: str, action: Any) -> tuple[float, float]:

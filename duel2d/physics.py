@@ -98,6 +98,7 @@ def _boxes_overlap(a: Box, b: Box, margin: float) -> bool:
 
 # --- the pymunk world ------------------------------------------------------------------
 
+AGENT_COLLISION_TYPE = 1
 AGENT_CATEGORY = 0b001
 WALL_CATEGORY = 0b010
 OBSTACLE_CATEGORY = 0b100
@@ -134,6 +135,7 @@ def build_space(config: DuelConfig, num_agents: int) -> tuple[pymunk.Space, list
         disc = pymunk.Circle(body, config.agent_radius)
         disc.elasticity, disc.friction = 0.0, 0.0
         disc.filter = AGENT_FILTER
+        disc.collision_type = AGENT_COLLISION_TYPE
         space.add(body, disc)
         bodies.append(body)
     return space, bodies
@@ -161,6 +163,9 @@ class Contacts:
         self.eta = eta
         self.agent_of_id = {body.id: i for i, body in enumerate(bodies)}
         self._buffer = pymunk.batch.Buffer()
+        # A callback flags steps with contacts, so that contact-free steps cost nothing.
+        self._flag = {"touched": False}
+        space.on_collision(AGENT_COLLISION_TYPE, None, pre_solve=_flag_contact, data=self._flag)
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k != "_buffer"}
@@ -171,6 +176,9 @@ class Contacts:
 
     def has_contacts(self) -> bool:
         """Fetch the contacts of the last ``Space.step``; whether there are any."""
+        if not self._flag["touched"]:
+            return False
+        self._flag["touched"] = False
         self._buffer.clear()
         pymunk.batch.get_space_arbiters(self.space, ARBITER_FIELDS, self._buffer)
         return len(self._buffer.float_buf()) > 0
@@ -201,6 +209,10 @@ class Contacts:
         for agent, normal in zip(agents.tolist(), normals):
             velocities[agent] = reflect(velocities[agent], normal, self.eta)
         return np.unique(agents)
+
+
+def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict) -> None:
+    flag["touched"] = True
 
 
 def reflect(v: np.ndarray, n: np.ndarray, eta: float) -> np.ndarray:
