@@ -1,14 +1,17 @@
-"""The ``duel2d-league`` command line."""
+"""duel2d-league: train duel agents, build the opponent league and run the VBRS study."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from league.play import add_play_parser
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="duel2d-league", description=__doc__)
-    parser.add_subparsers(dest="command", required=True)
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_play_parser(subparsers)
     return parser
 
 
