@@ -214,10 +214,7 @@ class DuelEnv(ParallelEnv):
                 {"a": truncated, "b": truncated}, infos)
 
     def _resolve_contacts(self) -> None:
-        positions, velocities = np.array(self._p), np.array(self._v)
-        for i in self._contacts.resolve(positions, velocities).tolist():
-            self._p[i][:] = positions[i].tolist()
-            self._v[i][:] = velocities[i].tolist()
+        for i in self._contacts.resolve(self._p, self._v):
             self._bodies[i].position = self._p[i]
             self._bodies[i].velocity = self._v[i]
             _update_heading(self._h[i], self._v[i], self.config.heading_eps)
@@ -258,10 +255,10 @@ class DuelEnv(ParallelEnv):
         pax, pay, pbx, pby = pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1
         vax, vay, vbx, vby = va[0] * w, va[1] * w, vb[0] * w, vb[1] * w
         # Seat b sees the world rotated by 180 degrees: its vectors negated.
-        both = np.array([pax, pay, vax, vay, ha[0], ha[1], pbx, pby, vbx, vby, hb[0], hb[1], *self._encoding["a"],
-                         -pbx, -pby, -vbx, -vby, -hb[0], -hb[1], -pax, -pay, -vax, -vay, -ha[0], -ha[1],
-                         *self._encoding["b"]], dtype=np.float32).reshape(2, 28)
-        return {"a": both[0], "b": both[1]}
+        return {"a": np.array([pax, pay, vax, vay, ha[0], ha[1], pbx, pby, vbx, vby, hb[0], hb[1],
+                               *self._encoding["a"]], dtype=np.float32),
+                "b": np.array([-pbx, -pby, -vbx, -vby, -hb[0], -hb[1], -pax, -pay, -vax, -vay, -ha[0], -ha[1],
+                               *self._encoding["b"]], dtype=np.float32)}
 
     def state(self) -> np.ndarray:
         """World-frame state: positions / 10, velocities / v_max and headings of a then b, then e."""

@@ -183,44 +183,47 @@ class Contacts:
         pymunk.batch.get_space_arbiters(self.space, ARBITER_FIELDS, self._buffer)
         return len(self._buffer.float_buf()) > 0
 
-    def _rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Agent index, outward unit normal (surface to agent) and signed gap of each fetched contact."""
-        floats = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(-1, 3)
-        ids = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).reshape(-1, 2).tolist()
-        agents, normals = [], floats[:, :2].copy()
-        for row, (id_a, id_b) in enumerate(ids):
+    def _rows(self) -> list[tuple[int, float, float, float]]:
+        """(agent index, outward unit normal x and y (surface to agent), signed gap) of each contact."""
+        floats = memoryview(self._buffer.float_buf()).cast("d").tolist()
+        ids = memoryview(self._buffer.int_buf()).cast("P").tolist()
+        rows = []
+        for k in range(len(floats) // 3):
+            nx, ny, gap = floats[3 * k:3 * k + 3]
+            id_a, id_b = ids[2 * k], ids[2 * k + 1]
             # pymunk's normal points from shape A to shape B; we want it pointing at the agent.
             if id_a in self.agent_of_id:
-                agents.append(self.agent_of_id[id_a])
-                normals[row] *= -1.0
+                rows.append((self.agent_of_id[id_a], -nx, -ny, gap))
             else:
-                agents.append(self.agent_of_id[id_b])
-        return np.array(agents, dtype=np.intp), normals, floats[:, 2]
+                rows.append((self.agent_of_id[id_b], nx, ny, gap))
+        return rows
 
-    def resolve(self, positions: np.ndarray, velocities: np.ndarray) -> np.ndarray:
-        """Apply the fetched contacts to ``positions``/``velocities`` (agents x 2) in place.
+    def resolve(self, positions, velocities) -> list[int]:
+        """Apply the fetched contacts in place; returns the agents that touched something.
 
-        Returns the indices of the agents that touched something. An agent in a corner of
-        the arena touches two walls: each contact pushes it out along its own normal, and
-        each reflection whose surface it moves into applies in turn.
+        ``positions[i]`` and ``velocities[i]`` are agent i's mutable (x, y) pairs (lists or
+        numpy rows). Contacts are a handful per step, so a loop over them beats array calls.
+        Each contact moves the agent out along its normal to touching distance and reflects
+        its velocity if it moves into the surface: ``v <- eta (v - 2 (v . n) n)`` (SPEC §1.2).
+        An agent in a corner of the arena touches two walls, and both contacts apply in turn.
         """
-        agents, normals, gaps = self._rows()
-        np.add.at(positions, agents, -np.minimum(gaps, 0.0)[:, None] * normals)
-        for agent, normal in zip(agents.tolist(), normals):
-            velocities[agent] = reflect(velocities[agent], normal, self.eta)
-        return np.unique(agents)
+        eta = self.eta
+        touched = []
+        for agent, nx, ny, gap in self._rows():
+            p, v = positions[agent], velocities[agent]
+            if gap < 0.0:
+                p[0] -= gap * nx
+                p[1] -= gap * ny
+            v_dot_n = v[0] * nx + v[1] * ny
+            if v_dot_n < 0.0:
+                v[0] = eta * (v[0] - 2.0 * v_dot_n * nx)
+                v[1] = eta * (v[1] - 2.0 * v_dot_n * ny)
+            touched.append(agent)
+        return touched
 
 
 def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict) -> None:
     flag["touched"] = True
-
-
-def reflect(v: np.ndarray, n: np.ndarray, eta: float) -> np.ndarray:
-    """Damped specular reflection ``eta (v - 2 (v . n) n)`` if ``v`` moves into the surface (SPEC §1.2)."""
-    v_dot_n = float(v @ n)
-    if v_dot_n >= 0.0:
-        return v
-    return eta * (v - 2.0 * v_dot_n * n)
 
 
 # --- rewards and observations ----------------------------------------------------------
