@@ -14,7 +14,7 @@ from duel2d.physics import DuelConfig
 
 # Slices of the own-frame observation (SPEC §1.6).
 OWN_POSITION, OWN_VELOCITY, OWN_HEADING = slice(0, 2), slice(2, 4), slice(4, 6)
-OPP_POSITION = slice(6, 8)
+OPP_POSITION, OPP_HEADING = slice(6, 8), slice(10, 12)
 
 
 class Still:
@@ -103,7 +103,42 @@ class Chase:
         pass
 
 
-SCRIPTED = ("stationary", "bouncing", "random", "chase")
+class Flank(Chase):
+    """A stronger aiming heuristic: circle outside the opponent's weapon cone, then close in from behind.
+
+    While the opponent points at it (its attack angle below ``front_angle``), it steers for a
+    point ``orbit_radius`` from the opponent, rotated 60 degrees around it away from the
+    opponent's heading; once off the opponent's nose it flies straight at it.
+    """
+
+    def __init__(self, config: DuelConfig | None = None, orbit_radius: float = 4.0, front_angle: float = 75.0):
+        super().__init__(config)
+        self.orbit_radius = orbit_radius
+        self.cos_front = np.cos(np.radians(front_angle))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        own = obs[:, OWN_POSITION].astype(np.float64) * 10.0
+        opp = obs[:, OPP_POSITION].astype(np.float64) * 10.0
+        opp_heading = obs[:, OPP_HEADING].astype(np.float64)
+        away = own - opp
+        distance = np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
+        away /= distance
+        in_front = (away * opp_heading).sum(axis=1) > self.cos_front
+        # Rotate 60 degrees around the opponent, on the side that leads away from its nose.
+        side = np.sign(opp_heading[:, 0] * away[:, 1] - opp_heading[:, 1] * away[:, 0]) + (away[:, 0] == 0)
+        angle = np.radians(60.0) * np.where(side == 0, 1.0, side)
+        cos, sin = np.cos(angle), np.sin(angle)
+        orbit = np.stack([cos * away[:, 0] - sin * away[:, 1], sin * away[:, 0] + cos * away[:, 1]], axis=1)
+        target = np.where(in_front[:, None], opp + self.orbit_radius * orbit, opp)
+        delta = target - own
+        reach = np.maximum(np.linalg.norm(delta, axis=1, keepdims=True), 1e-9)
+        desired = cfg.v_max * delta / reach
+        velocity = obs[:, OWN_VELOCITY].astype(np.float64) * cfg.v_max
+        return np.clip((desired - velocity) / cfg.dt, -cfg.a_max, cfg.a_max).astype(np.float32)
+
+
+SCRIPTED = ("stationary", "bouncing", "random", "chase", "flank")
 
 
 def make_policy(name: str, seed: int | None = None, config: DuelConfig | None = None):
@@ -116,4 +151,6 @@ def make_policy(name: str, seed: int | None = None, config: DuelConfig | None = 
         return RandomPolicy(seed, config)
     if name == "chase":
         return Chase(config)
+    if name == "flank":
+        return Flank(config)
     raise ValueError(f"unknown scripted policy {name!r}; choose one of {', '.join(SCRIPTED)}")

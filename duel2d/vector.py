@@ -31,10 +31,11 @@ class DuelVectorEnv:
     frame) and ``step(actions)`` takes own-frame actions of shape ``(num_envs, 2, 2)`` and
     returns ``(observations, rewards (num_envs, 2), terminated (num_envs,),
     truncated (num_envs,), infos)``. A finished arena is reset at once: its row of
-    ``observations`` is then the first of the next episode, and ``infos`` carries, for the
-    rows where ``terminated | truncated``, ``final_observation`` (num_envs, 2, 28),
-    ``outcome`` (num_envs, 2; +1 win, -1 loss, 0 draw) and ``episode_length`` (num_envs,).
-    ``infos`` always carries ``reward_terminal`` and ``reward_shaping`` (num_envs, 2).
+    ``observations`` is then the first of the next episode. ``infos`` holds arrays for every
+    arena: ``reward_terminal`` and ``reward_shaping`` (num_envs, 2); and, meaningful on the
+    rows where ``terminated | truncated``, ``final_observation`` (num_envs, 2, 28: the
+    observation the step reached, before the reset), ``outcome`` (num_envs, 2; +1 win,
+    -1 loss, 0 draw) and ``episode_length`` (num_envs,).
     """
 
     def __init__(self, num_envs: int, config: DuelConfig | None = None, seed: int | None = None):
@@ -117,14 +118,14 @@ class DuelVectorEnv:
         reward_a = shaping + terminal
         rewards = np.stack([reward_a, -reward_a], axis=1)
         observations = self._observations()
-        infos = {"reward_terminal": np.stack([terminal, -terminal], axis=1),
-                 "reward_shaping": np.stack([shaping, -shaping], axis=1)}
+        outcome_a = np.sign(terminal).astype(np.int8)
         done = terminated | truncated
+        infos = {"reward_terminal": np.stack([terminal, -terminal], axis=1),
+                 "reward_shaping": np.stack([shaping, -shaping], axis=1),
+                 "final_observation": observations.copy(),
+                 "outcome": np.stack([outcome_a, -outcome_a], axis=1),
+                 "episode_length": self.steps.copy()}
         if done.any():
-            outcome_a = np.sign(terminal).astype(np.int8)
-            infos["final_observation"] = observations.copy()
-            infos["outcome"] = np.stack([outcome_a, -outcome_a], axis=1)
-            infos["episode_length"] = self.steps.copy()
             for i in np.flatnonzero(done).tolist():
                 self._reset_arena(i)
             observations[done] = self._observations()[done]
