@@ -1,0 +1,145 @@
+"""Round-robin tournament of the league's snapshots and scripted partners (SPEC §3).
+
+Every pair plays ``episodes`` seeded episodes in each seating (i in seat a and j in b, then
+the reverse). ``payoff[i, j]`` is i's win rate against j over both seatings; ratings are
+Elo, fitted to every game at once by maximum likelihood under the Bradley-Terry model
+``P(i beats j) = 1 / (1 + 10^((R_j - R_i) / 400))``, a draw counting as half a win, with
+scipy's optimiser. A weak Gaussian prior (sd ``prior_sd`` Elo around the mean) keeps the
+fit finite when a player wins or loses every game; ratings are centred on 1500.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import minimize
+from scipy.special import expit, log_expit
+
+from duel2d.match import play_episodes
+from duel2d.physics import DuelConfig
+
+ELO_SCALE = 400.0 / math.log(10.0)  # Elo points per unit of log-odds
+SNAPSHOT_PATTERN = re.compile(r"snapshot_(\d+)\.pt$")
+
+
+@dataclass(frozen=True)
+class TournamentResult:
+    names: list[str]
+    wins: np.ndarray    # wins[i, j]: games i won against j, both seatings
+    games: np.ndarray   # games[i, j]: games between i and j
+    ratings: np.ndarray  # Elo, one per name
+
+    @property
+    def payoff(self) -> np.ndarray:
+        """Row's win rate against column (NaN on the diagonal)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.games > 0, self.wins / np.maximum(self.games, 1), np.nan)
+
+    def ranking(self) -> list[int]:
+        return list(np.argsort(-self.ratings, kind="stable"))
+
+
+def fit_elo(wins: np.ndarray, games: np.ndarray, prior_sd: float = 800.0) -> np.ndarray:
+    """Elo ratings maximising the Bradley-Terry likelihood of the scores, draws as half wins.
+
+    ``wins[i, j]`` counts i's wins over j and ``games[i, j]`` their games; i's score against j
+    is ``wins[i, j] + draws / 2 = (games[i, j] + wins[i, j] - wins[j, i]) / 2``.
+    """
+    n = len(wins)
+    score = (games + wins - wins.T) / 2.0
+    precision = (ELO_SCALE / prior_sd) ** 2
+
+    def negative_log_posterior(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        diff = theta[:, None] - theta[None, :]
+        nll = -(score * log_expit(diff)).sum()
+        # d/d theta_k of sum_ij s_ij log sigmoid(theta_i - theta_j), with t_ij = s_ij sigmoid(theta_j - theta_i)
+        t = score * expit(-diff)
+        grad = -(t.sum(axis=1) - t.sum(axis=0))
+        return nll + 0.5 * precision * (theta ** 2).sum(), grad + precision * theta
+
+    result = minimize(negative_log_posterior, np.zeros(n), jac=True, method="L-BFGS-B")
+    theta = result.x - result.x.mean()
+    return 1500.0 + ELO_SCALE * theta
+
+
+def round_robin(players: dict[str, Callable[[int], object]], episodes: int, seed: int,
+                config: DuelConfig | None = None, progress: Callable[[int, int], None] | None = None
+                ) -> TournamentResult:
+    """Play every pair in both seatings; ``players`` maps a name to ``seed -> policy``."""
+    names = list(players)
+    n = len(names)
+    wins = np.zeros((n, n))
+    games = np.zeros((n, n))
+    pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
+    for k, (i, j) in enumerate(pairs):
+        match_seed = seed + 100_003 * k
+        result = play_episodes(players[names[i]](match_seed + 1), players[names[j]](match_seed + 2),
+                               episodes, match_seed, config)
+        wins[i, j] += np.sum(result.outcome == 1)
+        wins[j, i] += np.sum(result.outcome == -1)
+        games[i, j] += episodes
+        games[j, i] += episodes
+        if progress is not None:
+            progress(k + 1, len(pairs))
+    return TournamentResult(names, wins, games, fit_elo(wins, games))
+
+
+def write_results(result: TournamentResult, out: str | Path) -> dict[str, Path]:
+    """``payoff.csv``, ``ratings.csv`` (strongest first) and ``payoff.png`` in ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    payoff = result.payoff
+    paths = {"payoff": out / "payoff.csv", "ratings": out / "ratings.csv", "heatmap": out / "payoff.png"}
+    with paths["payoff"].open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["player"] + result.names)
+        for name, row in zip(result.names, payoff):
+            writer.writerow([name] + ["" if math.isnan(v) else f"{v:.4f}" for v in row])
+    with paths["ratings"].open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["rank", "player", "elo", "games", "wins", "losses", "draws"])
+        for rank, i in enumerate(result.ranking(), start=1):
+            played, won, lost = result.games[i].sum(), result.wins[i].sum(), result.wins[:, i].sum()
+            writer.writerow([rank, result.names[i], f"{result.ratings[i]:.1f}", int(played), int(won), int(lost),
+                             int(played - won - lost)])
+    _heatmap(result, paths["heatmap"])
+    return paths
+
+
+def _heatmap(result: TournamentResult, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    order = result.ranking()
+    names = [result.names[i] for i in order]
+    payoff = result.payoff[np.ix_(order, order)]
+    size = max(4.0, 0.45 * len(names) + 2.0)
+    figure = Figure(figsize=(size + 1.0, size))
+    FigureCanvasAgg(figure)
+    ax = figure.add_subplot()
+    image = ax.imshow(payoff, vmin=0.0, vmax=1.0, cmap="viridis")
+    ax.set_xticks(range(len(names)), names, rotation=90)
+    ax.set_yticks(range(len(names)), [f"{n} ({result.ratings[i]:.0f})" for n, i in zip(names, order)])
+    ax.set_xlabel("opponent (column)")
+    ax.set_ylabel("player (row), Elo in brackets, strongest first")
+    ax.set_title("win rate of row against column, both seatings")
+    figure.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+
+
+def snapshot_paths(league_dir: str | Path) -> list[Path]:
+    """The ``snapshot_NN.pt`` files of a league directory, in iteration order."""
+    league_dir = Path(league_dir)
+    if not league_dir.is_dir():
+        raise FileNotFoundError(f"league directory not found: {league_dir}")
+    found = sorted((int(m.group(1)), p) for p in league_dir.iterdir() if (m := SNAPSHOT_PATTERN.search(p.name)))
+    if not found:
+        raise FileNotFoundError(f"{league_dir}: no snapshot_NN.pt files (is it a train-opponent output directory?)")
+    return [p for _, p in found]
