@@ -1,0 +1,72 @@
+"""The swappable actor update (SPEC §2.5, §2.6): PPO's clipped surrogate, or A2C.
+
+Both take the same arguments, ``(actor, optimizer, obs, actions, logprobs, advantages,
+hp, generator)`` on flat [B, ...] tensors, and return the same statistics, so a method
+never knows which one it drives (VBRS is critic-side only).
+
+- PPO: ``hp.epochs`` epochs of minibatches of ``hp.minibatch`` steps; loss
+  ``-mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A)) - c_ent mean(H)`` with the ratio
+  rho = pi(a|s) / pi_old(a|s) of the stored raw action.
+- A2C: one epoch over the same minibatches, no ratio and no clipping:
+  ``-mean(A log pi(a|s)) - c_ent mean(H)``.
+
+In both, advantages are normalised per minibatch (mean 0, std 1) and the gradient norm
+is clipped to ``hp.max_grad_norm``. The approximate KL is the k3 estimator
+``mean((rho - 1) - log rho)``; the clip fraction is the share of |rho - 1| > eps
+(for A2C a diagnostic only).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+from agents.config import TrainConfig
+from agents.networks import Actor
+from agents.optim import clipped_step, minibatches
+
+ActorUpdate = Callable[..., dict[str, float]]
+
+
+def ppo_update(actor: Actor, optimizer: torch.optim.Optimizer, obs: torch.Tensor, actions: torch.Tensor,
+               logprobs: torch.Tensor, advantages: torch.Tensor, hp: TrainConfig,
+               generator: torch.Generator) -> dict[str, float]:
+    """PPO's clipped surrogate with entropy bonus, ``hp.epochs`` epochs."""
+    return _policy_gradient(actor, optimizer, obs, actions, logprobs, advantages, hp, generator,
+                            epochs=hp.epochs, clipped=True)
+
+
+def a2c_update(actor: Actor, optimizer: torch.optim.Optimizer, obs: torch.Tensor, actions: torch.Tensor,
+               logprobs: torch.Tensor, advantages: torch.Tensor, hp: TrainConfig,
+               generator: torch.Generator) -> dict[str, float]:
+    """A2C: one epoch of the plain policy gradient with entropy bonus, no clipping."""
+    return _policy_gradient(actor, optimizer, obs, actions, logprobs, advantages, hp, generator,
+                            epochs=1, clipped=False)
+
+
+ACTOR_UPDATES: dict[str, ActorUpdate] = {"ppo": ppo_update, "a2c": a2c_update}
+
+
+def _policy_gradient(actor, optimizer, obs, actions, logprobs, advantages, hp, generator, *, epochs, clipped):
+    sums = torch.zeros(4)
+    count = 0
+    for idx in minibatches(len(obs), hp.minibatch, epochs, generator):
+        newlogp, entropy = actor.log_prob_entropy(obs[idx], actions[idx])
+        logratio = newlogp - logprobs[idx]
+        ratio = logratio.exp()
+        adv = advantages[idx]
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        if clipped:
+            pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - hp.clip, 1.0 + hp.clip)).mean()
+        else:
+            pg_loss = -(adv * newlogp).mean()
+        entropy = entropy.mean()
+        clipped_step(optimizer, actor, pg_loss - hp.ent_coef * entropy, hp.max_grad_norm)
+        with torch.no_grad():
+            approx_kl = ((ratio - 1.0) - logratio).mean()
+            clip_frac = ((ratio - 1.0).abs() > hp.clip).float().mean()
+            sums += torch.stack([pg_loss.detach(), entropy.detach(), approx_kl, clip_frac])
+        count += 1
+    pg_loss, entropy, approx_kl, clip_frac = (sums / count).tolist()
+    return {"pg_loss": pg_loss, "entropy": entropy, "approx_kl": approx_kl, "clip_frac": clip_frac}

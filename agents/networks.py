@@ -1,0 +1,86 @@
+"""Networks of SPEC §2: a 5 x 128 ReLU MLP, the Gaussian actor and the critic.
+
+Initialisation follows CleanRL's PPO: orthogonal weights (gain sqrt 2 on hidden
+layers), zero biases, and a small output layer (gain 0.01 for the actor, 1 for a
+critic). The actor's mean and log-std both come from one output layer on one trunk
+(state-dependent, SPEC §2); the log-std is clamped to [log_std_min, log_std_max]
+= [-5, 0.5]. Actions are sampled raw and unclipped; the environment clips (§1.1).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def mlp(in_dim: int, out_dim: int, hidden_units: int = 128, hidden_layers: int = 5,
+        out_gain: float = 1.0) -> nn.Sequential:
+    """``hidden_layers`` fully connected ReLU layers of ``hidden_units``, then a linear output."""
+    layers: list[nn.Module] = []
+    width = in_dim
+    for _ in range(hidden_layers):
+        layers += [_init(nn.Linear(width, hidden_units), math.sqrt(2.0)), nn.ReLU()]
+        width = hidden_units
+    layers.append(_init(nn.Linear(width, out_dim), out_gain))
+    return nn.Sequential(*layers)
+
+
+def _init(layer: nn.Linear, gain: float) -> nn.Linear:
+    nn.init.orthogonal_(layer.weight, gain)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+class Critic(nn.Module):
+    """A state-value network V(s): the MLP with one output."""
+
+    def __init__(self, obs_dim: int, hidden_units: int = 128, hidden_layers: int = 5):
+        super().__init__()
+        self.net = mlp(obs_dim, 1, hidden_units, hidden_layers, out_gain=1.0)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs).squeeze(-1)
+
+
+class Actor(nn.Module):
+    """Gaussian policy N(mu(s), exp(log_std(s))^2) over raw, unclipped actions (SPEC §2)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden_units: int = 128, hidden_layers: int = 5,
+                 log_std_min: float = -5.0, log_std_max: float = 0.5):
+        super().__init__()
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.hidden_units, self.hidden_layers = hidden_units, hidden_layers
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+        self.net = mlp(obs_dim, 2 * act_dim, hidden_units, hidden_layers, out_gain=0.01)
+
+    def layout(self) -> dict[str, int | float]:
+        """The constructor's arguments: ``Actor(**actor.layout())`` builds the same network."""
+        return {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden_units": self.hidden_units,
+                "hidden_layers": self.hidden_layers, "log_std_min": self.log_std_min,
+                "log_std_max": self.log_std_max}
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and clamped log-std, each (..., act_dim)."""
+        mean, log_std = self.net(obs).split(self.act_dim, dim=-1)
+        return mean, log_std.clamp(self.log_std_min, self.log_std_max)
+
+    def sample(self, obs: torch.Tensor, generator: torch.Generator | None = None
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A raw action and its log-probability (the rollout stores both)."""
+        mean, log_std = self(obs)
+        noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        action = mean + log_std.exp() * noise
+        logprob = (-0.5 * noise.square() - log_std - LOG_SQRT_2PI).sum(-1)
+        return action, logprob
+
+    def log_prob_entropy(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """log pi(a|s) of stored raw actions and the policy's entropy at s, each (...,)."""
+        mean, log_std = self(obs)
+        z = (actions - mean) * torch.exp(-log_std)
+        logprob = (-0.5 * z.square() - log_std - LOG_SQRT_2PI).sum(-1)
+        entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(-1)
+        return logprob, entropy

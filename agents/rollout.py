@@ -1,0 +1,128 @@
+"""Rollout buffer over :class:`duel2d.DuelVectorEnv` (SPEC §2, §2.6: 16 arenas x 256 steps).
+
+The learner sits in seat ``a`` (index 0), the frozen opponent in seat ``b`` (index 1).
+For every step t and arena i the buffer keeps the observation s_t, the raw unclipped
+action and its log-probability, the preset reward r_t, ``terminated`` and ``truncated``,
+and the true next observation s_{t+1}: the env's ``final_observation``, the observation the
+step reached before any auto-reset (on an episode's last step it is not the next episode's
+first observation, which the env already returns in its place). Critics
+can therefore evaluate V(s_{t+1}) in one batch, and a time-limit truncation bootstraps
+from V(final observation) (SPEC §2.4).
+"""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from duel2d import DuelVectorEnv
+from duel2d.match import reset_policy
+
+Policy = Callable[[np.ndarray], np.ndarray]  # own-frame observations (m, 28) -> actions (m, 2)
+
+
+@dataclass
+class Rollout:
+    """One iteration's data; every tensor is indexed [step, arena, ...]."""
+
+    obs: torch.Tensor          # (T, N, obs_dim) float32, s_t
+    actions: torch.Tensor      # (T, N, act_dim) raw actions
+    logprobs: torch.Tensor     # (T, N) log pi_old(a_t | s_t)
+    rewards: torch.Tensor      # (T, N) preset reward r_t (SPEC §1.5)
+    terminated: torch.Tensor   # (T, N) 1.0 where the episode terminated at t (d_t = 1)
+    truncated: torch.Tensor    # (T, N) 1.0 where it hit the time limit at t
+    next_obs: torch.Tensor     # (T, N, obs_dim) s_{t+1} (the final observation on episode ends)
+    episodes_per_step: np.ndarray  # (T,) episodes that ended at step t, over all arenas
+    outcomes: np.ndarray       # (episodes,) the ego's +1 / -1 / 0 of each finished episode
+    lengths: np.ndarray        # (episodes,) their lengths
+
+    @property
+    def dones(self) -> torch.Tensor:
+        """1.0 where a trajectory ends at t, by termination or truncation."""
+        return torch.maximum(self.terminated, self.truncated)
+
+    @property
+    def num_steps(self) -> int:
+        return self.obs.shape[0] * self.obs.shape[1]
+
+    def flat(self, x: torch.Tensor) -> torch.Tensor:
+        """[T, N, ...] -> [T * N, ...]."""
+        return x.reshape(self.num_steps, *x.shape[2:])
+
+
+class RolloutCollector:
+    """Plays ``actor`` (seat a) against the frozen ``opponent`` (seat b), ``num_steps`` at a time."""
+
+    def __init__(self, env: DuelVectorEnv, opponent: Policy, num_steps: int):
+        self.env, self.opponent, self.num_steps = env, opponent, num_steps
+        self.obs, _ = env.reset()
+        reset_policy(opponent, np.ones(env.num_envs, dtype=bool))
+
+    @torch.no_grad()
+    def collect(self, actor: torch.nn.Module, generator: torch.Generator) -> Rollout:
+        env, T, N = self.env, self.num_steps, self.env.num_envs
+        obs_dim = self.obs.shape[-1]
+        obs = np.empty((T, N, obs_dim), dtype=np.float32)
+        next_obs = np.empty((T, N, obs_dim), dtype=np.float32)
+        actions = torch.empty((T, N, actor.act_dim))
+        logprobs = torch.empty((T, N))
+        rewards = np.empty((T, N), dtype=np.float32)
+        terminated = np.empty((T, N), dtype=bool)
+        truncated = np.empty((T, N), dtype=bool)
+        joint = np.empty((N, 2, actor.act_dim), dtype=np.float32)
+        outcomes, lengths = [], []
+        for t in range(T):
+            obs[t] = self.obs[:, 0]
+            action, logprob = actor.sample(torch.from_numpy(obs[t]), generator)
+            actions[t], logprobs[t] = action, logprob
+            joint[:, 0] = action.numpy()
+            joint[:, 1] = self.opponent(self.obs[:, 1])
+            self.obs, reward, terminated[t], truncated[t], info = env.step(joint)
+            rewards[t] = reward[:, 0]
+            next_obs[t] = info["final_observation"][:, 0]  # the observation reached, before any reset
+            done = terminated[t] | truncated[t]
+            if done.any():
+                outcomes.append(info["outcome"][done, 0])
+                lengths.append(info["episode_length"][done])
+                reset_policy(self.opponent, done)
+        ended = terminated | truncated
+        return Rollout(torch.from_numpy(obs), actions, logprobs, torch.from_numpy(rewards),
+                       torch.from_numpy(terminated).float(), torch.from_numpy(truncated).float(),
+                       torch.from_numpy(next_obs), ended.sum(axis=1),
+                       np.concatenate(outcomes) if outcomes else np.zeros(0, np.int8),
+                       np.concatenate(lengths) if lengths else np.zeros(0, np.int64))
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"env": env_state(self.env), "obs": self.obs.copy(), "opponent": pickle.dumps(self.opponent)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        load_env_state(self.env, state["env"])
+        self.obs = state["obs"].copy()
+        self.opponent = pickle.loads(state["opponent"])
+
+
+def env_state(env: DuelVectorEnv) -> dict[str, Any]:
+    """Everything a DuelVectorEnv carries from step to step: its arenas' state and RNG states.
+
+    The env's pymunk space holds no state of its own between steps (positions and
+    velocities are written into it before each ``Space.step``), so this is enough to
+    continue exactly; pickling the env itself does not work (pymunk's body ids change).
+    """
+    return {"positions": env.positions.copy(), "velocities": env.velocities.copy(),
+            "headings": env.headings.copy(), "steps": env.steps.copy(),
+            "rngs": [rng.bit_generator.state for rng in env._rngs]}
+
+
+def load_env_state(env: DuelVectorEnv, state: dict[str, Any]) -> None:
+    if not env._rngs:
+        env.reset()
+    env.positions[:] = state["positions"]
+    env.velocities[:] = state["velocities"]
+    env.headings[:] = state["headings"]
+    env.steps[:] = state["steps"]
+    for rng, rng_state in zip(env._rngs, state["rngs"], strict=True):
+        rng.bit_generator.state = rng_state

@@ -1,0 +1,374 @@
+"""Ego training: one learner in seat a against a frozen opponent in seat b (SPEC §2, §4).
+
+An iteration collects 16 x 256 steps on a DuelVectorEnv, runs the evaluations that the
+rollout's finished episodes call for, then updates the learner. ``train_ego`` writes,
+into ``out``:
+
+- ``config.toml``: the resolved config (shared keys, ``[run]``, the method's table);
+- ``eval.csv``: one row per evaluation point. An evaluation runs each time the count of
+  finished training episodes reaches a multiple of ``eval_every`` (50), at episode 0
+  too (the untrained policy); its ``episode`` column is that multiple and ``env_steps``
+  the training steps taken when it was reached. The policy only changes between
+  rollouts, so evaluating after the rollout gives what evaluating at that step would.
+  ``eval_episodes`` (50) episodes, one in each arena of a separate DuelVectorEnv whose
+  seeds are fixed per evaluation index j (arena i: ``eval_seed + 50 j + i``), against a
+  fresh opponent with a sampling seed fixed per j; nothing of it enters learning. The
+  ego plays its mean action (``eval_deterministic = true``, configs/ego.toml): the
+  greedy policy, free of exploration noise and of any RNG; with ``false`` it samples
+  with a seed fixed per j. Columns: win, loss and draw rates, ``j_hat`` = the mean
+  discounted return sum_t gamma^t r_t under the preset reward r, and the ``beta`` of
+  the last update (0 for methods without one);
+- ``train.csv``: one row per update (losses, entropy, approx KL, clip fraction, each
+  critic's explained variance, beta, the main critic's TD loss and its EMA, ...);
+- ``checkpoint.pt``: written atomically (tmp file + os.replace) after every iteration;
+  it holds the learner (networks, optimisers, method state), the torch generator, the
+  torch and numpy global RNG states, the env and opponent states, the counters and how
+  many CSV rows were written. Rerunning the same command resumes from it and gives
+  the same files as an uninterrupted run; a different config is refused.
+
+Runs use ``torch.set_num_threads(torch_threads)`` (1 by default): for 128-unit layers one
+thread is faster than several on this machine, and results are then reproducible.
+"""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import io
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from agents.config import RunSpec, TrainConfig, differing_keys, read_resolved, resolved_toml
+from agents.methods import make_learner
+from agents.rollout import Policy, RolloutCollector
+from duel2d import DuelVectorEnv
+from duel2d.config import TomlConfig
+from duel2d.match import play_episodes
+from duel2d.physics import DuelConfig
+from duel2d.scripted import SCRIPTED, make_policy
+
+EVAL_COLUMNS = ("episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta", "wall_s")
+CHECKPOINT_VERSION = 1
+
+
+class TrainError(ValueError):
+    """A request that cannot run (bad opponent, a resume that does not match); exit code 2."""
+
+
+def derive_seed(*key: int) -> int:
+    """An independent 32-bit seed for a stream named by integers (numpy's SeedSequence)."""
+    return int(np.random.SeedSequence(list(key)).generate_state(1)[0])
+
+
+# --- opponents -------------------------------------------------------------------------
+
+def opponent_factory(spec: str, duel_config: DuelConfig | None = None) -> Callable[[int], Policy]:
+    """``seed -> policy`` for a scripted name (duel2d.scripted) or an opponent file.
+
+    Opponent files are read by ``league.load_policy(path)`` (a later part of the project);
+    without it, or for a missing file or one it refuses, a :class:`TrainError` is raised.
+    """
+    if spec in SCRIPTED:
+        return lambda seed: make_policy(spec, seed, duel_config)
+    path = Path(spec)
+    if not path.exists():
+        raise TrainError(f"opponent {spec!r}: no such file (scripted opponents: {', '.join(SCRIPTED)})")
+    if not path.is_file():
+        raise TrainError(f"opponent {spec!r} is not a file (scripted opponents: {', '.join(SCRIPTED)})")
+    import league
+    load_policy = getattr(league, "load_policy", None)
+    if load_policy is None:
+        raise TrainError(f"opponent {spec!r}: opponent files need the league module (league.load_policy), "
+                         f"which this version does not have; use one of {', '.join(SCRIPTED)}")
+    takes_seed = "seed" in inspect.signature(load_policy).parameters
+
+    def load(seed: int) -> Policy:
+        try:
+            policy = load_policy(path, seed=seed) if takes_seed else load_policy(path)
+        except Exception as err:  # the league module decides what it accepts; report any refusal
+            raise TrainError(f"opponent {spec!r} is not an opponent policy file: {err}") from err
+        if not callable(policy):
+            raise TrainError(f"opponent {spec!r}: league.load_policy returned {type(policy).__name__}, "
+                             f"not a policy")
+        return policy
+
+    load(0)  # refuse a wrong file now, before anything is written
+    return load
+
+
+# --- evaluation ------------------------------------------------------------------------
+
+def evaluate(actor: torch.nn.Module, make_opponent: Callable[[int], Policy], index: int, hp: TrainConfig,
+             duel_config: DuelConfig | None = None) -> dict[str, float]:
+    """Evaluation ``index`` (SPEC §4): one episode in each of ``eval_episodes`` seeded arenas."""
+    n = hp.eval_episodes
+    sampler = torch.Generator().manual_seed(derive_seed(hp.eval_seed, index, 2))
+
+    @torch.no_grad()
+    def ego(obs: np.ndarray) -> np.ndarray:
+        x = torch.from_numpy(np.ascontiguousarray(obs))
+        return (actor(x)[0] if hp.eval_deterministic else actor.sample(x, sampler)[0]).numpy()
+
+    result = play_episodes(ego, make_opponent(derive_seed(hp.eval_seed, index, 1)), n,
+                           seed=hp.eval_seed + n * index, config=duel_config, gamma=hp.gamma)
+    return {"win_rate": result.win_rate, "loss_rate": result.loss_rate, "draw_rate": result.draw_rate,
+            "j_hat": float(result.discounted_return.mean())}
+
+
+# --- the trainer -----------------------------------------------------------------------
+
+class Trainer:
+    """The learner, its training arenas and opponent, and the counters of one run."""
+
+    def __init__(self, run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None,
+                 make_opponent: Callable[[int], Policy] | None = None, duel_config: DuelConfig | None = None):
+        self.run, self.hp, self.duel_config = run, hp, duel_config
+        self.make_opponent = make_opponent or opponent_factory(run.opponent, duel_config)
+        torch.manual_seed(run.seed)  # network initialisation
+        self.generator = torch.Generator().manual_seed(derive_seed(run.seed, 2))  # actions, minibatches
+        self.learner = make_learner(run.method, hp, method_cfg, self.generator, duel_config)
+        env = DuelVectorEnv(hp.num_envs, duel_config, seed=run.seed * hp.num_envs)
+        self.collector = RolloutCollector(env, self.make_opponent(derive_seed(run.seed, 1)), hp.num_steps)
+        self.iteration = 0
+        self.episodes = 0
+        self.env_steps = 0
+        self.next_eval = 0      # the episode count of the next evaluation
+        self.eval_index = 0
+
+    @property
+    def finished(self) -> bool:
+        return self.episodes >= self.run.episodes
+
+    def iterate(self) -> tuple[dict[str, float] | None, list[dict[str, float]]]:
+        """Collect a rollout, evaluate where it crossed a multiple of ``eval_every``, update.
+
+        Returns the update's statistics (None for the last rollout, after which the run
+        is over and no update is made) and the evaluation rows (without ``wall_s``).
+        """
+        hp = self.hp
+        batch = self.collector.collect(self.learner.actor, self.generator)
+        cumulative = self.episodes + np.cumsum(batch.episodes_per_step)
+        evals = []
+        while self.next_eval <= min(cumulative[-1], self.run.episodes):
+            if self.next_eval <= self.episodes:  # reached before this rollout (episode 0)
+                steps = self.env_steps
+            else:
+                steps = self.env_steps + (int(np.searchsorted(cumulative, self.next_eval)) + 1) * hp.num_envs
+            row = {"episode": self.next_eval, "env_steps": steps}
+            row.update(evaluate(self.learner.actor, self.make_opponent, self.eval_index, hp, self.duel_config))
+            row["beta"] = self.learner.beta
+            evals.append(row)
+            self.eval_index += 1
+            self.next_eval += hp.eval_every
+        self.episodes = int(cumulative[-1])
+        self.env_steps += batch.num_steps
+        if self.finished:
+            return None, evals
+        stats = self.learner.update(batch)
+        self.iteration += 1
+        row = {"iteration": self.iteration, "episodes": self.episodes, "env_steps": self.env_steps,
+               "beta": self.learner.beta, **stats}
+        outcomes = batch.outcomes
+        row["train_win_rate"] = float(np.mean(outcomes == 1)) if len(outcomes) else math.nan
+        row["episode_length"] = float(np.mean(batch.lengths)) if len(batch.lengths) else math.nan
+        return row, evals
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"learner": self.learner.state_dict(), "generator": self.generator.get_state(),
+                "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(),
+                "collector": self.collector.state_dict(),
+                "counters": {"iteration": self.iteration, "episodes": self.episodes, "env_steps": self.env_steps,
+                             "next_eval": self.next_eval, "eval_index": self.eval_index}}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state["learner"])
+        self.generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
+        np.random.set_state(state["numpy_rng"])
+        self.collector.load_state_dict(state["collector"])
+        for name, value in state["counters"].items():
+            setattr(self, name, value)
+
+
+# --- files -----------------------------------------------------------------------------
+
+class CsvLog:
+    """An append-only CSV whose header is fixed by its first row."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.rows = 0
+        self.columns: list[str] | None = None
+
+    def append(self, row: dict[str, Any]) -> None:
+        new = self.columns is None
+        if new:
+            self.columns = list(row)
+        with self.path.open("a", newline="") as fh:
+            writer = csv.DictWriter(fh, self.columns)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        self.rows += 1
+
+    def keep(self, rows: int) -> None:
+        """On resume: keep the header and the first ``rows`` rows (those the checkpoint knows)."""
+        self.rows = rows
+        if not self.path.exists():
+            if rows:
+                raise TrainError(f"{self.path} is missing but the checkpoint has {rows} rows of it")
+            return
+        with self.path.open(newline="") as fh:
+            lines = list(csv.reader(fh))
+        if len(lines) < rows + 1:
+            raise TrainError(f"{self.path} has {max(len(lines) - 1, 0)} rows, the checkpoint expects {rows}")
+        self.columns = lines[0] if lines else None
+        text = io.StringIO(newline="")
+        csv.writer(text).writerows(lines[:rows + 1] if rows else [])
+        _atomic_write(self.path, text.getvalue().encode())
+        if not rows:
+            self.columns = None
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """torch.save to a tmp file, then os.replace: a kill never leaves half a checkpoint."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+class Progress:
+    """A one-line progress bar on stderr (carriage returns), only on a terminal and outside CI."""
+
+    def __init__(self, total: int, label: str, quiet: bool):
+        self.enabled = not quiet and sys.stderr.isatty() and not os.environ.get("CI")
+        self.total, self.label = total, label
+        self.start, self.start_steps = time.perf_counter(), None
+
+    def show(self, episodes: int, env_steps: int, win_rate: float, beta: float) -> None:
+        if not self.enabled:
+            return
+        if self.start_steps is None:
+            self.start_steps, self.start = env_steps, time.perf_counter()
+            rate = 0.0
+        else:
+            rate = (env_steps - self.start_steps) / max(time.perf_counter() - self.start, 1e-9)
+        sys.stderr.write(f"\r{self.label}: episodes {episodes}/{self.total} | win {win_rate:.2f} | "
+                         f"beta {beta:.5f} | {rate:,.0f} steps/s   ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def tensorboard_writer(logdir: str | None):
+    """A SummaryWriter for ``logdir``, or None; TrainError when tensorboard is not installed."""
+    if logdir is None:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise TrainError("--tensorboard needs the tensorboard package: pip install 'duel2d-league[tensorboard]'"
+                         ) from None
+    return SummaryWriter(logdir)
+
+
+def check_resumable(out: Path, config_text: str) -> bool:
+    """Whether ``out`` holds a run to resume; TrainError if it holds a different one."""
+    if out.exists() and not out.is_dir():
+        raise TrainError(f"--out {out} exists and is not a directory")
+    stored_path = out / "config.toml"
+    if not stored_path.exists():
+        return False
+    import tomllib
+    differences = differing_keys(read_resolved(stored_path), tomllib.loads(config_text))
+    if differences:
+        raise TrainError(f"{out} holds a run with a different config; refusing to resume. Differences: "
+                         + "; ".join(differences) + ". Use another --out, or delete it to start over.")
+    return (out / "checkpoint.pt").exists()
+
+
+def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path, *,
+              quiet: bool = False, tensorboard: str | None = None,
+              make_opponent: Callable[[int], Policy] | None = None,
+              on_iteration: Callable[[Trainer], None] | None = None) -> Trainer:
+    """Train (or resume) one run into ``out``; see the module docstring for the files.
+
+    ``on_iteration(trainer)`` is called after each iteration's checkpoint (tests use it to
+    stop a run part-way, as a kill would).
+    """
+    out = Path(out)
+    config_text = resolved_toml(run, hp, method_cfg)
+    resume = check_resumable(out, config_text)
+    writer = tensorboard_writer(tensorboard)
+    torch.set_num_threads(hp.torch_threads)
+    trainer = Trainer(run, hp, method_cfg, make_opponent)
+    eval_log, train_log = CsvLog(out / "eval.csv"), CsvLog(out / "train.csv")
+    wall_before, last_win = 0.0, math.nan
+    if resume:
+        state = torch.load(out / "checkpoint.pt", weights_only=False)
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise TrainError(f"{out / 'checkpoint.pt'} is of another version; delete {out} to start over")
+        trainer.load_state_dict(state["trainer"])
+        eval_log.keep(state["eval_rows"])
+        train_log.keep(state["train_rows"])
+        wall_before, last_win = state["wall_s"], state["last_win_rate"]
+        if state["done"]:
+            return trainer
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        for log in (eval_log, train_log):
+            log.keep(0)
+        _atomic_write(out / "config.toml", config_text.encode())
+    progress = Progress(run.episodes, f"{run.method} vs {run.opponent} s{run.seed}", quiet)
+    start = time.perf_counter()
+    try:
+        while True:
+            train_row, eval_rows = trainer.iterate()
+            wall = wall_before + time.perf_counter() - start
+            for row in eval_rows:
+                row["wall_s"] = wall
+                eval_log.append(row)
+                last_win = row["win_rate"]
+            if train_row is not None:
+                train_row["wall_s"] = wall
+                train_log.append(train_row)
+            if writer is not None:
+                _write_scalars(writer, train_row, eval_rows, trainer.env_steps)
+            save_checkpoint(out / "checkpoint.pt", {
+                "version": CHECKPOINT_VERSION, "config": config_text, "trainer": trainer.state_dict(),
+                "eval_rows": eval_log.rows, "train_rows": train_log.rows, "wall_s": wall,
+                "last_win_rate": last_win, "done": trainer.finished})
+            progress.show(trainer.episodes, trainer.env_steps, last_win, trainer.learner.beta)
+            if on_iteration is not None:
+                on_iteration(trainer)
+            if trainer.finished:
+                return trainer
+    finally:
+        progress.close()
+        if writer is not None:
+            writer.close()
+
+
+def _write_scalars(writer, train_row: dict | None, eval_rows: list[dict], env_steps: int) -> None:
+    if train_row is not None:
+        for key, value in train_row.items():
+            writer.add_scalar(f"train/{key}", value, env_steps)
+    for row in eval_rows:
+        for key in ("win_rate", "loss_rate", "draw_rate", "j_hat", "beta"):
+            writer.add_scalar(f"eval/{key}", row[key], row["env_steps"])
+        writer.add_scalar("eval/win_rate_by_episode", row["win_rate"], row["episode"])
