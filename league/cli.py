@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from agents.cli import add_train_ego_parser
 from league.play import add_play_parser
 
 
@@ -12,6 +13,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="duel2d-league", description=__doc__)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_play_parser(subparsers)
+    add_train_ego_parser(subparsers)
     return parser
 
 
