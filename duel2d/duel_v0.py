@@ -60,7 +60,7 @@ from pettingzoo.utils import OrderEnforcingWrapper
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, build_space, draw_spawns, encoding,
-                            initial_heading, observation_bounds, shaping_reward)
+                            initial_heading, observation_bounds, shaping_reward, state_bounds)
 
 AGENTS = ("a", "b")
 # Seat b's frame is the world rotated by 180 degrees: every vector negated.
@@ -98,7 +98,7 @@ class DuelEnv(ParallelEnv):
         low, high = observation_bounds(config)
         self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in AGENTS}
         self.action_spaces = {a: spaces.Box(-config.a_max, config.a_max, (2,), np.float32) for a in AGENTS}
-        self.state_space = spaces.Box(low, high, dtype=np.float32)
+        self.state_space = spaces.Box(*state_bounds(config), dtype=np.float32)
         self.space, (body_a, body_b) = build_space(config, 2)
         self._bodies = (body_a, body_b)
         self._contacts = Contacts(self.space, [body_a, body_b], config.eta)
@@ -151,9 +151,7 @@ class DuelEnv(ParallelEnv):
             yield AGENTS.index(agent), values.tolist()
 
     def _apply_options(self, options: dict) -> None:
-        unknown = set(options) - {"positions", "velocities", "headings"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: positions, velocities, headings")
+        """Place agents as ``options`` asks; other keys are ignored (PettingZoo's API test passes its own)."""
         for i, (x, y) in self._option_pairs(options, "positions"):
             if not self.config.disc_fits(x, y):
                 raise ValueError(f"options['positions'][{AGENTS[i]!r}] = ({x}, {y}) puts agent {AGENTS[i]!r} "
@@ -181,14 +179,16 @@ class DuelEnv(ParallelEnv):
         body_a, body_b = self._bodies
         (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
         ux, uy = _action_pair("a", actions["a"])
-        body_a.velocity = _accelerate(va, ha, ux, uy, cfg)
+        body_a.velocity = _accelerate(va, ux, uy, cfg)
         ux, uy = _action_pair("b", actions["b"])
-        body_b.velocity = _accelerate(vb, hb, -ux, -uy, cfg)  # seat b's frame is rotated by 180 degrees
+        body_b.velocity = _accelerate(vb, -ux, -uy, cfg)  # seat b's frame is rotated by 180 degrees
         self.space.step(cfg.dt)
         pa[0], pa[1] = body_a.position
         pb[0], pb[1] = body_b.position
         if self._contacts.has_contacts():
             self._resolve_contacts()
+        _update_heading(ha, va, cfg.heading_eps)
+        _update_heading(hb, vb, cfg.heading_eps)
         self._steps += 1
 
         geometry = self._geometry()
@@ -203,7 +203,7 @@ class DuelEnv(ParallelEnv):
             terminated, truncated = False, self._steps >= cfg.max_cycles
         infos = self._infos(geometry, terminal, shaping)
         if terminated or truncated:
-            outcome = "draw" if terminal == 0.0 else ("win" if terminal > 0.0 else "lose")
+            outcome = "draw" if can_a == can_b else ("win" if can_a else "lose")
             infos["a"]["outcome"] = outcome
             infos["b"]["outcome"] = OPPOSITE_OUTCOME[outcome]
             self.agents = []
@@ -217,7 +217,6 @@ class DuelEnv(ParallelEnv):
         for i in self._contacts.resolve(self._p, self._v):
             self._bodies[i].position = self._p[i]
             self._bodies[i].velocity = self._v[i]
-            _update_heading(self._h[i], self._v[i], self.config.heading_eps)
 
     # --- what the agents see -----------------------------------------------------------
 
@@ -291,17 +290,15 @@ class DuelEnv(ParallelEnv):
         return state
 
 
-def _accelerate(v: list[float], h: list[float], ux: float, uy: float, cfg: DuelConfig) -> list[float]:
+def _accelerate(v: list[float], ux: float, uy: float, cfg: DuelConfig) -> list[float]:
     """Semi-implicit Euler's velocity half, in place: ``v += clip(u, -a_max, a_max) dt``, then
-    the speed clamp ``|v| <= v_max`` (SPEC §1.1); the heading follows (SPEC §1.3)."""
+    the speed clamp ``|v| <= v_max`` (SPEC §1.1)."""
     a_max, dt = cfg.a_max, cfg.dt
     vx = v[0] + min(max(ux, -a_max), a_max) * dt
     vy = v[1] + min(max(uy, -a_max), a_max) * dt
     speed = math.hypot(vx, vy)
     if speed > cfg.v_max:
-        vx, vy, speed = vx * (cfg.v_max / speed), vy * (cfg.v_max / speed), cfg.v_max
-    if speed > cfg.heading_eps:
-        h[0], h[1] = vx / speed, vy / speed
+        vx, vy = vx * (cfg.v_max / speed), vy * (cfg.v_max / speed)
     v[0], v[1] = vx, vy
     return v
 

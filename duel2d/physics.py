@@ -161,6 +161,7 @@ class Contacts:
     def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body], eta: float):
         self.space = space
         self.eta = eta
+        self.bodies = list(bodies)
         self.agent_of_id = {body.id: i for i, body in enumerate(bodies)}
         self._buffer = pymunk.batch.Buffer()
         # A callback flags steps with contacts, so that contact-free steps cost nothing.
@@ -168,11 +169,13 @@ class Contacts:
         space.on_collision(AGENT_COLLISION_TYPE, None, pre_solve=_flag_contact, data=self._flag)
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_buffer"}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_buffer", "agent_of_id")}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._buffer = pymunk.batch.Buffer()
+        # pymunk gives bodies new ids when a space is copied or unpickled.
+        self.agent_of_id = {body.id: i for i, body in enumerate(self.bodies)}
 
     def has_contacts(self) -> bool:
         """Fetch the contacts of the last ``Space.step``; whether there are any."""
@@ -268,6 +271,13 @@ def observation_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of the 28 observation entries: positions and e scale with the arena, the rest is unit."""
     half = config.arena[1] / 10.0
     high = np.array([half, half, 1, 1, 1, 1] * 2 + [half] * 16, dtype=np.float32)
+    return -high, high
+
+
+def state_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of ``state()``: both positions, both velocities, both headings, then e."""
+    half = config.arena[1] / 10.0
+    high = np.array([half] * 4 + [1] * 8 + [half] * 16, dtype=np.float32)
     return -high, high
 
 

@@ -48,8 +48,7 @@ class DuelVectorEnv:
         self.single_action_space = spaces.Box(-config.a_max, config.a_max, (2,), np.float32)
         self.space, bodies = build_space(config, 2 * self.num_envs)
         self._contacts = Contacts(self.space, bodies, config.eta)
-        # Body 2 i + s is arena i, seat s; pymunk's batch records list it at its own row.
-        self._records, self._rows, self._agents = body_order(self.space, bodies)
+        self._index_bodies()
         layout = pymunk.batch.get_body_layout(_STATE_FIELDS)
         self._stride = layout.float_stride
         self._pos_col = layout[pymunk.batch.BodyFields.POSITION][0]
@@ -63,6 +62,14 @@ class DuelVectorEnv:
         self.steps = np.zeros(n, dtype=np.int64)
         self._rngs: list[np.random.Generator] = []
         self._seed = seed
+
+    def _index_bodies(self) -> None:
+        # Body 2 i + s is arena i, seat s; pymunk's batch records list it at its own row.
+        self._records, self._rows, self._agents = body_order(self.space, self._contacts.bodies)
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._index_bodies()  # pymunk gives bodies new ids (and maybe a new order) when unpickled
 
     def _seed_arenas(self, seed: int | None) -> None:
         self._rngs = [seeding.np_random(None if seed is None else seed + i)[0] for i in range(self.num_envs)]
@@ -118,7 +125,7 @@ class DuelVectorEnv:
         reward_a = shaping + terminal
         rewards = np.stack([reward_a, -reward_a], axis=1)
         observations = self._observations()
-        outcome_a = np.sign(terminal).astype(np.int8)
+        outcome_a = can_a.astype(np.int8) - can_b.astype(np.int8)
         done = terminated | truncated
         infos = {"reward_terminal": np.stack([terminal, -terminal], axis=1),
                  "reward_shaping": np.stack([shaping, -shaping], axis=1),

@@ -1,0 +1,379 @@
+"""The PettingZoo / Gymnasium API of duel_v0: PettingZoo's own test suite, registries, the Ego
+view, seeding, pickling and the refusal of bad input (SPEC §1, §1.1, §1.6)."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import warnings
+
+import cloudpickle
+import gymnasium
+import numpy as np
+import pettingzoo
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, seed_test, state_test
+
+from duel2d import EgoEnv, duel_v0
+from duel2d.duel_v0 import DuelEnv
+from conftest import FAR, act, place
+
+
+def random_actions(rng, scale=3.0):
+    """Own-frame actions, some of them outside the box [-2, 2]^2 (they must be clipped)."""
+    return {agent: rng.uniform(-scale, scale, 2).astype(np.float32) for agent in ("a", "b")}
+
+
+def play(env, rng, steps):
+    """Step with random actions (resetting without a seed after each episode); the whole trace."""
+    trace = []
+    for _ in range(steps):
+        if not env.agents:
+            trace.append(("reset",) + env.reset())
+        out = env.step(random_actions(rng))
+        trace.append(("step",) + out)
+    return trace
+
+
+def assert_same_trace(t1, t2):
+    assert len(t1) == len(t2)
+    for e1, e2 in zip(t1, t2):
+        assert e1[0] == e2[0]
+        for d1, d2 in zip(e1[1:], e2[1:]):
+            assert d1.keys() == d2.keys()
+            for agent in d1:
+                if isinstance(d1[agent], np.ndarray):
+                    np.testing.assert_array_equal(d1[agent], d2[agent])
+                else:
+                    assert d1[agent] == d2[agent]
+
+
+# --- PettingZoo's own tests --------------------------------------------------------------
+
+def test_parallel_api_test():
+    parallel_api_test(duel_v0.parallel_env(), num_cycles=400)
+
+
+def test_aec_api_test():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="We recommend agents to be named")
+        api_test(duel_v0.env(), num_cycles=400)
+
+
+def test_aec_seed_test():
+    seed_test(duel_v0.env, num_cycles=400)
+
+
+def test_max_cycles_test():
+    max_cycles_test(duel_v0)
+
+
+def test_state_test():
+    state_test(duel_v0.env(), duel_v0.parallel_env())
+
+
+def test_render_test_rgb_array_headless():
+    # render_test calls env_fn(render_mode=...) for every mode of metadata["render_modes"],
+    # including "human" (a window). Run it headless: always build an rgb_array env and
+    # advertise only that mode.
+    def env_fn(render_mode=None):
+        env = duel_v0.env(render_mode="rgb_array")
+        env.metadata = {**env.metadata, "render_modes": ["rgb_array"]}
+        return env
+
+    render_test(env_fn)
+
+
+def test_raw_env_is_the_unwrapped_aec_form():
+    raw = duel_v0.raw_env()
+    assert isinstance(raw, pettingzoo.AECEnv)
+    assert isinstance(raw.unwrapped, DuelEnv)
+    assert isinstance(duel_v0.env().unwrapped, DuelEnv)
+
+
+# --- registries --------------------------------------------------------------------------
+
+def test_pettingzoo_make_parallel():
+    env = pettingzoo.make("parallel", "duel2d/duel-v0")
+    assert isinstance(env, DuelEnv)
+    observations, _ = env.reset(seed=3)
+    assert set(observations) == {"a", "b"}
+    assert observations["a"].shape == (28,)
+
+
+def test_pettingzoo_make_aec():
+    env = pettingzoo.make("aec", "duel2d/duel-v0")
+    assert isinstance(env, pettingzoo.AECEnv)
+    env.reset(seed=3)
+    assert env.agent_selection == "a"
+    env.step(np.zeros(2, np.float32))
+    assert env.agent_selection == "b"
+
+
+def test_pettingzoo_make_passes_max_cycles():
+    env = pettingzoo.make("parallel", "duel2d/duel-v0", max_cycles=2)
+    env.reset(options={"positions": {"a": FAR["sw"], "b": FAR["ne"]}})
+    assert not any(act(env)[3].values())
+    assert all(act(env)[3].values())
+
+
+def test_gymnasium_make_ego_with_an_opponent():
+    seen = []
+
+    def opponent(observation):
+        seen.append(observation)
+        return np.array([1.0, 0.0])
+
+    env = gymnasium.make("duel2d/Ego-v0", opponent=opponent)
+    observation, info = env.reset(seed=5)
+    assert env.observation_space.contains(observation)
+    observation, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+    assert isinstance(reward, float) and not terminated and not truncated
+    assert len(seen) == 1 and seen[0].shape == (28,)
+    # The opponent (seat b) pushed (1, 0) in its own frame: world (-1, 0), seen by a as v_b / v_max.
+    np.testing.assert_allclose(observation[8:10], (-0.1 / 2.0, 0.0), atol=1e-7)
+
+
+@pytest.mark.parametrize("seat", ["a", "b"])
+def test_gymnasium_env_checker_passes(seat):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(EgoEnv(seat=seat).unwrapped)
+
+
+def test_ego_seat_b_sees_its_own_frame():
+    env = EgoEnv(seat="b")
+    observation, info = env.reset(seed=0, options={"positions": {"a": (-8.0, -8.0), "b": (7.0, 6.0)}})
+    np.testing.assert_allclose(observation[:2], (-0.7, -0.6), atol=1e-7)
+    assert set(info) >= {"theta_self", "theta_opp", "distance", "line_of_sight", "can_fire"}
+
+
+def test_ego_seat_b_gets_seat_b_rewards_and_endings():
+    # a faces b at 2 m, b faces away: a wins, so the ego in seat b loses.
+    env = EgoEnv(seat="b")
+    env.reset(seed=0, options={"positions": {"a": (-8.0, -8.0), "b": (-8.0, -6.0)},
+                               "headings": {"a": (0.0, 1.0), "b": (0.0, 1.0)}})
+    _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+    shaping_a = 0.02 * 1.0 + 0.03 * math.exp(-1.125) * 1.0   # r_ang = 1, w(2) = exp(-1.125)
+    assert reward == pytest.approx(-10.0 - shaping_a, abs=1e-12)
+    assert terminated and not truncated and info["outcome"] == "lose"
+
+
+# --- determinism, seeding and pickling --------------------------------------------------
+
+def test_parallel_env_many_episode_determinism():
+    # pettingzoo 1.27's parallel_seed_test stops after one step: check whole episodes here.
+    traces = []
+    for _ in range(2):
+        env = duel_v0.parallel_env(max_cycles=60)
+        env.reset(seed=11)
+        traces.append(play(env, np.random.default_rng(7), 400))
+    assert sum(e[0] == "reset" for e in traces[0]) >= 5  # several whole episodes
+    assert_same_trace(*traces)
+
+
+def test_different_seeds_give_different_spawns():
+    env = duel_v0.parallel_env()
+    obs1, _ = env.reset(seed=1)
+    obs2, _ = env.reset(seed=2)
+    obs1b, _ = env.reset(seed=1)
+    assert not np.array_equal(obs1["a"], obs2["a"])
+    np.testing.assert_array_equal(obs1["a"], obs1b["a"])
+
+
+def test_reset_without_seed_continues_the_seeded_stream():
+    env1, env2 = duel_v0.parallel_env(), duel_v0.parallel_env()
+    env1.reset(seed=4)
+    env2.reset(seed=4)
+    for _ in range(3):
+        o1, _ = env1.reset()
+        o2, _ = env2.reset()
+        np.testing.assert_array_equal(o1["a"], o2["a"])
+        np.testing.assert_array_equal(o1["b"], o2["b"])
+
+
+@pytest.mark.parametrize("dumps,loads", [(pickle.dumps, pickle.loads), (cloudpickle.dumps, cloudpickle.loads)],
+                         ids=["pickle", "cloudpickle"])
+def test_pickled_env_continues_identically(dumps, loads):
+    # Mid-episode, a is 0.8 m from the right wall and flying into it at v_max.
+    env = duel_v0.parallel_env(max_cycles=80)
+    env.reset(seed=21, options={"positions": {"a": (8.6, 0.0), "b": FAR["sw"]}, "velocities": {"a": (2.0, 0.0)}})
+    for _ in range(2):
+        act(env)
+    clone = loads(dumps(env))
+    assert clone is not env and clone.space is not env.space
+    # The clone must find the coming wall contact itself: 9.0 -> 9.2 -> 9.4 -> 9.6 -> 9.8 (bounce).
+    for _ in range(5):
+        for e in (env, clone):
+            act(e)
+    assert clone._p[0][0] <= 10.0 - 0.2 + 1e-6 and clone._v[0][0] < 0.0
+    t1 = play(env, np.random.default_rng(99), 300)
+    t2 = play(clone, np.random.default_rng(99), 300)
+    assert_same_trace(t1, t2)
+    np.testing.assert_array_equal(env.state(), clone.state())
+
+
+def test_pickled_env_with_renderer_drops_it_and_still_renders():
+    env = duel_v0.parallel_env(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    clone = pickle.loads(pickle.dumps(env))
+    np.testing.assert_array_equal(clone.render(), frame)
+
+
+# --- state() (SPEC §1.6) -----------------------------------------------------------------
+
+def test_state_is_world_frame():
+    env, *_ = place({"a": (-8.0, -6.0), "b": (6.0, 8.0)}, velocities={"a": (0.4, 0.0), "b": (0.0, -1.0)},
+                    headings={"a": (0.0, 1.0), "b": (1.0, 0.0)})
+    state = env.state()
+    assert state.shape == (28,) and state.dtype == np.float32
+    assert env.state_space.contains(state)
+    # positions / 10, velocities / v_max, headings, then e (world frame = seat a's frame).
+    expected = [-0.8, -0.6, 0.6, 0.8, 0.2, 0.0, 0.0, -0.5, 0.0, 1.0, 1.0, 0.0]
+    np.testing.assert_allclose(state[:12], expected, atol=1e-7)
+    e = [-0.5, -0.1, -0.2, 0.4, 0.1, 0.5, -0.4, 0.2, -1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0]
+    np.testing.assert_allclose(state[12:], e, atol=1e-7)
+
+
+def test_state_space_contains_the_state_in_a_larger_arena():
+    # Arena [-20, 20]: positions / 10 reach +-2. state() orders (pa, pb, va, vb, ha, hb, e), so
+    # entries 0-3 are positions (bound 2) and 4-11 velocities and headings (bound 1).
+    env = duel_v0.parallel_env(arena=(-20.0, 20.0))
+    env.reset(seed=0, options={"positions": {"a": (-8.0, -8.0), "b": (15.0, 15.0)}})
+    state = env.state()
+    np.testing.assert_allclose(state[:4], [-0.8, -0.8, 1.5, 1.5], atol=1e-7)
+    assert env.state_space.contains(state)
+    np.testing.assert_array_equal(env.state_space.high[:12], [2.0] * 4 + [1.0] * 8)
+    observations = env._observations()
+    assert env.observation_space("a").contains(observations["a"])
+
+
+def test_observation_layout_by_hand():
+    env, obs, _ = place({"a": (-8.0, -6.0), "b": (6.0, 8.0)}, velocities={"a": (0.4, 0.0), "b": (0.0, -1.0)},
+                        headings={"a": (0.0, 1.0), "b": (1.0, 0.0)})
+    # a: own p/10, v/v_max, h; then b's; world frame.
+    np.testing.assert_allclose(obs["a"][:12], [-0.8, -0.6, 0.2, 0.0, 0.0, 1.0, 0.6, 0.8, 0.0, -0.5, 1.0, 0.0],
+                               atol=1e-7)
+    # b: everything negated (180 degrees), own block first.
+    np.testing.assert_allclose(obs["b"][:12], [-0.6, -0.8, 0.0, 0.5, -1.0, 0.0, 0.8, 0.6, -0.2, 0.0, 0.0, -1.0],
+                               atol=1e-7)
+    # e in b's frame: O2 -> [-5, -1] x [-2, 4] and O1 -> [1, 5] x [-4, 2], sorted: the same boxes.
+    np.testing.assert_array_equal(obs["a"][12:], obs["b"][12:])
+    for agent in ("a", "b"):
+        assert obs[agent].dtype == np.float32
+        assert env.observation_space(agent).contains(obs[agent])
+
+
+def test_spaces():
+    env = duel_v0.parallel_env()
+    for agent in env.possible_agents:
+        space = env.action_space(agent)
+        assert space.shape == (2,) and space.dtype == np.float32
+        np.testing.assert_array_equal(space.low, [-2.0, -2.0])
+        np.testing.assert_array_equal(space.high, [2.0, 2.0])
+        assert env.observation_space(agent).shape == (28,)
+    assert env.possible_agents == ["a", "b"]
+
+
+# --- bad input ----------------------------------------------------------------------------
+
+@pytest.fixture
+def live_env():
+    env = duel_v0.parallel_env()
+    env.reset(seed=0)
+    return env
+
+
+def good(**actions):
+    base = {"a": np.zeros(2, np.float32), "b": np.zeros(2, np.float32)}
+    base.update(actions)
+    return base
+
+
+@pytest.mark.parametrize("agent", ["a", "b"])
+@pytest.mark.parametrize("bad", [(math.nan, 0.0), (0.0, math.inf), (-math.inf, 1.0)], ids=["nan", "inf", "-inf"])
+def test_non_finite_action_is_an_error_naming_the_agent(live_env, agent, bad):
+    with pytest.raises(ValueError, match=f"'{agent}'"):
+        live_env.step(good(**{agent: np.array(bad, np.float32)}))
+
+
+@pytest.mark.parametrize("bad", [np.zeros(3), np.zeros((2, 1)), 1.0, "up", None, [[0.0, 0.0]]],
+                         ids=["len3", "2x1", "scalar", "string", "none", "nested"])
+def test_wrong_shape_action_is_an_error_naming_the_agent(live_env, bad):
+    with pytest.raises(ValueError, match="'b'"):
+        live_env.step(good(b=bad))
+
+
+def test_action_for_an_unknown_agent_is_an_error(live_env):
+    with pytest.raises(ValueError, match="'c'"):
+        live_env.step({**good(), "c": np.zeros(2)})
+
+
+def test_missing_action_is_an_error_naming_the_agent(live_env):
+    with pytest.raises(ValueError, match="'b'"):
+        live_env.step({"a": np.zeros(2)})
+
+
+def test_step_before_reset_is_an_error():
+    with pytest.raises(ValueError):
+        duel_v0.parallel_env().step(good())
+
+
+def test_out_of_range_finite_actions_are_clipped_not_refused():
+    env1, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
+    env2, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
+    for _ in range(5):
+        o1 = act(env1, (100.0, -3.0), (-1e9, 2.5))
+        o2 = act(env2, (2.0, -2.0), (-2.0, 2.0))
+        np.testing.assert_array_equal(o1[0]["a"], o2[0]["a"])
+        np.testing.assert_array_equal(o1[0]["b"], o2[0]["b"])
+        assert o1[1] == o2[1]
+
+
+def test_actions_as_lists_and_float64_work():
+    env1, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
+    env2, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
+    o1 = env1.step({"a": [0.5, -0.25], "b": (1.0, 1.0)})
+    o2 = env2.step({"a": np.array([0.5, -0.25]), "b": np.array([1.0, 1.0], np.float32)})
+    np.testing.assert_array_equal(o1[0]["a"], o2[0]["a"])
+
+
+@pytest.mark.parametrize("position", [
+    (-3.0, 1.0),      # inside O1
+    (3.0, -1.0),      # inside O2
+    (0.9, 0.0),       # 0.1 m from O2's face: the disc overlaps it
+    (-5.1, -2.1),     # 0.14 m from O1's corner
+    (10.5, 0.0),      # outside the arena
+    (9.9, 0.0),       # centre inside, disc through the wall
+    (0.0, -9.85),
+], ids=["in-O1", "in-O2", "overlaps-O2", "overlaps-O1-corner", "outside", "through-right-wall",
+        "through-bottom-wall"])
+def test_reset_refuses_positions_inside_an_obstacle_or_outside_the_arena(position):
+    env = duel_v0.parallel_env()
+    with pytest.raises(ValueError, match="'a'"):
+        env.reset(seed=0, options={"positions": {"a": position}})
+
+
+@pytest.mark.parametrize("options", [
+    {"positions": {"c": (0.0, 0.0)}},
+    {"positions": {"a": (0.0, math.nan)}},
+    {"positions": {"a": (0.0, 0.0, 0.0)}},
+    {"velocities": {"a": (3.0, 0.0)}},
+    {"headings": {"a": (0.0, 0.0)}},
+], ids=["unknown-agent", "nan", "three-numbers", "faster-than-v_max", "zero-heading"])
+def test_reset_refuses_bad_options(options):
+    with pytest.raises(ValueError):
+        duel_v0.parallel_env().reset(seed=0, options=options)
+
+
+def test_reset_accepts_positions_touching_a_surface():
+    # 0.2 m from O1's left face x = -5 and from two walls: allowed (the disc only touches).
+    env, *_ = place({"a": (-5.2, 0.0), "b": (9.8, -9.8)})
+    assert env._p == [[-5.2, 0.0], [9.8, -9.8]]
+
+
+def test_bad_render_mode_is_refused():
+    with pytest.raises(ValueError):
+        duel_v0.parallel_env(render_mode="ascii")
