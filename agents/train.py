@@ -54,7 +54,6 @@ from duel2d.match import play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 
-EVAL_COLUMNS = ("episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta", "wall_s")
 CHECKPOINT_VERSION = 1
 
 
@@ -367,7 +366,8 @@ def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out:
 def _write_scalars(writer, train_row: dict | None, eval_rows: list[dict], env_steps: int) -> None:
     if train_row is not None:
         for key, value in train_row.items():
-            writer.add_scalar(f"train/{key}", value, env_steps)
+            if key not in ("iteration", "env_steps"):
+                writer.add_scalar(f"train/{key}", value, env_steps)
     for row in eval_rows:
         for key in ("win_rate", "loss_rate", "draw_rate", "j_hat", "beta"):
             writer.add_scalar(f"eval/{key}", row[key], row["env_steps"])
