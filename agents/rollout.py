@@ -97,32 +97,10 @@ class RolloutCollector:
                        np.concatenate(lengths) if lengths else np.zeros(0, np.int64))
 
     def state_dict(self) -> dict[str, Any]:
-        return {"env": env_state(self.env), "obs": self.obs.copy(), "opponent": pickle.dumps(self.opponent)}
+        """The env (arenas, RNGs), the current observation and the opponent, pickled: enough to go on exactly."""
+        return {"env": pickle.dumps(self.env), "obs": self.obs.copy(), "opponent": pickle.dumps(self.opponent)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        load_env_state(self.env, state["env"])
+        self.env = pickle.loads(state["env"])
         self.obs = state["obs"].copy()
         self.opponent = pickle.loads(state["opponent"])
-
-
-def env_state(env: DuelVectorEnv) -> dict[str, Any]:
-    """Everything a DuelVectorEnv carries from step to step: its arenas' state and RNG states.
-
-    The env's pymunk space holds no state of its own between steps (positions and
-    velocities are written into it before each ``Space.step``), so this is enough to
-    continue exactly; pickling the env itself does not work (pymunk's body ids change).
-    """
-    return {"positions": env.positions.copy(), "velocities": env.velocities.copy(),
-            "headings": env.headings.copy(), "steps": env.steps.copy(),
-            "rngs": [rng.bit_generator.state for rng in env._rngs]}
-
-
-def load_env_state(env: DuelVectorEnv, state: dict[str, Any]) -> None:
-    if not env._rngs:
-        env.reset()
-    env.positions[:] = state["positions"]
-    env.velocities[:] = state["velocities"]
-    env.headings[:] = state["headings"]
-    env.steps[:] = state["steps"]
-    for rng, rng_state in zip(env._rngs, state["rngs"], strict=True):
-        rng.bit_generator.state = rng_state

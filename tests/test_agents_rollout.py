@@ -10,7 +10,7 @@ import torch
 from torch.distributions import Normal
 
 from agents.networks import Actor, Critic
-from agents.rollout import RolloutCollector, env_state, load_env_state
+from agents.rollout import RolloutCollector
 from duel2d import DuelConfig, DuelVectorEnv
 from duel2d.scripted import make_policy
 
@@ -94,20 +94,18 @@ def test_rollout_stores_final_observations_and_flags():
     assert torch.allclose(logprob, batch.logprobs, atol=1e-5)
 
 
-def test_env_state_round_trip_continues_exactly():
-    env = DuelVectorEnv(4, seed=3)
-    env.reset()
-    rng = np.random.default_rng(0)
-    actions = rng.normal(size=(400, 4, 2, 2)) * 2
-    for a in actions[:150]:
-        env.step(a)
-    twin = DuelVectorEnv(4, seed=99)
-    load_env_state(twin, env_state(env))
-    for a in actions[150:]:
-        o1, r1, te1, tr1, _ = env.step(a)
-        o2, r2, te2, tr2, _ = twin.step(a)
-        assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
-        assert np.array_equal(te1, te2) and np.array_equal(tr1, tr2)
+def test_collector_state_round_trip_continues_exactly():
+    config = DuelConfig(max_cycles=40)  # episodes end inside the rollouts
+    a = RolloutCollector(DuelVectorEnv(3, config, seed=5), make_policy("bouncing", 1), num_steps=50)
+    actor = Actor(28, 2, hidden_units=16, hidden_layers=1)
+    a.collect(actor, torch.Generator().manual_seed(0))
+    state = a.state_dict()
+    b = RolloutCollector(DuelVectorEnv(3, config, seed=99), make_policy("bouncing", 7), num_steps=50)
+    b.load_state_dict(state)
+    first, second = (c.collect(actor, torch.Generator().manual_seed(1)) for c in (a, b))
+    for name in ("obs", "actions", "rewards", "terminated", "truncated", "next_obs"):
+        assert torch.equal(getattr(first, name), getattr(second, name)), name
+    assert first.truncated.sum() > 0
 
 
 def test_gaussian_log_prob_constant():

@@ -238,7 +238,6 @@ def test_bad_config_exits_2_naming_the_key(tmp_path, capsys):
 
 
 def test_tensorboard_needs_its_package(tmp_path, capsys):
-    pytest.importorskip("torch")
     try:
         import torch.utils.tensorboard  # noqa: F401
         installed = True
