@@ -11,8 +11,9 @@ into ``out``:
   the training steps taken when it was reached. The policy only changes between
   rollouts, so evaluating after the rollout gives what evaluating at that step would.
   ``eval_episodes`` (50) episodes, one in each arena of a separate DuelVectorEnv whose
-  seeds are fixed per evaluation index j (arena i: ``eval_seed + 50 j + i``), against a
-  fresh opponent with a sampling seed fixed per j; nothing of it enters learning. The
+  seeds are fixed per evaluation index j = episode / 50 (arena i: ``eval_seed + 50 j + i``,
+  the same for every method and seed), against a fresh opponent with a sampling seed
+  fixed per j; nothing of it enters learning. The
   ego plays its mean action (``eval_deterministic = true``, configs/ego.toml): the
   greedy policy, free of exploration noise and of any RNG; with ``false`` it samples
   with a seed fixed per j. Columns: win, loss and draw rates, ``j_hat`` = the mean
@@ -138,8 +139,7 @@ class Trainer:
         self.iteration = 0
         self.episodes = 0
         self.env_steps = 0
-        self.next_eval = 0      # the episode count of the next evaluation
-        self.eval_index = 0
+        self.next_eval = 0      # the episode count of the next evaluation, whose index is next_eval // eval_every
 
     @property
     def finished(self) -> bool:
@@ -161,10 +161,10 @@ class Trainer:
             else:
                 steps = self.env_steps + (int(np.searchsorted(cumulative, self.next_eval)) + 1) * hp.num_envs
             row = {"episode": self.next_eval, "env_steps": steps}
-            row.update(evaluate(self.learner.actor, self.make_opponent, self.eval_index, hp, self.duel_config))
+            index = self.next_eval // hp.eval_every
+            row.update(evaluate(self.learner.actor, self.make_opponent, index, hp, self.duel_config))
             row["beta"] = self.learner.beta
             evals.append(row)
-            self.eval_index += 1
             self.next_eval += hp.eval_every
         self.episodes = int(cumulative[-1])
         self.env_steps += batch.num_steps
@@ -184,7 +184,7 @@ class Trainer:
                 "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(),
                 "collector": self.collector.state_dict(),
                 "counters": {"iteration": self.iteration, "episodes": self.episodes, "env_steps": self.env_steps,
-                             "next_eval": self.next_eval, "eval_index": self.eval_index}}
+                             "next_eval": self.next_eval}}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.learner.load_state_dict(state["learner"])
@@ -218,35 +218,32 @@ class CsvLog:
         self.rows += 1
 
     def keep(self, rows: int) -> None:
-        """On resume: keep the header and the first ``rows`` rows (those the checkpoint knows)."""
+        """Keep the header and the first ``rows`` rows, those the checkpoint knows (0: an empty file)."""
+        lines: list[list[str]] = []
+        if rows:
+            if self.path.exists():
+                with self.path.open(newline="") as fh:
+                    lines = list(csv.reader(fh))[:rows + 1]
+            if len(lines) < rows + 1:
+                raise TrainError(f"{self.path} has {max(len(lines) - 1, 0)} rows, the checkpoint expects {rows}")
         self.rows = rows
-        if not self.path.exists():
-            if rows:
-                raise TrainError(f"{self.path} is missing but the checkpoint has {rows} rows of it")
-            return
-        with self.path.open(newline="") as fh:
-            lines = list(csv.reader(fh))
-        if len(lines) < rows + 1:
-            raise TrainError(f"{self.path} has {max(len(lines) - 1, 0)} rows, the checkpoint expects {rows}")
         self.columns = lines[0] if lines else None
         text = io.StringIO(newline="")
-        csv.writer(text).writerows(lines[:rows + 1] if rows else [])
-        _atomic_write(self.path, text.getvalue().encode())
-        if not rows:
-            self.columns = None
+        csv.writer(text).writerows(lines)
+        atomic_write(self.path, text.getvalue().encode())
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write a tmp file, then os.replace it: a kill never leaves half a file."""
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(data)
     os.replace(tmp, path)
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """torch.save to a tmp file, then os.replace: a kill never leaves half a checkpoint."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write(path, buffer.getvalue())
 
 
 class Progress:
@@ -332,7 +329,7 @@ def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out:
         out.mkdir(parents=True, exist_ok=True)
         for log in (eval_log, train_log):
             log.keep(0)
-        _atomic_write(out / "config.toml", config_text.encode())
+        atomic_write(out / "config.toml", config_text.encode())
     progress = Progress(run.episodes, f"{run.method} vs {run.opponent} s{run.seed}", quiet)
     start = time.perf_counter()
     try:
