@@ -67,6 +67,8 @@ class RunSpec(TomlConfig):
     opponent: str = param("stationary", "frozen opponent in seat b: a scripted name or an opponent file")
     seed: int = param(0, "training seed", low=0)
     episodes: int = param(20_000, "training episodes", low=1)
+    seat: str = param("a", "the learner's seat; the opponent takes the other (the league trains B in b)",
+                      choices=("a", "b"))
 
 
 def method_table(method: str) -> str | None:

@@ -55,10 +55,15 @@ class Rollout:
 
 
 class RolloutCollector:
-    """Plays ``actor`` (seat a) against the frozen ``opponent`` (seat b), ``num_steps`` at a time."""
+    """Plays ``actor`` against the frozen ``opponent``, ``num_steps`` at a time.
 
-    def __init__(self, env: DuelVectorEnv, opponent: Policy, num_steps: int):
+    The actor sits in seat ``seat`` (0 = a, the ego's; 1 = b, the league's opponent B) and
+    the opponent in the other; both act in their own frames, so nothing else changes.
+    """
+
+    def __init__(self, env: DuelVectorEnv, opponent: Policy, num_steps: int, seat: int = 0):
         self.env, self.opponent, self.num_steps = env, opponent, num_steps
+        self.seat, self.other = seat, 1 - seat
         self.obs, _ = env.reset()
         reset_policy(opponent, np.ones(env.num_envs, dtype=bool))
 
@@ -76,17 +81,17 @@ class RolloutCollector:
         joint = np.empty((N, 2, actor.act_dim), dtype=np.float32)
         outcomes, lengths = [], []
         for t in range(T):
-            obs[t] = self.obs[:, 0]
+            obs[t] = self.obs[:, self.seat]
             action, logprob = actor.sample(torch.from_numpy(obs[t]), generator)
             actions[t], logprobs[t] = action, logprob
-            joint[:, 0] = action.numpy()
-            joint[:, 1] = self.opponent(self.obs[:, 1])
+            joint[:, self.seat] = action.numpy()
+            joint[:, self.other] = self.opponent(self.obs[:, self.other])
             self.obs, reward, terminated[t], truncated[t], info = env.step(joint)
-            rewards[t] = reward[:, 0]
-            next_obs[t] = info["final_observation"][:, 0]  # the observation reached, before any reset
+            rewards[t] = reward[:, self.seat]
+            next_obs[t] = info["final_observation"][:, self.seat]  # the observation reached, before any reset
             done = terminated[t] | truncated[t]
             if done.any():
-                outcomes.append(info["outcome"][done, 0])
+                outcomes.append(info["outcome"][done, self.seat])
                 lengths.append(info["episode_length"][done])
                 reset_policy(self.opponent, done)
         ended = terminated | truncated

@@ -106,8 +106,12 @@ def opponent_factory(spec: str, duel_config: DuelConfig | None = None) -> Callab
 # --- evaluation ------------------------------------------------------------------------
 
 def evaluate(actor: torch.nn.Module, make_opponent: Callable[[int], Policy], index: int, hp: TrainConfig,
-             duel_config: DuelConfig | None = None) -> dict[str, float]:
-    """Evaluation ``index`` (SPEC §4): one episode in each of ``eval_episodes`` seeded arenas."""
+             duel_config: DuelConfig | None = None, seat: str = "a") -> dict[str, float]:
+    """Evaluation ``index`` (SPEC §4): one episode in each of ``eval_episodes`` seeded arenas.
+
+    Rates and ``j_hat`` are the learner's, in its ``seat``; rewards are zero-sum (SPEC §1.5),
+    so seat b's return is minus seat a's.
+    """
     n = hp.eval_episodes
     sampler = torch.Generator().manual_seed(derive_seed(hp.eval_seed, index, 2))
 
@@ -116,10 +120,15 @@ def evaluate(actor: torch.nn.Module, make_opponent: Callable[[int], Policy], ind
         x = torch.from_numpy(np.ascontiguousarray(obs))
         return (actor(x)[0] if hp.eval_deterministic else actor.sample(x, sampler)[0]).numpy()
 
-    result = play_episodes(ego, make_opponent(derive_seed(hp.eval_seed, index, 1)), n,
-                           seed=hp.eval_seed + n * index, config=duel_config, gamma=hp.gamma)
-    return {"win_rate": result.win_rate, "loss_rate": result.loss_rate, "draw_rate": result.draw_rate,
-            "j_hat": float(result.discounted_return.mean())}
+    opponent = make_opponent(derive_seed(hp.eval_seed, index, 1))
+    seats = (ego, opponent) if seat == "a" else (opponent, ego)
+    result = play_episodes(*seats, n, seed=hp.eval_seed + n * index, config=duel_config, gamma=hp.gamma)
+    j_hat = float(result.discounted_return.mean())
+    if seat == "a":
+        wins, losses = result.win_rate, result.loss_rate
+    else:
+        wins, losses, j_hat = result.loss_rate, result.win_rate, -j_hat
+    return {"win_rate": wins, "loss_rate": losses, "draw_rate": result.draw_rate, "j_hat": j_hat}
 
 
 # --- the trainer -----------------------------------------------------------------------
@@ -135,7 +144,8 @@ class Trainer:
         self.generator = torch.Generator().manual_seed(derive_seed(run.seed, 2))  # actions, minibatches
         self.learner = make_learner(run.method, hp, method_cfg, self.generator, duel_config)
         env = DuelVectorEnv(hp.num_envs, duel_config, seed=run.seed * hp.num_envs)
-        self.collector = RolloutCollector(env, self.make_opponent(derive_seed(run.seed, 1)), hp.num_steps)
+        self.collector = RolloutCollector(env, self.make_opponent(derive_seed(run.seed, 1)), hp.num_steps,
+                                          seat="ab".index(run.seat))
         self.iteration = 0
         self.episodes = 0
         self.env_steps = 0
@@ -162,7 +172,7 @@ class Trainer:
                 steps = self.env_steps + (int(np.searchsorted(cumulative, self.next_eval)) + 1) * hp.num_envs
             row = {"episode": self.next_eval, "env_steps": steps}
             index = self.next_eval // hp.eval_every
-            row.update(evaluate(self.learner.actor, self.make_opponent, index, hp, self.duel_config))
+            row.update(evaluate(self.learner.actor, self.make_opponent, index, hp, self.duel_config, self.run.seat))
             row["beta"] = self.learner.beta
             evals.append(row)
             self.next_eval += hp.eval_every
@@ -301,18 +311,21 @@ def check_resumable(out: Path, config_text: str) -> bool:
 def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path, *,
               quiet: bool = False, tensorboard: str | None = None,
               make_opponent: Callable[[int], Policy] | None = None,
-              on_iteration: Callable[[Trainer], None] | None = None) -> Trainer:
+              on_iteration: Callable[[Trainer], None] | None = None, duel_config: DuelConfig | None = None,
+              init_learner: dict[str, Any] | None = None, label: str | None = None) -> Trainer:
     """Train (or resume) one run into ``out``; see the module docstring for the files.
 
     ``on_iteration(trainer)`` is called after each iteration's checkpoint (tests use it to
-    stop a run part-way, as a kill would).
+    stop a run part-way, as a kill would). ``init_learner`` (a learner ``state_dict``)
+    warm-starts a fresh run, as the league's stages do; a resumed run ignores it.
+    ``label`` names the run on the progress bar.
     """
     out = Path(out)
     config_text = resolved_toml(run, hp, method_cfg)
     resume = check_resumable(out, config_text)
     writer = tensorboard_writer(tensorboard)
     torch.set_num_threads(hp.torch_threads)
-    trainer = Trainer(run, hp, method_cfg, make_opponent)
+    trainer = Trainer(run, hp, method_cfg, make_opponent, duel_config)
     eval_log, train_log = CsvLog(out / "eval.csv"), CsvLog(out / "train.csv")
     wall_before, last_win = 0.0, math.nan
     if resume:
@@ -326,11 +339,13 @@ def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out:
         if state["done"]:
             return trainer
     else:
+        if init_learner is not None:
+            trainer.learner.load_state_dict(init_learner)
         out.mkdir(parents=True, exist_ok=True)
         for log in (eval_log, train_log):
             log.keep(0)
         atomic_write(out / "config.toml", config_text.encode())
-    progress = Progress(run.episodes, f"{run.method} vs {run.opponent} s{run.seed}", quiet)
+    progress = Progress(run.episodes, label or f"{run.method} vs {run.opponent} s{run.seed}", quiet)
     start = time.perf_counter()
     try:
         while True:

@@ -1,1 +1,5 @@
 """league: the opponent curriculum of SPEC §3, the snapshot tournament and the command line."""
+
+from league.policy import load_policy
+
+__all__ = ["load_policy"]

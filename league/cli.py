@@ -6,7 +6,11 @@ import argparse
 import sys
 
 from agents.cli import add_train_ego_parser
+from league.curriculum import add_train_opponent_parser
 from league.play import add_play_parser
+from league.report import add_report_parser
+from league.sweep import add_sweep_parser
+from league.tournament import add_tournament_parser
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -14,6 +18,10 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_play_parser(subparsers)
     add_train_ego_parser(subparsers)
+    add_train_opponent_parser(subparsers)
+    add_tournament_parser(subparsers)
+    add_sweep_parser(subparsers)
+    add_report_parser(subparsers)
     return parser
 
 

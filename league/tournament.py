@@ -143,3 +143,56 @@ def snapshot_paths(league_dir: str | Path) -> list[Path]:
     if not found:
         raise FileNotFoundError(f"{league_dir}: no snapshot_NN.pt files (is it a train-opponent output directory?)")
     return [p for _, p in found]
+
+
+# --- command line ------------------------------------------------------------------------
+
+SCRIPTED_PARTNERS = ("stationary", "bouncing")
+
+
+def add_tournament_parser(subparsers) -> None:
+    parser = subparsers.add_parser("tournament", help="round robin of a league's snapshots and scripted partners",
+                                   description=__doc__.split("\n\n")[0])
+    parser.add_argument("league_dir", help="a train-opponent output directory (snapshot_NN.pt files)")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per pair and seating (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first match (default 0)")
+    parser.add_argument("--out", default=None, help="output directory (default LEAGUE_DIR/tournament)")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.set_defaults(handler=run_tournament)
+
+
+def run_tournament(args) -> int:
+    import os
+    import sys
+
+    from duel2d.scripted import make_policy
+    from league.policy import OpponentFileError, load_policy
+
+    if args.episodes < 1:
+        print("duel2d-league tournament: error: --episodes must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        players = {path.stem: (lambda seed, path=path: load_policy(path, seed=seed)) for path in
+                   snapshot_paths(args.league_dir)}
+        for player in players.values():
+            player(0)  # refuse a corrupt or foreign snapshot before playing anything
+    except (FileNotFoundError, OpponentFileError) as err:
+        print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
+        return 2
+    for name in SCRIPTED_PARTNERS:
+        players[name] = lambda seed, name=name: make_policy(name, seed)
+    show = not args.quiet and sys.stderr.isatty() and not os.environ.get("CI")
+
+    def progress(done: int, total: int) -> None:
+        if show:
+            sys.stderr.write(f"\rtournament: {done}/{total} pairings played")
+            sys.stderr.flush()
+
+    result = round_robin(players, args.episodes, args.seed, progress=progress)
+    if show:
+        sys.stderr.write("\n")
+    paths = write_results(result, args.out or Path(args.league_dir) / "tournament")
+    best = result.ranking()[0]
+    print(f"strongest: {result.names[best]} (Elo {result.ratings[best]:.0f}); wrote "
+          + ", ".join(str(p) for p in paths.values()))
+    return 0

@@ -1,0 +1,220 @@
+"""The opponent curriculum of SPEC §3: how the frozen opponent B of every ego experiment is made.
+
+B is a PPO learner (SPEC §2.1) in seat ``b``; its partner C sits in seat ``a``:
+
+1. stage 1: C stays still (``duel2d.scripted.Still``), ``stage1_episodes`` episodes;
+2. stage 2: C flies straight lines at a constant speed in [0.5, 1] v_max, reflecting
+   (``duel2d.scripted.Bouncing``), ``stage2_episodes`` episodes;
+3. stage 3: ``iterations`` self-play iterations; in iteration k, C is a frozen copy of B's
+   policy at the start of k (sampling its Gaussian) and B trains ``selfplay_episodes``
+   episodes against it; ``snapshot_kk.pt`` keeps B after iteration k.
+
+Every stage is one ``train-ego`` run (agents/train.py) in its own directory under ``out``
+(``stage1``, ``stage2``, ``selfplay_01`` ...), warm-started from the previous stage's
+learner (networks and optimiser states), so a kill at any point resumes where it was:
+finished stages are read back, the interrupted one continues from its checkpoint.
+``opponent.pt`` is the last snapshot; ``stages.csv`` gathers every stage's evaluation
+points (win, loss and draw rates against the current partner) and ``stages.png`` plots them.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from agents.config import RunSpec, TrainConfig
+from agents.train import Trainer, derive_seed, train_ego
+from duel2d.config import ConfigError, TomlConfig, param
+from duel2d.physics import DuelConfig
+from duel2d.scripted import make_policy
+from league.policy import FrozenPolicy, save_policy
+
+
+@dataclass(frozen=True)
+class CurriculumConfig(TomlConfig):
+    """The ``[curriculum]`` table of ``configs/league.toml`` (SPEC §3)."""
+
+    stage1_episodes: int = param(3000, "stage 1: episodes against the still partner", low=1)
+    stage2_episodes: int = param(3000, "stage 2: episodes against the bouncing partner", low=1)
+    iterations: int = param(15, "stage 3: self-play iterations, one snapshot each", low=1)
+    selfplay_episodes: int = param(1000, "stage 3: episodes per self-play iteration", low=1)
+
+
+@dataclass(frozen=True)
+class LeagueConfig:
+    """A whole ``configs/league.toml``: ``[curriculum]`` and ``[ppo]`` (agents.config.TrainConfig)."""
+
+    curriculum: CurriculumConfig
+    train: TrainConfig
+
+    @classmethod
+    def from_toml(cls, path: str | Path | None) -> "LeagueConfig":
+        if path is None:
+            return cls(CurriculumConfig(), TrainConfig())
+        import tomllib
+        path = Path(path)
+        try:
+            values = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file not found: {path}") from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"{path}: not valid TOML: {err}") from None
+        unknown = sorted(set(values) - {"curriculum", "ppo"})
+        if unknown:
+            raise ConfigError(f"{path}: unknown key(s) or table(s) {', '.join(unknown)}; "
+                              f"expected the tables [curriculum] and [ppo]")
+        try:
+            return cls(CurriculumConfig.from_dict(values.get("curriculum", {})),
+                       TrainConfig.from_dict(values.get("ppo", {})))
+        except ConfigError as err:
+            raise ConfigError(f"{path}: {err}") from None
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str       # its directory under out
+    stage: int      # 1, 2 or 3
+    iteration: int  # self-play iteration (0 in stages 1 and 2)
+    partner: str    # what C is, for the CSV and the progress bar
+    episodes: int
+
+
+def stages(cfg: CurriculumConfig) -> list[Stage]:
+    plan = [Stage("stage1", 1, 0, "stationary", cfg.stage1_episodes),
+            Stage("stage2", 2, 0, "bouncing", cfg.stage2_episodes)]
+    plan += [Stage(f"selfplay_{k:02d}", 3, k, f"self (B after {'stage 2' if k == 1 else f'iteration {k - 1}'})",
+                   cfg.selfplay_episodes) for k in range(1, cfg.iterations + 1)]
+    return plan
+
+
+STAGE_COLUMNS = ("stage", "iteration", "partner", "episode", "total_episode", "env_steps", "win_rate",
+                 "loss_rate", "draw_rate", "j_hat", "wall_s")
+
+
+def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: bool = False,
+                 duel_config: DuelConfig | None = None, on_stage=None) -> Path:
+    """Run (or resume) the whole curriculum into ``out``; returns the path of ``opponent.pt``.
+
+    ``on_stage(stage, trainer)`` is called after each stage (tests use it to stop part-way).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    duel_config = duel_config or DuelConfig()
+    previous: Trainer | None = None
+    episodes_so_far = 0
+    for index, stage in enumerate(stages(config.curriculum)):
+        if stage.stage == 3:
+            partner = copy.deepcopy(previous.learner.actor)
+            make_partner = lambda s, actor=partner: FrozenPolicy(copy.deepcopy(actor), seed=s)  # noqa: E731
+        else:
+            make_partner = lambda s, name=stage.partner: make_policy(name, s, duel_config)  # noqa: E731
+        run = RunSpec(method="ppo", opponent=stage.partner, seed=derive_seed(seed, index) % 2**31,
+                      episodes=stage.episodes, seat="b")
+        trainer = train_ego(run, config.train, None, out / stage.name, quiet=quiet, make_opponent=make_partner,
+                            duel_config=duel_config,
+                            init_learner=None if previous is None else previous.learner.state_dict(),
+                            label=f"stage {stage.stage}" + (f" iteration {stage.iteration}" if stage.iteration
+                                                           else f" vs {stage.partner}"))
+        episodes_so_far += stage.episodes
+        if stage.stage == 3:
+            save_policy(out / f"snapshot_{stage.iteration:02d}.pt", trainer.learner.actor, duel_config,
+                        kind="snapshot", stage=3, iteration=stage.iteration, episodes=episodes_so_far)
+        previous = trainer
+        if on_stage is not None:
+            on_stage(stage, trainer)
+    opponent = out / "opponent.pt"
+    save_policy(opponent, previous.learner.actor, duel_config, kind="opponent", stage=3,
+                iteration=config.curriculum.iterations, episodes=episodes_so_far)
+    write_stages_csv(config.curriculum, out)
+    plot_stages(out / "stages.csv", out / "stages.png")
+    return opponent
+
+
+def write_stages_csv(cfg: CurriculumConfig, out: Path) -> Path:
+    """Every stage's ``eval.csv`` rows, tagged with stage and iteration, in curriculum order."""
+    rows, offset = [], 0
+    for stage in stages(cfg):
+        with (out / stage.name / "eval.csv").open(newline="") as fh:
+            for row in csv.DictReader(fh):
+                rows.append({"stage": stage.stage, "iteration": stage.iteration, "partner": stage.partner,
+                             "episode": row["episode"], "total_episode": offset + int(row["episode"]),
+                             **{k: row[k] for k in STAGE_COLUMNS[5:]}})
+        offset += stage.episodes
+    path = out / "stages.csv"
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, STAGE_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    shutil.move(tmp, path)
+    return path
+
+
+def plot_stages(csv_path: Path, png_path: Path) -> None:
+    """Win, loss and draw rate against the current partner over the whole curriculum."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    with csv_path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    x = [int(r["total_episode"]) for r in rows]
+    figure = Figure(figsize=(10, 4))
+    FigureCanvasAgg(figure)
+    ax = figure.add_subplot()
+    for key, colour in (("win_rate", "tab:green"), ("loss_rate", "tab:red"), ("draw_rate", "tab:gray")):
+        ax.plot(x, [float(r[key]) for r in rows], color=colour, lw=1.2, label=key.replace("_", " "))
+    starts = {}
+    for r in rows:
+        starts.setdefault((r["stage"], r["iteration"]), int(r["total_episode"]))
+    for (stage, iteration), start in starts.items():
+        ax.axvline(start, color="black", lw=0.5, alpha=0.4)
+        label = f"S{stage}" if stage != "3" else f"SP{iteration}"
+        ax.text(start, 1.02, label, fontsize=7, transform=ax.get_xaxis_transform())
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("training episodes of B (whole curriculum)")
+    ax.set_ylabel("rate against the current partner")
+    ax.set_title("Opponent curriculum: stage 1 still, stage 2 bouncing, stage 3 self-play", pad=16)
+    ax.legend(loc="center right", fontsize=8)
+    figure.tight_layout()
+    figure.savefig(png_path, dpi=120)
+
+
+# --- command line ------------------------------------------------------------------------
+
+def add_train_opponent_parser(subparsers) -> None:
+    parser = subparsers.add_parser("train-opponent", help="train the frozen opponent B through the curriculum",
+                                   description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", default="configs/league.toml", metavar="TOML",
+                        help="curriculum and PPO settings (default configs/league.toml)")
+    parser.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="league directory (rerun to resume)")
+    parser.add_argument("--stage-episodes", type=int, nargs=3, metavar=("S1", "S2", "S3"), default=None,
+                        help="episodes of stage 1, stage 2 and of each self-play iteration")
+    parser.add_argument("--iterations", type=int, default=None, help="self-play iterations (default 15)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.set_defaults(handler=run_train_opponent)
+
+
+def run_train_opponent(args) -> int:
+    import sys
+    from agents.train import TrainError
+    try:
+        if args.seed < 0:
+            raise ConfigError(f"--seed must be non-negative, got {args.seed}")
+        config = LeagueConfig.from_toml(args.config)
+        overrides = {}
+        if args.stage_episodes is not None:
+            overrides.update(zip(("stage1_episodes", "stage2_episodes", "selfplay_episodes"), args.stage_episodes))
+        if args.iterations is not None:
+            overrides["iterations"] = args.iterations
+        if overrides:
+            config = LeagueConfig(config.curriculum.replace(**overrides), config.train)
+        opponent = train_league(config, args.seed, args.out, quiet=args.quiet)
+    except (ConfigError, TrainError) as err:
+        print(f"duel2d-league train-opponent: error: {err}", file=sys.stderr)
+        return 2
+    print(f"opponent: {opponent}")
+    return 0
