@@ -1,0 +1,517 @@
+"""``duel2d-league report STUDY``: Tables 2 and 3 and the figures of SPEC §4, from a sweep's runs.
+
+A study directory holds ``study.toml`` (written by ``duel2d-league sweep``) and, for each
+method (group) and seed, ``<group>/seedNN/eval.csv``; the report needs only those CSV files
+(``study.toml`` and each run's ``config.toml`` add the expected grid and run length).
+It writes ``REPORT.md`` and its PNG figures into the study directory:
+
+- Table 2: per method, the final win rate (mean of each seed's last 10 evaluation points)
+  over seeds: mean, 95% t-interval, SD (ddof=1), number of seeds;
+- Table 3: each method against ``ppo`` on seed-paired final win rates (paired by seed
+  number): two-sided Wilcoxon signed-rank test, Cohen's d_z, stars;
+- figures: win-rate curves (mean and 95% t-interval band over seeds) against training
+  episodes, zooms of the first and last 4,000 episodes (a fifth of the run when runs are
+  shorter than the paper's 20,000), beta of dynamic VBRS, the beta_max sweep, J_hat.
+
+A partial study is reported as far as it goes: missing methods and seeds are named, runs
+that have not reached their last evaluation are left out of tables and figures (and
+named), and a test without at least two paired seeds is skipped with its reason.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import re
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from league import stats
+from league.sweep import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
+
+SEED_DIR = re.compile(r"^seed(\d+)$")
+BASELINE = "ppo"
+PAPER_EPISODES, ZOOM_EPISODES = 20_000, 4_000
+DEFAULT_BETA_MAX = 0.01     # SPEC §2.4, for a `vbrs` run whose config is not at hand
+REPORT_FILE = "REPORT.md"
+
+
+class StudyError(ValueError):
+    """The directory is not a study; exit code 2."""
+
+
+# --- reading ---------------------------------------------------------------------------
+
+@dataclass
+class RunData:
+    group: str
+    seed: int
+    path: Path
+    columns: dict[str, np.ndarray]
+    target: int | None          # training episodes the run was asked for, where known
+    eval_every: int | None
+    skipped_rows: int = 0
+
+    @property
+    def episodes(self) -> np.ndarray:
+        return self.columns["episode"]
+
+    @property
+    def last_episode(self) -> int:
+        return int(self.episodes[-1]) if self.episodes.size else -1
+
+    @property
+    def finished(self) -> bool:
+        """Whether the run has its last evaluation: the largest multiple of eval_every within
+        its episodes (true when the run length is not known)."""
+        if not self.episodes.size:
+            return False
+        if self.target is None:
+            return True
+        every = self.eval_every or 1
+        return self.last_episode >= (self.target // every) * every
+
+
+@dataclass
+class Study:
+    root: Path
+    meta: dict[str, Any]
+    runs: dict[str, dict[int, RunData]]     # group -> seed -> run
+    groups: list[str]                       # expected and found, in report order
+    seeds: list[int]                        # expected and found
+    notes: list[str] = field(default_factory=list)
+
+    def finished(self, group: str) -> dict[int, RunData]:
+        return {s: r for s, r in sorted(self.runs.get(group, {}).items()) if r.finished}
+
+
+def read_eval(path: Path) -> tuple[dict[str, np.ndarray], int]:
+    """The columns of an eval.csv as float arrays, and how many rows were unreadable (a run
+    being written may end in half a row)."""
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        names = reader.fieldnames or []
+        if "episode" not in names or "win_rate" not in names:
+            raise StudyError(f"{path}: not an eval.csv (columns {', '.join(names) or 'none'})")
+        rows, bad = [], 0
+        for row in reader:
+            try:
+                rows.append({k: float(row[k]) for k in names})
+            except (TypeError, ValueError):
+                bad += 1
+    columns = {k: np.array([r[k] for r in rows], dtype=float) for k in names}
+    return columns, bad
+
+
+def _run_config(run_dir: Path) -> tuple[int | None, int | None, dict]:
+    """(episodes, eval_every, the [vbrs] table) from a run's config.toml, where readable."""
+    try:
+        with (run_dir / "config.toml").open("rb") as fh:
+            config = tomllib.load(fh)
+    except (OSError, tomllib.TOMLDecodeError):
+        return None, None, {}
+    episodes = config.get("run", {}).get("episodes")
+    every = config.get("eval_every")
+    return (episodes if isinstance(episodes, int) else None, every if isinstance(every, int) else None,
+            config.get("vbrs", {}))
+
+
+def _group_order(name: str) -> tuple:
+    try:
+        method, beta = parse_group(name)
+    except SweepError:
+        return (2, 0.0, name)
+    if beta is None:
+        return (0, float(MAIN_METHODS.index(method)) if method in MAIN_METHODS else 99.0, name)
+    return (1, beta, name)
+
+
+def load_study(root: str | Path) -> Study:
+    root = Path(root)
+    if not root.is_dir():
+        raise StudyError(f"{root}: no such directory")
+    meta: dict[str, Any] = {}
+    study_file = root / STUDY_FILE
+    if study_file.is_file():
+        try:
+            meta = tomllib.loads(study_file.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as err:
+            raise StudyError(f"{study_file}: not readable ({err})") from None
+    csvs = sorted(p for p in root.glob("*/seed*/eval.csv") if SEED_DIR.match(p.parent.name))
+    if not meta and not csvs:
+        raise StudyError(f"{root} is not a study: it has neither {STUDY_FILE} nor any <method>/seedNN/eval.csv "
+                         f"(run duel2d-league sweep --out {root} first)")
+    study_episodes = meta.get("episodes") if isinstance(meta.get("episodes"), int) else None
+    runs: dict[str, dict[int, RunData]] = {}
+    notes: list[str] = []
+    beta_max = dict(meta.get("beta_max", {}))
+    for path in csvs:
+        group, seed = path.parent.parent.name, int(SEED_DIR.match(path.parent.name).group(1))
+        columns, bad = read_eval(path)
+        episodes, every, vbrs = _run_config(path.parent)
+        if every is None and columns["episode"].size > 1:
+            every = int(columns["episode"][1] - columns["episode"][0])
+        run = RunData(group, seed, path.parent, columns, episodes or study_episodes, every, bad)
+        runs.setdefault(group, {})[seed] = run
+        if bad:
+            notes.append(f"`{group}/seed{seed:02d}/eval.csv`: {bad} unreadable row(s) ignored")
+        if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
+            try:
+                method, beta = parse_group(group)
+            except SweepError:
+                method, beta = None, None
+            if method == "vbrs":
+                beta_max[group] = float(vbrs["beta_max"])
+    for group in runs:  # without study.toml and config.toml: the name says it (SPEC's 0.01 for vbrs)
+        try:
+            method, beta = parse_group(group)
+        except SweepError:
+            continue
+        if method == "vbrs":
+            beta_max.setdefault(group, DEFAULT_BETA_MAX if beta is None else beta)
+    meta["beta_max"] = beta_max
+    expected = [g for g in meta.get("methods", []) if isinstance(g, str)]
+    groups = expected + sorted((g for g in runs if g not in expected), key=_group_order)
+    seeds = sorted({s for s in meta.get("seeds", []) if isinstance(s, int)} | {s for g in runs.values() for s in g})
+    return Study(root, meta, runs, groups, seeds, notes)
+
+
+# --- tables ----------------------------------------------------------------------------
+
+def final_rates(study: Study, last: int) -> dict[str, dict[int, float]]:
+    """Group -> seed -> final win rate, over finished runs."""
+    return {g: {s: stats.final_win_rate(r.columns["win_rate"], last) for s, r in study.finished(g).items()}
+            for g in study.groups}
+
+
+def table2(rates: dict[str, dict[int, float]]) -> dict[str, stats.Summary]:
+    return {g: stats.summarize([v for _, v in sorted(by_seed.items())]) for g, by_seed in rates.items()}
+
+
+def table3(rates: dict[str, dict[int, float]], baseline: str = BASELINE
+           ) -> dict[str, tuple[list[int], stats.PairedTest | None, str | None]]:
+    """Group -> (paired seeds, the test or None, why it was skipped)."""
+    base = rates.get(baseline, {})
+    rows = {}
+    for group, by_seed in rates.items():
+        if group == baseline:
+            continue
+        paired = sorted(set(by_seed) & set(base))
+        if not base:
+            rows[group] = (paired, None, f"no finished `{baseline}` runs to pair with")
+            continue
+        if not by_seed:
+            rows[group] = (paired, None, "no finished runs")
+            continue
+        if len(paired) < 2:
+            rows[group] = (paired, None, f"{len(paired)} seed(s) paired with `{baseline}` by seed number: "
+                                         f"a paired test needs at least 2")
+            continue
+        test = stats.paired_test([by_seed[s] for s in paired], [base[s] for s in paired])
+        rows[group] = (paired, test, test.reason)
+    return rows
+
+
+# --- figures ---------------------------------------------------------------------------
+
+def curve(runs: list[RunData], column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Mean and 95% t-interval over seeds at the evaluation episodes every run has."""
+    runs = [r for r in runs if column in r.columns and r.episodes.size]
+    if not runs:
+        return None
+    common = runs[0].episodes
+    for run in runs[1:]:
+        common = np.intersect1d(common, run.episodes)
+    if not common.size:
+        return None
+    values = np.stack([r.columns[column][np.searchsorted(r.episodes, common)] for r in runs])
+    mean = values.mean(axis=0)
+    bands = np.array([stats.t_interval(values[:, i]) for i in range(common.size)])
+    return common, mean, bands[:, 0], bands[:, 1]
+
+
+@dataclass
+class Figure:
+    file: str
+    caption: str
+
+
+class Plotter:
+    def __init__(self, study: Study):
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        self.plt = plt
+        self.study = study
+        palette = plt.get_cmap("tab10").colors
+        self.colors = {g: palette[i % len(palette)] for i, g in enumerate(study.groups)}
+
+    def draw(self, file: str, series: list[tuple[str, str]], column: str, ylabel: str, title: str,
+             xlim: tuple[float, float] | None = None, ylim: tuple[float, float] | None = None) -> bool:
+        """One line and band per (group, label); False when nothing could be drawn."""
+        fig, ax = self.plt.subplots(figsize=(8, 4.8))
+        drawn = False
+        for group, label in series:
+            runs = list(self.study.finished(group).values())
+            result = curve(runs, column)
+            if result is None:
+                continue
+            x, mean, low, high = result
+            if xlim is not None:
+                keep = (x >= xlim[0]) & (x <= xlim[1])
+                x, mean, low, high = x[keep], mean[keep], low[keep], high[keep]
+                if not x.size:
+                    continue
+            color = self.colors.get(group)
+            marker = "o" if x.size <= 25 else None
+            ax.plot(x, mean, color=color, marker=marker, markersize=3, lw=1.4, label=f"{label} (n={len(runs)})")
+            if np.isfinite(low).any():
+                ax.fill_between(x, low, high, color=color, alpha=0.18, lw=0)
+            drawn = True
+        if drawn:
+            ax.set_xlabel("training episodes")
+            ax.set_ylabel(ylabel)
+            ax.set_title(title)
+            if xlim is not None:
+                ax.set_xlim(*xlim)
+            if ylim is not None:
+                ax.set_ylim(*ylim)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8, loc="best")
+            fig.tight_layout()
+            fig.savefig(self.study.root / file, dpi=110)
+        self.plt.close(fig)
+        return drawn
+
+
+def run_length(study: Study) -> int:
+    targets = [r.target for g in study.groups for r in study.finished(g).values() if r.target]
+    if targets:
+        return max(targets)
+    ends = [r.last_episode for g in study.groups for r in study.finished(g).values()]
+    return max(ends, default=0)
+
+
+def zoom_window(study: Study, length: int) -> tuple[float, str]:
+    """The zooms' width: the paper's 4,000 episodes, a fifth of the run for runs shorter than
+    20,000, widened to two evaluation intervals (three points) if that is narrower; and the
+    caption's note saying which."""
+    if length >= PAPER_EPISODES:
+        return ZOOM_EPISODES, ""
+    window = length * ZOOM_EPISODES / PAPER_EPISODES
+    note = (f" Scaled: these runs have {length:,} episodes, shorter than the paper's {PAPER_EPISODES:,}, so the "
+            f"zoom shows the same fraction of the run ({ZOOM_EPISODES:,}/{PAPER_EPISODES:,} = one fifth)")
+    every = min((r.eval_every for g in study.groups for r in study.finished(g).values() if r.eval_every),
+                default=None)
+    if every and window < 2 * every:
+        return 2 * every, (note + f", {window:,.0f} episodes, widened to {2 * every:,} so that it holds three "
+                                  f"evaluation points (one every {every:,} episodes).")
+    return window, note + f", {window:,.0f} episodes instead of {ZOOM_EPISODES:,}."
+
+
+def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
+    """Draw every figure; returns those drawn and a line for each that had no data."""
+    plot = Plotter(study)
+    main = [(g, g) for g in study.groups if g in MAIN_METHODS]
+    dynamic = sorted(((g, b) for g, b in study.meta["beta_max"].items() if g in study.groups),
+                     key=lambda item: item[1])
+    win = (-0.02, 1.02)
+    figures, missing = [], []
+    band = "mean over seeds, band: 95% t-interval, drawn within [0, 1] for win rates"
+
+    def add(ok: bool, file: str, caption: str, what: str):
+        (figures.append(Figure(file, caption)) if ok else missing.append(f"{what}: no finished runs to draw"))
+
+    add(plot.draw("win_rate.png", main, "win_rate", "win rate", "Evaluation win rate", ylim=win),
+        "win_rate.png", f"Win rate of every method against training episodes ({band}).", "win-rate curves")
+    length = run_length(study)
+    if length:
+        window, note = zoom_window(study, length)
+        add(plot.draw("win_rate_first.png", main, "win_rate", "win rate",
+                      f"First {window:,.0f} episodes", xlim=(0, window), ylim=win),
+            "win_rate_first.png", f"Zoom on the first {window:,.0f} training episodes ({band}).{note}",
+            "zoom on the first episodes")
+        add(plot.draw("win_rate_last.png", main, "win_rate", "win rate",
+                      f"Last {window:,.0f} episodes", xlim=(length - window, length), ylim=win),
+            "win_rate_last.png", f"Zoom on the last {window:,.0f} training episodes ({band}).{note}",
+            "zoom on the last episodes")
+    add(plot.draw("beta.png", [(g, f"{g} (beta_max {b:g})") for g, b in dynamic], "beta", "beta_k",
+                  "beta of dynamic VBRS"),
+        "beta.png", f"The applied coefficient beta_k of dynamic VBRS at each evaluation ({band}).",
+        "beta of dynamic VBRS")
+    add(plot.draw("beta_max_sweep.png", [(g, f"beta_max = {b:g}") for g, b in dynamic], "win_rate", "win rate",
+                  "beta_max sweep (dynamic VBRS)", ylim=win),
+        "beta_max_sweep.png", f"Win rate of dynamic VBRS for each beta_max of the sweep ({band}); "
+                              f"beta_max = {dict(dynamic).get('vbrs', 0.01):g} is the plain `vbrs` run.",
+        "beta_max sweep")
+    add(plot.draw("j_hat.png", main, "j_hat", "J_hat (discounted return under r)", "Evaluation J_hat"),
+        "j_hat.png", f"J_hat, the mean discounted return under the preset reward r, of every method ({band}).",
+        "J_hat curves")
+    return figures, missing
+
+
+# --- REPORT.md -------------------------------------------------------------------------
+
+def _f(x: float, spec: str = ".3f") -> str:
+    return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def _dz(x: float) -> str:
+    if math.isinf(x):
+        return "+inf" if x > 0 else "-inf"
+    return _f(x, ".2f")
+
+
+def _seeds(seeds: list[int]) -> str:
+    return ", ".join(str(s) for s in seeds) if seeds else "none"
+
+
+def coverage(study: Study) -> tuple[list[str], list[str]]:
+    """Markdown table rows of what each group has, and lines naming what is missing."""
+    rows, missing = [], []
+    expected_seeds = [s for s in study.meta.get("seeds", []) if isinstance(s, int)] or study.seeds
+    absent = [g for g in study.groups if g not in study.runs]
+    if absent:
+        missing.append("Methods with no runs: " + ", ".join(f"`{g}`" for g in absent) + ".")
+    for group in study.groups:
+        runs = study.runs.get(group, {})
+        done = sorted(s for s, r in runs.items() if r.finished)
+        unfinished = sorted(s for s, r in runs.items() if not r.finished)
+        lost = [s for s in expected_seeds if s not in runs]
+        detail = "; ".join(f"seed {s} at episode {runs[s].last_episode} of {runs[s].target}" for s in unfinished)
+        rows.append(f"| `{group}` | {len(done)} | {_seeds(done)} | {detail or '-'} | {_seeds(lost) if lost else '-'} |")
+        if lost and group in study.runs:
+            missing.append(f"`{group}`: seeds {_seeds(lost)} missing.")
+        if unfinished:
+            missing.append(f"`{group}`: unfinished runs left out of the tables and figures ({detail}).")
+    return rows, missing
+
+
+def short_runs(study: Study, last: int) -> list[str]:
+    """A line on the finished runs with fewer than ``last`` evaluation points, if any."""
+    finished = [(g, s, r) for g in study.groups for s, r in study.finished(g).items()]
+    short = [(g, s, r.episodes.size) for g, s, r in finished if r.episodes.size < last]
+    if not short:
+        return []
+    head = f"Runs with fewer than {last} evaluation points: their final win rate is the mean of all of them"
+    sizes = {size for _, _, size in short}
+    if len(short) == len(finished) and len(sizes) == 1:
+        return [f"{head}. Every run has {sizes.pop()} evaluation points."]
+    return [f"{head}: " + ", ".join(f"`{g}/seed{s:02d}` ({size})" for g, s, size in short) + "."]
+
+
+def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str]) -> tuple[str, dict]:
+    rates = final_rates(study, last)
+    t2 = table2(rates)
+    t3 = table3(rates)
+    meta = study.meta
+    out = ["# VBRS study report", ""]
+    grid = []
+    for key, label in (("preset", "preset"), ("opponent", "opponent"), ("episodes", "episodes per run")):
+        if key in meta:
+            grid.append(f"{label} {meta[key]:,}" if isinstance(meta[key], int) else f"{label} `{meta[key]}`")
+    out.append(f"Study `{study.root}`" + (f": {', '.join(grid)}" if grid else " (no study.toml: grid inferred "
+                                                                              "from the run directories)") + ".")
+    out.append(f"Written by `duel2d-league report` from each run's `eval.csv`. Final win rate of a run: the mean "
+               f"of its last {last} evaluation points (SPEC §4); seeds are paired by seed number.")
+    out += ["", "## Coverage", "",
+            "| method | finished seeds | seeds | unfinished (left out) | missing seeds |",
+            "| --- | --- | --- | --- | --- |"]
+    rows, missing = coverage(study)
+    out += rows
+    extra = missing + short_runs(study, last) + study.notes
+    if extra:
+        out += [""] + [f"- {line}" for line in extra]
+    else:
+        out += ["", "Every expected run is present and finished."]
+
+    out += ["", "## Table 2: final win rate", "",
+            "| method | seeds | mean | 95% t-interval | SD |", "| --- | --- | --- | --- | --- |"]
+    for group in study.groups:
+        s = t2[group]
+        if s.n == 0:
+            out.append(f"| `{group}` | 0 | n/a | n/a | n/a |")
+            continue
+        interval = f"[{_f(s.ci_low)}, {_f(s.ci_high)}]" if s.n > 1 else "n/a (1 seed)"
+        out.append(f"| `{group}` | {s.n} | {_f(s.mean)} | {interval} | {_f(s.sd) if s.n > 1 else 'n/a'} |")
+    out += ["", "Mean over seeds of the final win rates; interval: `scipy.stats.t.interval(0.95, n - 1, "
+                "mean, SD / sqrt(n))`; SD with ddof = 1."]
+
+    out += ["", f"## Table 3: each method against `{BASELINE}`", "",
+            "| method | pairs | mean difference | W | p (two-sided) | d_z | sig. |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    skipped = []
+    for group in study.groups:
+        if group == BASELINE or group not in t3:
+            continue
+        paired, test, reason = t3[group]
+        if test is None or reason is not None:
+            diff = _f(test.mean_diff, "+.3f") if test is not None else "n/a"
+            out.append(f"| `{group}` | {len(paired)} | {diff} | n/a | n/a | "
+                       f"{_dz(test.d_z) if test is not None else 'n/a'} | skipped |")
+            skipped.append(f"`{group}`: {reason}")
+            continue
+        out.append(f"| `{group}` | {test.n} | {_f(test.mean_diff, '+.3f')} | {test.statistic:g} | "
+                   f"{test.p_value:.4g} | {_dz(test.d_z)} | {test.stars} |")
+        if test.nonzero < test.n:
+            skipped.append(f"`{group}`: {test.n - test.nonzero} zero difference(s) dropped by the test "
+                           f"(ranks over {test.nonzero} pairs)")
+    if BASELINE not in study.groups:
+        skipped.append(f"no `{BASELINE}` runs: nothing to test against")
+    out += ["", "Differences: method - ppo, per seed. `scipy.stats.wilcoxon(d, alternative='two-sided')` "
+                "(exact distribution for small samples; zero differences dropped); d_z = mean(d) / SD(d), "
+                "ddof = 1; * p < 0.05, ** p < 0.01."]
+    if skipped:
+        out += [""] + [f"- {line}" for line in skipped]
+
+    out += ["", "## Figures", ""]
+    for i, fig in enumerate(figures, 1):
+        out += [f"![Figure {i}]({fig.file})", "", f"*Figure {i}.* {fig.caption}", ""]
+    out += [f"- Not drawn: {gap}." for gap in figure_gaps]
+    data = {"final": rates, "table2": t2, "table3": t3}
+    return "\n".join(out).rstrip() + "\n", data
+
+
+def write_report(root: str | Path, last: int = stats.FINAL_POINTS) -> dict:
+    """Write REPORT.md and the figures into the study directory; returns the tables' data."""
+    study = load_study(root)
+    figures, gaps = make_figures(study)
+    text, data = render(study, last, figures, gaps)
+    (study.root / REPORT_FILE).write_text(text)
+    data.update(study=study, figures=[f.file for f in figures], text=text)
+    return data
+
+
+# --- command line ----------------------------------------------------------------------
+
+def add_report_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``report`` on the main parser's subparsers."""
+    parser = subparsers.add_parser("report", help="write REPORT.md (Tables 2, 3) and figures of a study",
+                                   description=__doc__.split("\n\n")[0])
+    parser.add_argument("study", metavar="STUDY", help="the study directory (the --out of duel2d-league sweep)")
+    parser.add_argument("--last", type=int, default=stats.FINAL_POINTS,
+                        help=f"evaluation points averaged into a run's final win rate (default "
+                             f"{stats.FINAL_POINTS}, SPEC §4)")
+    parser.set_defaults(handler=run_report_command)
+    return parser
+
+
+def run_report_command(args: argparse.Namespace) -> int:
+    if args.last < 1:
+        print("duel2d-league report: error: --last must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        data = write_report(args.study, args.last)
+    except StudyError as err:
+        print(f"duel2d-league report: error: {err}", file=sys.stderr)
+        return 2
+    study = data["study"]
+    print(f"report: wrote {study.root / REPORT_FILE} and {len(data['figures'])} figures "
+          f"({sum(len(study.finished(g)) for g in study.groups)} finished runs of {len(study.groups)} methods)")
+    return 0

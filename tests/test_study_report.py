@@ -1,0 +1,249 @@
+"""``duel2d-league report`` end to end on synthetic study directories written here.
+
+Every run's eval.csv is made so that its final win rate (the mean of its last 10 evaluation
+points) is a number chosen by the test: the earlier points are 0 and the last ten alternate
+around the chosen value. The expected Tables 2 and 3 are computed here by hand (the t
+quantile for 9 df from a table, exact Wilcoxon p-values from counting sign patterns).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from league.cli import main
+
+T_975_9DF = 2.2621571628
+EPISODES, EVERY = 1000, 50
+FIGURES = ("win_rate.png", "win_rate_first.png", "win_rate_last.png", "beta.png", "beta_max_sweep.png",
+           "j_hat.png")
+PPO = [0.30 + 0.02 * s for s in range(10)]
+VBRS = [PPO[s] + 0.10 + 0.004 * s for s in range(10)]        # every difference positive, all distinct
+BSRS_DIFF = [0.01, 0.02, 0.03, -0.04, 0.05, 0.06, 0.07, -0.08, 0.09, 0.10]
+BSRS = [PPO[s] + BSRS_DIFF[s] for s in range(10)]            # T- = 4 + 8 = 12
+PBRS = list(PPO)                                             # every difference zero
+
+
+def write_run(root: Path, group: str, seed: int, final: float, *, last_episode: int = EPISODES,
+              beta: float = 0.0) -> Path:
+    run = root / group / f"seed{seed:02d}"
+    run.mkdir(parents=True)
+    episodes = list(range(0, last_episode + 1, EVERY))
+    with (run / "eval.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta", "wall_s"])
+        for i, episode in enumerate(episodes):
+            from_end = len(episodes) - 1 - i
+            win = final + (0.02 if from_end % 2 else -0.02) if from_end < 10 else 0.0
+            writer.writerow([episode, episode * 250, win, 0.1, 0.9 - win, win * 5 - 1, beta * i / len(episodes),
+                             episode * 0.1])
+    return run
+
+
+def write_study_toml(root: Path, methods: list[str], seeds: list[int], episodes: int = EPISODES) -> None:
+    root.mkdir(parents=True, exist_ok=True)
+    quoted = ", ".join(f'"{m}"' for m in methods)
+    (root / "study.toml").write_text(
+        f'preset = "test"\nmethods = [{quoted}]\nseeds = {seeds}\nepisodes = {episodes}\nopponent = "stationary"\n'
+        f'config = ""\n[beta_max]\n"vbrs" = 0.01\n"vbrs-beta0.002" = 0.002\n')
+
+
+def table(text: str, heading: str) -> dict[str, list[str]]:
+    """The rows of the markdown table under ``heading``, by their first cell (backticks removed)."""
+    section = text.split(heading, 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        if line.startswith("| `"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            rows[cells[0].strip("`")] = cells[1:]
+    return rows
+
+
+def number(cell: str) -> float:
+    return float(cell)
+
+
+def interval(cell: str) -> tuple[float, float]:
+    low, high = re.fullmatch(r"\[(.+), (.+)\]", cell).groups()
+    return float(low), float(high)
+
+
+def hand_summary(values):
+    n = len(values)
+    mean = sum(values) / n
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    half = T_975_9DF * sd / math.sqrt(n)
+    return mean, sd, mean - half, mean + half
+
+
+def run_report(root: Path, capsys) -> tuple[int, str, str]:
+    code = main(["report", str(root)])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.fixture(scope="module")
+def full_study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    write_study_toml(root, ["ppo", "pbrs", "vbrs", "bsrs", "vbrs-beta0.002"], list(range(10)))
+    for seed in range(10):
+        write_run(root, "ppo", seed, PPO[seed])
+        write_run(root, "pbrs", seed, PBRS[seed])
+        write_run(root, "vbrs", seed, VBRS[seed], beta=0.01)
+        write_run(root, "bsrs", seed, BSRS[seed])
+        write_run(root, "vbrs-beta0.002", seed, PPO[seed] + 0.01, beta=0.002)
+    return root
+
+
+def test_full_study_tables_and_figures(full_study, capsys):
+    code, out, err = run_report(full_study, capsys)
+    assert code == 0, err
+    assert "REPORT.md" in out
+    text = (full_study / "REPORT.md").read_text()
+
+    t2 = table(text, "## Table 2")
+    for group, values in (("ppo", PPO), ("vbrs", VBRS), ("bsrs", BSRS), ("pbrs", PBRS)):
+        mean, sd, low, high = hand_summary(values)
+        seeds, shown_mean, shown_interval, shown_sd = t2[group]
+        assert seeds == "10"
+        assert number(shown_mean) == pytest.approx(mean, abs=6e-4)
+        assert number(shown_sd) == pytest.approx(sd, abs=6e-4)
+        assert interval(shown_interval) == pytest.approx((low, high), abs=6e-4)
+
+    t3 = table(text, "## Table 3")
+    assert "ppo" not in t3
+    pairs, diff, w, p, dz, sig = t3["vbrs"]
+    differences = [VBRS[s] - PPO[s] for s in range(10)]
+    mean_d, sd_d, _, _ = hand_summary(differences)
+    assert pairs == "10"
+    assert number(diff) == pytest.approx(mean_d, abs=6e-4)
+    assert number(w) == 0
+    assert number(p) == pytest.approx(2 / 1024, rel=1e-3)
+    assert number(dz) == pytest.approx(mean_d / sd_d, abs=6e-3)
+    assert sig == "**"
+
+    pairs, diff, w, p, dz, sig = t3["bsrs"]
+    mean_d, sd_d, _, _ = hand_summary(BSRS_DIFF)
+    assert number(w) == 12
+    assert number(p) == pytest.approx(134 / 1024, rel=1e-3)   # 134 of the 1024 sign patterns: see test_study_stats
+    assert number(dz) == pytest.approx(mean_d / sd_d, abs=6e-3)
+    assert sig == ""
+
+    assert t3["pbrs"][-1] == "skipped"
+    assert "`pbrs`: every paired difference is zero: no test possible" in text
+
+    for name in FIGURES:
+        path = full_study / name
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert f"]({name})" in text
+    assert "Every expected run is present and finished." in text
+
+
+def test_report_data_at_full_precision(full_study):
+    from league.report import write_report
+    data = write_report(full_study)
+    assert data["final"]["ppo"][3] == pytest.approx(PPO[3])
+    assert data["final"]["vbrs"][9] == pytest.approx(VBRS[9])
+    test = data["table3"]["vbrs"][1]
+    assert test.p_value == pytest.approx(0.001953125, abs=1e-12)
+    summary = data["table2"]["ppo"]
+    mean, sd, low, high = hand_summary(PPO)
+    assert (summary.mean, summary.sd, summary.ci_low, summary.ci_high) == pytest.approx((mean, sd, low, high),
+                                                                                          abs=1e-9)
+
+
+def test_short_runs_scale_the_zoom_and_say_so(tmp_path, capsys):
+    root = tmp_path / "short"
+    write_study_toml(root, ["ppo", "vbrs"], [0, 1], episodes=1000)
+    for seed in (0, 1):
+        write_run(root, "ppo", seed, PPO[seed])
+        write_run(root, "vbrs", seed, VBRS[seed], beta=0.01)
+    assert run_report(root, capsys)[0] == 0
+    text = (root / "REPORT.md").read_text()
+    assert "first 200 training episodes" in text            # 4,000 of 20,000 scaled to 1,000 episodes
+    assert "Scaled: these runs have 1,000 episodes" in text
+
+    root = tmp_path / "shorter"
+    write_study_toml(root, ["ppo"], [0, 1], episodes=200)
+    for seed in (0, 1):
+        write_run(root, "ppo", seed, PPO[seed], last_episode=200)
+    assert run_report(root, capsys)[0] == 0
+    text = (root / "REPORT.md").read_text()
+    assert "first 100 training episodes" in text            # a fifth would be 40: one point, so 2 x 50
+    assert "40 episodes, widened to 100" in text
+    assert "Every run has 5 evaluation points." in text
+
+
+def test_partial_study_names_what_is_missing_and_skips_tests(tmp_path, capsys):
+    root = tmp_path / "partial"
+    write_study_toml(root, ["ppo", "pbrs", "rnd", "vbrs"], [0, 1, 2, 3, 4])
+    for seed in (0, 1, 2):
+        write_run(root, "ppo", seed, PPO[seed])
+    for seed in (1, 2, 3):
+        write_run(root, "vbrs", seed, VBRS[seed], beta=0.01)
+    write_run(root, "vbrs", 4, 0.9, last_episode=500, beta=0.01)   # half done: left out
+    write_run(root, "pbrs", 0, 0.5)
+    code, _, err = run_report(root, capsys)
+    assert code == 0, err
+    text = (root / "REPORT.md").read_text()
+    assert "Methods with no runs: `rnd`." in text
+    assert "`ppo`: seeds 3, 4 missing." in text
+    assert "`vbrs`: seeds 0 missing." in text
+    assert "seed 4 at episode 500 of 1000" in text
+
+    t2 = table(text, "## Table 2")
+    assert t2["vbrs"][0] == "3"                                     # seeds 1, 2, 3; not the unfinished 4
+    assert number(t2["vbrs"][1]) == pytest.approx(sum(VBRS[1:4]) / 3, abs=6e-4)
+    assert t2["pbrs"][:2] == ["1", "0.500"] and t2["pbrs"][2] == "n/a (1 seed)"
+    assert t2["rnd"][0] == "0"
+
+    t3 = table(text, "## Table 3")
+    assert t3["vbrs"][0] == "2"                                     # paired by seed number: 1 and 2
+    assert number(t3["vbrs"][3]) == pytest.approx(0.5)              # n = 2, both positive: 2 / 2^2
+    assert t3["pbrs"][-1] == "skipped" and "`pbrs`: 1 seed(s) paired with `ppo`" in text
+    assert t3["rnd"][-1] == "skipped" and "`rnd`: no finished runs" in text
+    assert (root / "win_rate.png").exists() and (root / "beta.png").exists()
+
+
+def test_study_without_ppo_skips_every_test(tmp_path, capsys):
+    root = tmp_path / "noppo"
+    write_study_toml(root, ["ppo", "vbrs"], [0, 1, 2])
+    for seed in range(3):
+        write_run(root, "vbrs", seed, VBRS[seed])
+    assert run_report(root, capsys)[0] == 0
+    text = (root / "REPORT.md").read_text()
+    assert table(text, "## Table 3")["vbrs"][-1] == "skipped"
+    assert "`vbrs`: no finished `ppo` runs to pair with" in text
+    assert "Methods with no runs: `ppo`." in text
+
+
+def test_run_directories_without_study_toml_are_a_study(tmp_path, capsys):
+    root = tmp_path / "bare"
+    for seed in range(3):
+        write_run(root, "ppo", seed, PPO[seed])
+        write_run(root, "vbrs-beta0.05", seed, VBRS[seed], beta=0.05)
+    assert run_report(root, capsys)[0] == 0
+    text = (root / "REPORT.md").read_text()
+    assert "no study.toml" in text
+    t2 = table(text, "## Table 2")
+    assert set(t2) == {"ppo", "vbrs-beta0.05"}
+    assert (root / "beta_max_sweep.png").exists()
+
+
+@pytest.mark.parametrize("layout", ["empty", "other files", "missing"])
+def test_a_directory_that_is_not_a_study_is_refused(tmp_path, capsys, layout):
+    root = tmp_path / "notastudy"
+    if layout != "missing":
+        root.mkdir()
+    if layout == "other files":
+        (root / "notes.txt").write_text("hello")
+        (root / "ppo").mkdir()
+        (root / "ppo" / "eval.csv").write_text("episode,win_rate\n0,0.5\n")   # not under seedNN
+    code, out, err = run_report(root, capsys)
+    assert code == 2
+    assert "error:" in err and ("is not a study" in err or "no such directory" in err)
+    assert not (root / "REPORT.md").exists()
