@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -84,3 +85,46 @@ class Actor(nn.Module):
         logprob = (-0.5 * z.square() - log_std - LOG_SQRT_2PI).sum(-1)
         entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(-1)
         return logprob, entropy
+
+
+class ActorPolicy:
+    """An actor as a policy: own-frame observations (m, 28) to actions (m, 2), no gradients.
+
+    ``deterministic=True`` plays the Gaussian's mean; otherwise actions are sampled with a
+    torch generator seeded by ``seed``, so that a run replays exactly.
+    """
+
+    def __init__(self, actor: Actor, *, deterministic: bool = False, seed: int | None = 0, info: dict | None = None):
+        self.actor = actor
+        self.deterministic = deterministic
+        self.generator = torch.Generator()
+        if seed is not None:
+            self.generator.manual_seed(seed)
+        else:
+            self.generator.seed()
+        self.info = info or {}
+
+    def __getstate__(self) -> dict:
+        # torch generators do not pickle; their state does (checkpoints pickle the opponent).
+        return {**self.__dict__, "generator": self.generator.get_state()}
+
+    def __setstate__(self, state: dict) -> None:
+        generator = torch.Generator()
+        generator.set_state(state.pop("generator"))
+        self.__dict__.update(state, generator=generator)
+
+    @torch.no_grad()
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        batch = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        single = batch.ndim == 1
+        if single:
+            batch = batch[None]
+        if self.deterministic:
+            action, _ = self.actor(batch)
+        else:
+            action, _ = self.actor.sample(batch, generator=self.generator)
+        action = action.numpy()
+        return action[0] if single else action
+
+    def reset(self, done: np.ndarray) -> None:
+        """An actor keeps no per-episode state."""

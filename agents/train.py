@@ -48,6 +48,7 @@ import torch
 
 from agents.config import RunSpec, TrainConfig, differing_keys, read_resolved, resolved_toml
 from agents.methods import make_learner
+from agents.networks import ActorPolicy
 from agents.rollout import Policy, RolloutCollector
 from duel2d import DuelVectorEnv
 from duel2d.config import TomlConfig
@@ -113,13 +114,7 @@ def evaluate(actor: torch.nn.Module, make_opponent: Callable[[int], Policy], ind
     so seat b's return is minus seat a's.
     """
     n = hp.eval_episodes
-    sampler = torch.Generator().manual_seed(derive_seed(hp.eval_seed, index, 2))
-
-    @torch.no_grad()
-    def ego(obs: np.ndarray) -> np.ndarray:
-        x = torch.from_numpy(np.ascontiguousarray(obs))
-        return (actor(x)[0] if hp.eval_deterministic else actor.sample(x, sampler)[0]).numpy()
-
+    ego = ActorPolicy(actor, deterministic=hp.eval_deterministic, seed=derive_seed(hp.eval_seed, index, 2))
     opponent = make_opponent(derive_seed(hp.eval_seed, index, 1))
     seats = (ego, opponent) if seat == "a" else (opponent, ego)
     result = play_episodes(*seats, n, seed=hp.eval_seed + n * index, config=duel_config, gamma=hp.gamma)

@@ -26,11 +26,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agents.config import RunSpec, TrainConfig
+from agents.networks import ActorPolicy
 from agents.train import Trainer, derive_seed, train_ego
 from duel2d.config import ConfigError, TomlConfig, param
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
-from league.policy import FrozenPolicy, save_policy
+from league.policy import save_policy
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,7 @@ def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: boo
     for index, stage in enumerate(stages(config.curriculum)):
         if stage.stage == 3:
             partner = copy.deepcopy(previous.learner.actor)
-            make_partner = lambda s, actor=partner: FrozenPolicy(copy.deepcopy(actor), seed=s)  # noqa: E731
+            make_partner = lambda s, actor=partner: ActorPolicy(copy.deepcopy(actor), seed=s)  # noqa: E731
         else:
             make_partner = lambda s, name=stage.partner: make_policy(name, s, duel_config)  # noqa: E731
         run = RunSpec(method="ppo", opponent=stage.partner, seed=derive_seed(seed, index) % 2**31,

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.networks import Actor
+from agents.networks import Actor, ActorPolicy
 from duel2d.physics import DuelConfig
 
 FORMAT = "duel2d-league/opponent"
@@ -97,51 +97,8 @@ def check_env_config(payload: dict, env_config: DuelConfig, path: str | Path) ->
                                 f"refusing to play it in this arena")
 
 
-class FrozenPolicy:
-    """A loaded actor as a policy: own-frame observations (m, 28) to actions (m, 2).
-
-    ``deterministic=True`` plays the Gaussian's mean; otherwise actions are sampled with a
-    torch generator seeded by ``seed``, so that a run replays exactly.
-    """
-
-    def __init__(self, actor: Actor, *, deterministic: bool = False, seed: int | None = 0, info: dict | None = None):
-        self.actor = actor.eval()
-        self.deterministic = deterministic
-        self.generator = torch.Generator()
-        if seed is not None:
-            self.generator.manual_seed(seed)
-        else:
-            self.generator.seed()
-        self.info = info or {}
-
-    def __getstate__(self) -> dict:
-        # torch generators do not pickle; their state does (checkpoints pickle the opponent).
-        return {**self.__dict__, "generator": self.generator.get_state()}
-
-    def __setstate__(self, state: dict) -> None:
-        generator = torch.Generator()
-        generator.set_state(state.pop("generator"))
-        self.__dict__.update(state, generator=generator)
-
-    @torch.no_grad()
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        batch = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        single = batch.ndim == 1
-        if single:
-            batch = batch[None]
-        if self.deterministic:
-            action, _ = self.actor(batch)
-        else:
-            action, _ = self.actor.sample(batch, generator=self.generator)
-        action = action.numpy()
-        return action[0] if single else action
-
-    def reset(self, done: np.ndarray) -> None:
-        """Frozen actors keep no per-episode state."""
-
-
 def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | None = 0,
-                env_config: DuelConfig | None = None) -> FrozenPolicy:
+                env_config: DuelConfig | None = None) -> ActorPolicy:
     """Load an opponent file as a policy; refuse foreign files and files from another arena."""
     payload = read_policy_file(path)
     check_env_config(payload, env_config if env_config is not None else DuelConfig(), path)
@@ -151,4 +108,4 @@ def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | No
     except (TypeError, RuntimeError) as err:
         raise OpponentFileError(f"{path}: its network does not load: {err}") from None
     info = {k: payload[k] for k in ("kind", "stage", "iteration", "episodes") if k in payload}
-    return FrozenPolicy(actor, deterministic=deterministic, seed=seed, info=info)
+    return ActorPolicy(actor.eval(), deterministic=deterministic, seed=seed, info=info)
