@@ -97,8 +97,10 @@ def read_eval(path: Path) -> tuple[dict[str, np.ndarray], int]:
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
         names = reader.fieldnames or []
+        if not names:  # a run that has just started: no evaluation yet
+            return {"episode": np.zeros(0), "win_rate": np.zeros(0)}, 0
         if "episode" not in names or "win_rate" not in names:
-            raise StudyError(f"{path}: not an eval.csv (columns {', '.join(names) or 'none'})")
+            raise ValueError(f"not an eval.csv (columns {', '.join(names)})")
         rows, bad = [], 0
         for row in reader:
             try:
@@ -153,7 +155,11 @@ def load_study(root: str | Path) -> Study:
     beta_max = dict(meta.get("beta_max", {}))
     for path in csvs:
         group, seed = path.parent.parent.name, int(SEED_DIR.match(path.parent.name).group(1))
-        columns, bad = read_eval(path)
+        try:
+            columns, bad = read_eval(path)
+        except (OSError, ValueError) as err:
+            notes.append(f"`{group}/seed{seed:02d}/eval.csv` left out: {err}")
+            continue
         episodes, every, vbrs = _run_config(path.parent)
         if every is None and columns["episode"].size > 1:
             every = int(columns["episode"][1] - columns["episode"][0])
@@ -384,7 +390,8 @@ def coverage(study: Study) -> tuple[list[str], list[str]]:
         done = sorted(s for s, r in runs.items() if r.finished)
         unfinished = sorted(s for s, r in runs.items() if not r.finished)
         lost = [s for s in expected_seeds if s not in runs]
-        detail = "; ".join(f"seed {s} at episode {runs[s].last_episode} of {runs[s].target}" for s in unfinished)
+        detail = "; ".join(f"seed {s} at episode {runs[s].last_episode} of {runs[s].target}"
+                           if runs[s].episodes.size else f"seed {s}: no evaluation yet" for s in unfinished)
         rows.append(f"| `{group}` | {len(done)} | {_seeds(done)} | {detail or '-'} | {_seeds(lost) if lost else '-'} |")
         if lost and group in study.runs:
             missing.append(f"`{group}`: seeds {_seeds(lost)} missing.")

@@ -812,7 +812,7 @@ def _summarize(outcome: SweepOutcome, total: int, out: Path) -> int:
     if failed:
         print(f"sweep: failed runs: {', '.join(r.name for r in failed)} (each run's traceback: its error.txt)",
               file=sys.stderr)
-    line = (f"sweep: {total} runs in {hms(outcome.wall_s)}: {trained} trained, {len(outcome.skipped)} skipped "
+    line = (f"sweep: {total} run{'s' if total != 1 else ''} in {hms(outcome.wall_s)}: {trained} trained, {len(outcome.skipped)} skipped "
             f"(already done), {len(failed)} failed")
     if outcome.interrupted:
         line += f", {total - trained - len(outcome.skipped) - len(failed)} not finished: interrupted; rerun " \

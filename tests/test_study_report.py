@@ -187,6 +187,10 @@ def test_partial_study_names_what_is_missing_and_skips_tests(tmp_path, capsys):
         write_run(root, "vbrs", seed, VBRS[seed], beta=0.01)
     write_run(root, "vbrs", 4, 0.9, last_episode=500, beta=0.01)   # half done: left out
     write_run(root, "pbrs", 0, 0.5)
+    (root / "pbrs" / "seed03").mkdir()
+    (root / "pbrs" / "seed03" / "eval.csv").write_text("")                # just started: no evaluation yet
+    (root / "pbrs" / "seed04").mkdir()
+    (root / "pbrs" / "seed04" / "eval.csv").write_text("step,score\n1,2\n")   # not an eval.csv: left out
     code, _, err = run_report(root, capsys)
     assert code == 0, err
     text = (root / "REPORT.md").read_text()
@@ -194,6 +198,9 @@ def test_partial_study_names_what_is_missing_and_skips_tests(tmp_path, capsys):
     assert "`ppo`: seeds 3, 4 missing." in text
     assert "`vbrs`: seeds 0 missing." in text
     assert "seed 4 at episode 500 of 1000" in text
+    assert "`pbrs`: seeds 1, 2, 4 missing." in text
+    assert "seed 3: no evaluation yet" in text
+    assert "`pbrs/seed04/eval.csv` left out: not an eval.csv" in text
 
     t2 = table(text, "## Table 2")
     assert t2["vbrs"][0] == "3"                                     # seeds 1, 2, 3; not the unfinished 4
