@@ -44,7 +44,9 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from agents.config import METHODS, EgoConfig, RunSpec, TrainConfig, differing_keys, resolved_toml
-from duel2d.config import ConfigError, TomlConfig
+from agents.cli import _count
+from agents.train import atomic_write
+from duel2d.config import ConfigError, TomlConfig, _toml_value
 from duel2d.scripted import SCRIPTED
 
 MAIN_METHODS = ("ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "bsrs")   # the order of the paper's tables
@@ -356,15 +358,10 @@ def parse_seeds(text: str) -> list[int]:
 # --- study.toml ------------------------------------------------------------------------
 
 def _toml(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
+    """A TOML value (duel2d.config's writer; lists as it writes tuples)."""
+    def tuples(v):
+        return tuple(tuples(x) for x in v) if isinstance(v, (list, tuple)) else v
+    return _toml_value(tuples(value))
 
 
 def _hyperparameters(config: EgoConfig) -> dict[str, Any]:
@@ -431,12 +428,6 @@ def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
     if old.get("config", "") != doc["config"]:
         doc["config"] = old.get("config", "") or doc["config"]
     return doc
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 # --- backends --------------------------------------------------------------------------
@@ -698,16 +689,6 @@ OUT/vbrs-beta<value>/seedNN/; beta_max 0.01 is the plain vbrs run). Rerunning th
 command skips finished runs and resumes the others. Then: duel2d-league report OUT."""
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
 def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``sweep`` on the main parser's subparsers."""
     presets = "; ".join(f"{name}: {p.about}" for name, p in PRESETS.items())
@@ -722,9 +703,9 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                              + f", {BETA_PREFIX}<beta_max> (without any, no beta_max sweep)")
     parser.add_argument("--seeds", type=parse_seeds, default=None, metavar="N|LIST",
                         help="a count (seeds 0..N-1) or a comma-separated list of seeds")
-    parser.add_argument("--episodes", type=_positive, default=None, help="training episodes of every run")
+    parser.add_argument("--episodes", type=_count(1), default=None, help="training episodes of every run")
     parser.add_argument("--config", default=None, metavar="TOML", help="hyperparameters (configs/ego.toml)")
-    parser.add_argument("--workers", type=_positive, default=None,
+    parser.add_argument("--workers", type=_count(1), default=None,
                         help=f"runs at a time (default: the CPU count, {os.cpu_count()}; with --ray: the "
                              f"cluster's CPUs)")
     parser.add_argument("--ray", default=None, metavar="auto|local|ADDRESS",
@@ -779,7 +760,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
                 backend = RayBackend(args.ray, workers if args.ray == "local" else args.workers)
             elif todo:
                 backend = LocalBackend(min(workers, todo))
-            _atomic_write_text(out / STUDY_FILE, render_study(study))
+            atomic_write(out / STUDY_FILE, render_study(study).encode())
             if backend is None:
                 outcome = SweepOutcome({}, [t.name for t in tasks], 0.0)
             else:
