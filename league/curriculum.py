@@ -188,8 +188,8 @@ def plot_stages(csv_path: Path, png_path: Path) -> None:
 def add_train_opponent_parser(subparsers) -> None:
     parser = subparsers.add_parser("train-opponent", help="train the frozen opponent B through the curriculum",
                                    description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", default="configs/league.toml", metavar="TOML",
-                        help="curriculum and PPO settings (default configs/league.toml)")
+    parser.add_argument("--config", default=None, metavar="TOML",
+                        help="curriculum and PPO settings, e.g. configs/league.toml (default: its values, built in)")
     parser.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     parser.add_argument("--out", required=True, metavar="DIR", help="league directory (rerun to resume)")
     parser.add_argument("--stage-episodes", type=int, nargs=3, metavar=("S1", "S2", "S3"), default=None,
