@@ -6,8 +6,9 @@ Rounds interleave the measured loops so that machine noise hits all of them alik
 figures are medians over rounds, and the ratio is the median of the per-round ratios.
 
 - ``parallel_env``: random actions (a fixed pre-drawn table), resetting when an episode ends.
-- ``bare pymunk``: on the env's own space, what one step cannot avoid asking pymunk: set two
-  velocities, ``Space.step(dt)``, read two positions, one segment query (line of sight).
+- ``bare pymunk``: on the env's own space, ``Space.step(dt)`` plus one segment query (the
+  issue's definition), and the same plus what else a step cannot avoid asking pymunk: set
+  two velocities and read two positions.
 - ``DuelVectorEnv(64)``: random actions, arena-steps per second.
 Goals (issue 2): >= 20,000 steps/s, ratio <= 2.5, >= 100,000 arena-steps/s.
 """
@@ -33,16 +34,22 @@ def time_parallel(env, actions, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def time_bare_pymunk(env, steps: int) -> float:
+def time_bare_pymunk(env, steps: int, with_bodies: bool) -> float:
     space, (body_a, body_b) = env.space, env._bodies
     dt = env.config.dt
+    pa, pb = body_a.position, body_b.position
     start = time.perf_counter()
-    for _ in range(steps):
-        body_a.velocity = (0.0, 0.0)
-        body_b.velocity = (0.0, 0.0)
-        space.step(dt)
-        pa, pb = body_a.position, body_b.position
-        space.segment_query_first(pa, pb, 0.0, LINE_OF_SIGHT_FILTER)
+    if with_bodies:
+        for _ in range(steps):
+            body_a.velocity = (0.0, 0.0)
+            body_b.velocity = (0.0, 0.0)
+            space.step(dt)
+            pa, pb = body_a.position, body_b.position
+            space.segment_query_first(pa, pb, 0.0, LINE_OF_SIGHT_FILTER)
+    else:
+        for _ in range(steps):
+            space.step(dt)
+            space.segment_query_first(pa, pb, 0.0, LINE_OF_SIGHT_FILTER)
     return steps / (time.perf_counter() - start)
 
 
@@ -76,22 +83,27 @@ def main() -> None:
     vector_steps = max(1, args.steps // args.arenas * 4)
 
     time_parallel(env, dict_actions, 2000)  # warm-up
-    env_rates, bare_rates, ratios, vector_rates = [], [], [], []
+    env_rates, vector_rates = [], []
+    bare, ratios = {False: [], True: []}, {False: [], True: []}
     for _ in range(args.rounds):
         env_rate = time_parallel(env, dict_actions, args.steps)
-        bare_rate = time_bare_pymunk(env, args.steps)
-        env.reset()
         env_rates.append(env_rate)
-        bare_rates.append(bare_rate)
-        ratios.append(bare_rate / env_rate)
+        for with_bodies in (False, True):
+            env.reset()
+            bare_rate = time_bare_pymunk(env, args.steps, with_bodies)
+            bare[with_bodies].append(bare_rate)
+            ratios[with_bodies].append(bare_rate / env_rate)
+        env.reset()
         vector_rates.append(time_vector(vector, vector_actions, vector_steps))
 
     med = statistics.median
-    print(f"parallel_env steps/s            : {med(env_rates):>10,.0f}   (goal >= 20,000)")
-    print(f"bare pymunk work steps/s        : {med(bare_rates):>10,.0f}")
-    print(f"cost ratio env / bare pymunk    : {med(ratios):>10.2f}   (goal <= 2.5)")
-    print(f"DuelVectorEnv({args.arenas}) arena-steps/s: {med(vector_rates):>10,.0f}   (goal >= 100,000)")
-    print(f"medians over {args.rounds} rounds; per-round ratios: {', '.join(f'{r:.2f}' for r in ratios)}")
+    print(f"parallel_env steps/s                      : {med(env_rates):>10,.0f}   (goal >= 20,000)")
+    print(f"bare pymunk: Space.step + segment query /s: {med(bare[False]):>10,.0f}")
+    print(f"  cost ratio env / that                   : {med(ratios[False]):>10.2f}   (goal <= 2.5)")
+    print(f"bare pymunk with 2 velocity sets and 2 position reads /s: {med(bare[True]):>10,.0f}")
+    print(f"  cost ratio env / that                   : {med(ratios[True]):>10.2f}")
+    print(f"DuelVectorEnv({args.arenas}) arena-steps/s          : {med(vector_rates):>10,.0f}   (goal >= 100,000)")
+    print(f"medians over {args.rounds} rounds")
 
 
 if __name__ == "__main__":
