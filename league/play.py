@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -18,21 +19,33 @@ def add_play_parser(subparsers) -> None:
     parser.add_argument("--episodes", type=int, default=5, help="number of episodes (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode and the policies")
     parser.add_argument("--a", dest="policy_a", default="chase", metavar="POLICY",
-                        help=f"seat a's policy: one of {', '.join(SCRIPTED)} (default chase)")
+                        help=f"seat a's policy: one of {', '.join(SCRIPTED)} or an opponent file (default chase)")
     parser.add_argument("--b", dest="policy_b", default="random", metavar="POLICY",
-                        help="seat b's policy (default random)")
+                        help="seat b's policy, the same choices (default random)")
     parser.add_argument("--gif", type=Path, default=None, help="also write the episodes as an animated GIF")
     parser.set_defaults(handler=run_play)
 
 
+def _policy(name: str, seed: int):
+    """A scripted policy by name, or an opponent file (league.load_policy)."""
+    if name in SCRIPTED:
+        return make_policy(name, seed)
+    if not Path(name).exists():
+        raise ValueError(f"unknown policy {name!r}: neither one of {', '.join(SCRIPTED)} nor a file")
+    from league.policy import load_policy
+    return load_policy(name, seed=seed)
+
+
 def run_play(args: argparse.Namespace) -> int:
     if args.episodes < 1:
-        raise SystemExit("play: --episodes must be at least 1")
-    for name in (args.policy_a, args.policy_b):
-        if name not in SCRIPTED:
-            raise SystemExit(f"play: unknown policy {name!r}; choose one of {', '.join(SCRIPTED)}")
+        print("duel2d-league play: error: --episodes must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        policies = {"a": _policy(args.policy_a, args.seed), "b": _policy(args.policy_b, args.seed + 1)}
+    except ValueError as err:
+        print(f"duel2d-league play: error: {err}", file=sys.stderr)
+        return 2
     env = duel_v0.parallel_env(render_mode="rgb_array" if args.gif else None)
-    policies = {"a": make_policy(args.policy_a, args.seed), "b": make_policy(args.policy_b, args.seed + 1)}
     outcomes, frames = Counter(), []
     for episode in range(args.episodes):
         observations, _ = env.reset(seed=args.seed + episode)

@@ -1,0 +1,62 @@
+"""``duel2d-league play`` and the top-level command line."""
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from agents.networks import Actor
+from duel2d import DuelConfig
+from league.cli import build_parser, main
+from league.policy import save_policy
+
+
+def test_help_lists_every_command(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    for command in ("quickstart", "play", "train-ego", "train-opponent", "tournament", "sweep", "report"):
+        assert command in out
+
+
+def test_play_prints_each_outcome_and_a_tally(capsys):
+    assert main(["play", "--episodes", "3", "--seed", "1", "--a", "flank", "--b", "stationary"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines[:3]] == ["episode 0", "episode 1", "episode 2"]
+    # The flanking heuristic beats the still partner (tests/test_league_tournament.py measures it).
+    assert lines[3].startswith("seat a (flank) vs seat b (stationary): 3 wins, 0 losses, 0 draws")
+
+
+def test_play_is_seeded(capsys):
+    main(["play", "--episodes", "2", "--seed", "4", "--a", "random", "--b", "bouncing"])
+    first = capsys.readouterr().out
+    main(["play", "--episodes", "2", "--seed", "4", "--a", "random", "--b", "bouncing"])
+    assert capsys.readouterr().out == first
+
+
+def test_play_takes_an_opponent_file_and_writes_a_gif(tmp_path, capsys):
+    torch.manual_seed(0)
+    path = save_policy(tmp_path / "opponent.pt", Actor(28, 2, 16, 2), DuelConfig(), kind="opponent", stage=3,
+                       iteration=15, episodes=1)
+    gif = tmp_path / "duel.gif"
+    assert main(["play", "--episodes", "1", "--a", "flank", "--b", str(path), "--gif", str(gif)]) == 0
+    out = capsys.readouterr().out
+    steps = int(out.splitlines()[0].split("after ")[1].split(" steps")[0])
+    with Image.open(gif) as image:
+        assert image.n_frames == steps + 1  # the first observation and one frame per step
+        assert np.asarray(image.convert("RGB")).shape[2] == 3
+
+
+def test_play_refuses_bad_input(capsys):
+    assert main(["play", "--a", "no-such-policy"]) == 2
+    assert "no-such-policy" in capsys.readouterr().err
+    assert main(["play", "--episodes", "0"]) == 2
+    assert "--episodes" in capsys.readouterr().err
+
+
+def test_every_subcommand_has_a_handler():
+    parser = build_parser()
+    subparsers = next(a for a in parser._actions if a.dest == "command")
+    for name, sub in subparsers.choices.items():
+        assert sub.get_default("handler") is not None, name
