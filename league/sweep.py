@@ -67,11 +67,11 @@ class Preset:
 PRESETS = {
     "paper": Preset(MAIN_METHODS, 10, 20_000, BETA_MAX_SWEEP,
                     "SPEC §2.6 and §4: six methods x 10 seeds x 20,000 episodes, and the beta_max sweep"),
-    # Sized on this project's 2-core machine (shared with other jobs): a 200-episode train-ego
-    # run with the paper's hyperparameters against `stationary` took 25-74 s, 54 s on average
-    # (0.27 s per episode, evaluations included), two at a time; the 24 runs took 11.5 minutes.
+    # Sized on this project's 2-core machine: the 24 runs took 11.5 minutes against `stationary`
+    # with other jobs sharing the machine (54 s per 200-episode run on average), and 7 min 47 s
+    # against the default league's opponent.pt on an otherwise idle machine (38 s median).
     "quick": Preset(MAIN_METHODS, 3, 200, BETA_MAX_SWEEP,
-                    "the same grid at 3 seeds x 200 episodes (about 10-12 minutes on 2 cores): a smoke test "
+                    "the same grid at 3 seeds x 200 episodes (about 8-12 minutes on 2 cores): a smoke test "
                     "of the pipeline, not a result"),
 }
 
