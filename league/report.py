@@ -329,23 +329,24 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
                      key=lambda item: item[1])
     win = (-0.02, 1.02)
     figures, missing = [], []
-    band = "mean over seeds, band: 95% t-interval, drawn within [0, 1] for win rates"
+    band = "mean over seeds, band: 95% t-interval"
+    win_band = band + ", drawn within [0, 1]"
 
     def add(ok: bool, file: str, caption: str, what: str):
         (figures.append(Figure(file, caption)) if ok else missing.append(f"{what}: no finished runs to draw"))
 
     add(plot.draw("win_rate.png", main, "win_rate", "win rate", "Evaluation win rate", ylim=win),
-        "win_rate.png", f"Win rate of every method against training episodes ({band}).", "win-rate curves")
+        "win_rate.png", f"Win rate of every method against training episodes ({win_band}).", "win-rate curves")
     length = run_length(study)
     if length:
         window, note = zoom_window(study, length)
         add(plot.draw("win_rate_first.png", main, "win_rate", "win rate",
                       f"First {window:,.0f} episodes", xlim=(0, window), ylim=win),
-            "win_rate_first.png", f"Zoom on the first {window:,.0f} training episodes ({band}).{note}",
+            "win_rate_first.png", f"Zoom on the first {window:,.0f} training episodes ({win_band}).{note}",
             "zoom on the first episodes")
         add(plot.draw("win_rate_last.png", main, "win_rate", "win rate",
                       f"Last {window:,.0f} episodes", xlim=(length - window, length), ylim=win),
-            "win_rate_last.png", f"Zoom on the last {window:,.0f} training episodes ({band}).{note}",
+            "win_rate_last.png", f"Zoom on the last {window:,.0f} training episodes ({win_band}).{note}",
             "zoom on the last episodes")
     add(plot.draw("beta.png", [(g, f"{g} (beta_max {b:g})") for g, b in dynamic], "beta", "beta_k",
                   "beta of dynamic VBRS"),
@@ -353,7 +354,7 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
         "beta of dynamic VBRS")
     add(plot.draw("beta_max_sweep.png", [(g, f"beta_max = {b:g}") for g, b in dynamic], "win_rate", "win rate",
                   "beta_max sweep (dynamic VBRS)", ylim=win),
-        "beta_max_sweep.png", f"Win rate of dynamic VBRS for each beta_max of the sweep ({band}); "
+        "beta_max_sweep.png", f"Win rate of dynamic VBRS for each beta_max of the sweep ({win_band}); "
                               f"beta_max = {dict(dynamic).get('vbrs', 0.01):g} is the plain `vbrs` run.",
         "beta_max sweep")
     add(plot.draw("j_hat.png", main, "j_hat", "J_hat (discounted return under r)", "Evaluation J_hat"),
