@@ -11,12 +11,11 @@ shared keys, a ``[run]`` table (:class:`RunSpec`) and the table of its own metho
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from duel2d.config import ConfigError, TomlConfig, param
+from duel2d.config import ConfigError, TomlConfig, param, read_toml
 
 METHODS = ("ppo", "pbrs", "rnd", "vbrs", "vbrs-fixed", "bsrs")
 ACTORS = ("ppo", "a2c")
@@ -119,24 +118,12 @@ class EgoConfig:
         """Read ``path`` (every key optional); ``None`` gives the defaults (those of configs/ego.toml)."""
         if path is None:
             return cls.from_dict({}, "defaults")
-        values = _read_toml(Path(path))
+        values = read_toml(Path(path))
         return cls.from_dict(values, str(path))
 
     def method_config(self, method: str) -> TomlConfig | None:
         table = method_table(method)
         return None if table is None else self.methods[table]
-
-
-def _read_toml(path: Path) -> dict[str, Any]:
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {path}") from None
-    except IsADirectoryError:
-        raise ConfigError(f"config file is a directory: {path}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}") from None
 
 
 def resolved_toml(run: RunSpec, train: TrainConfig, method_cfg: TomlConfig | None) -> str:
@@ -149,7 +136,7 @@ def resolved_toml(run: RunSpec, train: TrainConfig, method_cfg: TomlConfig | Non
 
 def read_resolved(path: Path) -> dict[str, Any]:
     """``<out>/config.toml`` as plain TOML values, for comparing a resumed run with its request."""
-    return _read_toml(path)
+    return read_toml(path)
 
 
 def differing_keys(stored: dict[str, Any], requested: dict[str, Any], prefix: str = "") -> list[str]:

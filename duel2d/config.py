@@ -109,13 +109,7 @@ class TomlConfig:
     def from_toml(cls, path: str | Path, **overrides: Any) -> Self:
         """Read ``path`` (every key optional, defaults fill the rest), then apply overrides."""
         path = Path(path)
-        try:
-            with path.open("rb") as fh:
-                values = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ConfigError(f"config file not found: {path}") from None
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{path}: not valid TOML: {err}") from None
+        values = read_toml(path)
         try:
             return cls.from_dict({**values, **overrides})
         except ConfigError as err:
@@ -135,6 +129,20 @@ class TomlConfig:
             lines.append(f"# {f.metadata.get('doc', '')} ({_range_text(f.metadata)})")
             lines.append(f"{f.name} = {_toml_value(getattr(self, f.name))}")
         return "\n".join(lines) + "\n"
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A TOML file's contents; a missing, unreadable or malformed file is a :class:`ConfigError`."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file is a directory: {path}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from None
 
 
 def _toml_value(value: Any) -> str:

@@ -21,14 +21,14 @@ from __future__ import annotations
 
 import copy
 import csv
-import shutil
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 from agents.config import RunSpec, TrainConfig
 from agents.networks import ActorPolicy
-from agents.train import Trainer, derive_seed, train_ego
-from duel2d.config import ConfigError, TomlConfig, param
+from agents.train import Trainer, atomic_write, derive_seed, train_ego
+from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
 from league.policy import save_policy
@@ -55,14 +55,7 @@ class LeagueConfig:
     def from_toml(cls, path: str | Path | None) -> "LeagueConfig":
         if path is None:
             return cls(CurriculumConfig(), TrainConfig())
-        import tomllib
-        path = Path(path)
-        try:
-            values = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"config file not found: {path}") from None
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{path}: not valid TOML: {err}") from None
+        values = read_toml(path)
         unknown = sorted(set(values) - {"curriculum", "ppo"})
         if unknown:
             raise ConfigError(f"{path}: unknown key(s) or table(s) {', '.join(unknown)}; "
@@ -145,12 +138,11 @@ def write_stages_csv(cfg: CurriculumConfig, out: Path) -> Path:
                              **{k: row[k] for k in STAGE_COLUMNS[5:]}})
         offset += stage.episodes
     path = out / "stages.csv"
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, STAGE_COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    shutil.move(tmp, path)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, STAGE_COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(path, text.getvalue().encode())
     return path
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from agents.networks import Actor, ActorPolicy
+from agents.train import save_checkpoint
 from duel2d.physics import DuelConfig
 
 FORMAT = "duel2d-league/opponent"
@@ -54,9 +55,7 @@ def save_policy(path: str | Path, actor: Actor, env_config: DuelConfig, *, kind:
         "network": actor.layout(),
         "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()},
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
+    save_checkpoint(path, payload)
     return path
 
 
