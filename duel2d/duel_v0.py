@@ -102,7 +102,10 @@ class DuelEnv(ParallelEnv):
         self.space, (body_a, body_b) = build_space(config, 2)
         self._bodies = (body_a, body_b)
         self._contacts = Contacts(self.space, [body_a, body_b], config.eta)
-        self._encoding = {a: encoding(config, FRAME_SIGN[a]).tolist() for a in AGENTS}
+        # Both seats' observation rows; every step writes their first 12 entries into a copy.
+        self._obs_template = np.zeros((2, 28), dtype=np.float32)
+        self._obs_template[0, 12:] = encoding(config, FRAME_SIGN["a"])
+        self._obs_template[1, 12:] = encoding(config, FRAME_SIGN["b"])
         self._cos_phi_max = math.cos(math.radians(config.phi_max))
         self._renderer = None
         self._np_random = None
@@ -179,9 +182,9 @@ class DuelEnv(ParallelEnv):
         body_a, body_b = self._bodies
         (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
         ux, uy = _action_pair("a", actions["a"])
-        body_a.velocity = _accelerate(va, ux, uy, cfg)
-        ux, uy = _action_pair("b", actions["b"])
-        body_b.velocity = _accelerate(vb, -ux, -uy, cfg)  # seat b's frame is rotated by 180 degrees
+        body_a.velocity = _accelerate(va, ux, uy, cfg.a_max, cfg.dt, cfg.v_max)
+        ux, uy = _action_pair("b", actions["b"])  # seat b's frame is rotated by 180 degrees
+        body_b.velocity = _accelerate(vb, -ux, -uy, cfg.a_max, cfg.dt, cfg.v_max)
         self.space.step(cfg.dt)
         pa[0], pa[1] = body_a.position
         pb[0], pb[1] = body_b.position
@@ -253,18 +256,18 @@ class DuelEnv(ParallelEnv):
         w = 1.0 / self.config.v_max
         pax, pay, pbx, pby = pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1
         vax, vay, vbx, vby = va[0] * w, va[1] * w, vb[0] * w, vb[1] * w
+        obs = self._obs_template.copy()
         # Seat b sees the world rotated by 180 degrees: its vectors negated.
-        return {"a": np.array([pax, pay, vax, vay, ha[0], ha[1], pbx, pby, vbx, vby, hb[0], hb[1],
-                               *self._encoding["a"]], dtype=np.float32),
-                "b": np.array([-pbx, -pby, -vbx, -vby, -hb[0], -hb[1], -pax, -pay, -vax, -vay, -ha[0], -ha[1],
-                               *self._encoding["b"]], dtype=np.float32)}
+        obs[:, :12] = ((pax, pay, vax, vay, ha[0], ha[1], pbx, pby, vbx, vby, hb[0], hb[1]),
+                       (-pbx, -pby, -vbx, -vby, -hb[0], -hb[1], -pax, -pay, -vax, -vay, -ha[0], -ha[1]))
+        return {"a": obs[0], "b": obs[1]}
 
     def state(self) -> np.ndarray:
         """World-frame state: positions / 10, velocities / v_max and headings of a then b, then e."""
         (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
         w = 1.0 / self.config.v_max
         return np.array([pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1, va[0] * w, va[1] * w,
-                         vb[0] * w, vb[1] * w, *ha, *hb, *self._encoding["a"]], dtype=np.float32)
+                         vb[0] * w, vb[1] * w, *ha, *hb, *self._obs_template[0, 12:]], dtype=np.float32)
 
     # --- rendering ---------------------------------------------------------------------
 
@@ -290,15 +293,15 @@ class DuelEnv(ParallelEnv):
         return state
 
 
-def _accelerate(v: list[float], ux: float, uy: float, cfg: DuelConfig) -> list[float]:
+def _accelerate(v: list[float], ux: float, uy: float, a_max: float, dt: float, v_max: float) -> list[float]:
     """Semi-implicit Euler's velocity half, in place: ``v += clip(u, -a_max, a_max) dt``, then
     the speed clamp ``|v| <= v_max`` (SPEC §1.1)."""
-    a_max, dt = cfg.a_max, cfg.dt
-    vx = v[0] + min(max(ux, -a_max), a_max) * dt
-    vy = v[1] + min(max(uy, -a_max), a_max) * dt
+    ax = a_max if ux > a_max else (-a_max if ux < -a_max else ux)
+    ay = a_max if uy > a_max else (-a_max if uy < -a_max else uy)
+    vx, vy = v[0] + ax * dt, v[1] + ay * dt
     speed = math.hypot(vx, vy)
-    if speed > cfg.v_max:
-        vx, vy = vx * (cfg.v_max / speed), vy * (cfg.v_max / speed)
+    if speed > v_max:
+        vx, vy = vx * (v_max / speed), vy * (v_max / speed)
     v[0], v[1] = vx, vy
     return v
 
