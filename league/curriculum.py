@@ -9,6 +9,14 @@ B is a PPO learner (SPEC §2.1) in seat ``b``; its partner C sits in seat ``a``:
    policy at the start of k (sampling its Gaussian) and B trains ``selfplay_episodes``
    episodes against it; ``snapshot_kk.pt`` keeps B after iteration k.
 
+Beyond SPEC §3 (off by default): with ``selfplay_past_share`` = s > 0, a share s of the
+self-play arenas is played instead by an earlier partner, each such arena keeping one for
+the whole iteration, drawn uniformly from the still and bouncing partners and every earlier
+frozen B (B after stage 2 and the snapshots before the current copy). Pure self-play against
+the latest copy cycles and forgets (see README, "The opponent league"); fictitious-play-style
+mixing of past partners is the usual remedy. Evaluation points then measure B against the
+same mixture, one partner per evaluation arena.
+
 Every stage is one ``train-ego`` run (agents/train.py) in its own directory under ``out``
 (``stage1``, ``stage2``, ``selfplay_01`` ...), warm-started from the previous stage's
 learner (networks and optimiser states), so a kill at any point resumes where it was:
@@ -25,11 +33,14 @@ import io
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from agents.config import RunSpec, TrainConfig
 from agents.networks import ActorPolicy
 from agents.train import Trainer, atomic_write, derive_seed, train_ego
 from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.physics import DuelConfig
+from duel2d.match import reset_policy
 from duel2d.scripted import make_policy
 from league.policy import save_policy
 
@@ -42,6 +53,9 @@ class CurriculumConfig(TomlConfig):
     stage2_episodes: int = param(3000, "stage 2: episodes against the bouncing partner", low=1)
     iterations: int = param(15, "stage 3: self-play iterations, one snapshot each", low=1)
     selfplay_episodes: int = param(1000, "stage 3: episodes per self-play iteration", low=1)
+    selfplay_past_share: float = param(0.0, "stage 3: share of arenas whose partner is an earlier one "
+                                       "(scripted or an earlier B) instead of the latest copy; 0 = SPEC §3",
+                                       low=0.0, high=1.0)
 
 
 @dataclass(frozen=True)
@@ -84,6 +98,51 @@ def stages(cfg: CurriculumConfig) -> list[Stage]:
     return plan
 
 
+class PartnerMix:
+    """A batch policy whose arena i is played by ``members[assignment[i % len(assignment)]]``.
+
+    Each member sees a fixed set of arenas (the same rows every step), so stateful scripted
+    partners keep their per-arena state.
+    """
+
+    def __init__(self, members: list, assignment: np.ndarray):
+        self.members, self.assignment = members, np.asarray(assignment, dtype=np.intp)
+
+    def _rows(self, n: int) -> list[tuple[object, np.ndarray]]:
+        member_of = self.assignment[np.arange(n) % len(self.assignment)]
+        return [(self.members[m], member_of == m) for m in np.unique(member_of)]
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        actions = np.empty((len(obs), 2), dtype=np.float32)
+        for member, rows in self._rows(len(obs)):
+            actions[rows] = member(obs[rows])
+        return actions
+
+    def reset(self, done: np.ndarray) -> None:
+        for member, rows in self._rows(len(done)):
+            reset_policy(member, done[rows])
+
+
+def selfplay_partner(latest, earlier: list, past_share: float, num_arenas: int, seed: int,
+                     duel_config: DuelConfig):
+    """C of a self-play iteration: the latest frozen B, or (past_share > 0) a :class:`PartnerMix`.
+
+    ``latest`` and ``earlier`` are actors; the pool of earlier partners is the still and the
+    bouncing partner and ``earlier``. Arenas 0 .. n - m - 1 play the latest copy, the last
+    m = round(past_share n) arenas one pool member each, drawn uniformly with ``seed``.
+    """
+    copy_of_latest = ActorPolicy(copy.deepcopy(latest), seed=seed)
+    past = round(past_share * num_arenas)
+    if past == 0:
+        return copy_of_latest
+    rng = np.random.default_rng(seed)
+    pool = [lambda: make_policy("stationary"), lambda: make_policy("bouncing", int(rng.integers(2**31)), duel_config)]
+    pool += [lambda actor=actor: ActorPolicy(copy.deepcopy(actor), seed=int(rng.integers(2**31))) for actor in earlier]
+    draws = rng.integers(len(pool), size=past)
+    members = [copy_of_latest] + [pool[d]() for d in draws]
+    return PartnerMix(members, np.r_[np.zeros(num_arenas - past, dtype=np.intp), np.arange(1, past + 1)])
+
+
 STAGE_COLUMNS = ("stage", "iteration", "partner", "episode", "total_episode", "env_steps", "win_rate",
                  "loss_rate", "draw_rate", "j_hat", "wall_s")
 
@@ -98,11 +157,14 @@ def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: boo
     out.mkdir(parents=True, exist_ok=True)
     duel_config = duel_config or DuelConfig()
     previous: Trainer | None = None
+    frozen = []  # B after stage 2 and after each self-play iteration, oldest first
     episodes_so_far = 0
+    share = config.curriculum.selfplay_past_share
     for index, stage in enumerate(stages(config.curriculum)):
         if stage.stage == 3:
-            partner = copy.deepcopy(previous.learner.actor)
-            make_partner = lambda s, actor=partner: ActorPolicy(copy.deepcopy(actor), seed=s)  # noqa: E731
+            latest, earlier = frozen[-1], frozen[:-1]
+            make_partner = lambda s, latest=latest, earlier=earlier: selfplay_partner(  # noqa: E731
+                latest, earlier, share, config.train.num_envs, s, duel_config)
         else:
             make_partner = lambda s, name=stage.partner: make_policy(name, s, duel_config)  # noqa: E731
         run = RunSpec(method="ppo", opponent=stage.partner, seed=derive_seed(seed, index) % 2**31,
@@ -113,6 +175,8 @@ def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: boo
                             label=f"stage {stage.stage}" + (f" iteration {stage.iteration}" if stage.iteration
                                                            else f" vs {stage.partner}"))
         episodes_so_far += stage.episodes
+        if stage.stage >= 2:
+            frozen.append(copy.deepcopy(trainer.learner.actor))
         if stage.stage == 3:
             save_policy(out / f"snapshot_{stage.iteration:02d}.pt", trainer.learner.actor, duel_config,
                         kind="snapshot", stage=3, iteration=stage.iteration, episodes=episodes_so_far)

@@ -10,8 +10,9 @@ import torch
 from agents.config import TrainConfig
 from duel2d import DuelConfig, duel_v0
 from duel2d.scripted import Bouncing, Still
+from agents.networks import ActorPolicy
 from league.cli import main
-from league.curriculum import CurriculumConfig, LeagueConfig, train_league
+from league.curriculum import CurriculumConfig, LeagueConfig, PartnerMix, selfplay_partner, train_league
 from league.policy import load_policy, read_policy_file, save_policy
 from agents.networks import Actor
 
@@ -90,6 +91,66 @@ def test_a_tiny_curriculum_makes_fifteen_snapshots_and_a_playable_opponent(tmp_p
     # The self-play snapshots differ: B kept learning between them.
     first, last = read_policy_file(snapshots[0])["state_dict"], payload["state_dict"]
     assert any(not torch.equal(first[k], last[k]) for k in first)
+
+
+class Constant:
+    """A policy that always plays ``value`` and records the reset masks it is given."""
+
+    def __init__(self, value):
+        self.value, self.resets = value, []
+
+    def __call__(self, obs):
+        return np.full((len(obs), 2), self.value, dtype=np.float32)
+
+    def reset(self, done):
+        self.resets.append(np.array(done))
+
+
+def test_partner_mix_gives_each_arena_to_its_member_every_step():
+    members = [Constant(0.0), Constant(1.0), Constant(2.0)]
+    mix = PartnerMix(members, [0, 0, 2, 1])
+    actions = mix(np.zeros((6, 28), dtype=np.float32))  # arena i plays assignment[i % 4]
+    np.testing.assert_array_equal(actions[:, 0], [0, 0, 2, 1, 0, 0])
+    mix.reset(np.array([True, False, True, False, False, True]))
+    np.testing.assert_array_equal(members[0].resets[-1], [True, False, False, True])  # arenas 0, 1, 4, 5
+    np.testing.assert_array_equal(members[1].resets[-1], [False])                     # arena 3
+    np.testing.assert_array_equal(members[2].resets[-1], [True])                      # arena 2
+
+
+def test_selfplay_partner_is_the_latest_copy_by_default_and_a_pool_beside_it_on_request():
+    latest, earlier = Actor(28, 2, 16, 2), [Actor(28, 2, 16, 2) for _ in range(2)]
+    obs = torch.randn(8, 28)
+    spec = selfplay_partner(latest, earlier, 0.0, 16, seed=0, duel_config=CFG)
+    assert isinstance(spec, ActorPolicy) and spec.actor is not latest  # a frozen copy (SPEC §3)
+    assert torch.equal(spec.actor(obs)[0], latest(obs)[0])
+    mix = selfplay_partner(latest, earlier, 0.25, 16, seed=0, duel_config=CFG)
+    assert list(mix.assignment[:12]) == [0] * 12 and sorted(mix.assignment[12:]) == [1, 2, 3, 4]
+    assert torch.equal(mix.members[0].actor(obs)[0], latest(obs)[0])
+    # The pool: the still and bouncing partners and copies of the earlier Bs, never the latest.
+    pool = selfplay_partner(latest, earlier, 1.0, 400, seed=1, duel_config=CFG).members[1:]
+    kinds = {type(m).__name__ for m in pool}
+    assert kinds == {"Still", "Bouncing", "ActorPolicy"}
+    means = {tuple(m.actor(obs)[0][0].tolist()) for m in pool if isinstance(m, ActorPolicy)}
+    assert means == {tuple(a(obs)[0][0].tolist()) for a in earlier}
+
+
+def test_a_tiny_curriculum_with_past_partners_runs_and_resumes(tmp_path):
+    cfg = tiny_league(iterations=3)
+    cfg = LeagueConfig(cfg.curriculum.replace(selfplay_past_share=0.5), cfg.train)
+    straight = train_league(cfg, seed=2, out=tmp_path / "straight", quiet=True)
+
+    def kill_in_selfplay(stage, trainer):
+        if stage.name == "selfplay_02":
+            raise Killed
+
+    with pytest.raises(Killed):
+        train_league(cfg, seed=2, out=tmp_path / "killed", quiet=True, on_stage=kill_in_selfplay)
+    resumed = train_league(cfg, seed=2, out=tmp_path / "killed", quiet=True)
+    a, b = read_policy_file(straight)["state_dict"], read_policy_file(resumed)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    spec = train_league(tiny_league(iterations=3), seed=2, out=tmp_path / "spec", quiet=True)
+    c = read_policy_file(spec)["state_dict"]
+    assert any(not torch.equal(a[k], c[k]) for k in a)  # the pool changed what B trained against
 
 
 class Killed(Exception):
