@@ -49,8 +49,9 @@ from league.policy import save_policy
 class CurriculumConfig(TomlConfig):
     """The ``[curriculum]`` table of ``configs/league.toml`` (SPEC §3)."""
 
-    stage1_episodes: int = param(3000, "stage 1: episodes against the still partner", low=1)
-    stage2_episodes: int = param(3000, "stage 2: episodes against the bouncing partner", low=1)
+    # SPEC §3's budgets are 3,000 and 3,000; configs/league.toml says why these are not.
+    stage1_episodes: int = param(1000, "stage 1: episodes against the still partner", low=1)
+    stage2_episodes: int = param(15000, "stage 2: episodes against the bouncing partner", low=1)
     iterations: int = param(15, "stage 3: self-play iterations, one snapshot each", low=1)
     selfplay_episodes: int = param(1000, "stage 3: episodes per self-play iteration", low=1)
     selfplay_past_share: float = param(0.0, "stage 3: share of arenas whose partner is an earlier one "
