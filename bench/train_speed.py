@@ -78,6 +78,13 @@ def update_flops(method: str, learner, hp: TrainConfig) -> int:
     raise ValueError(method)
 
 
+def sb3_update_flops(learner, hp: TrainConfig) -> int:
+    """Matmul FLOPs of one SB3 PPO update of the same shapes: per minibatch, actor and critic
+    fwd + bwd on s (its critic regresses on fixed GAE returns, so no V(s') pass)."""
+    steps = hp.epochs * math.ceil(hp.num_envs * hp.num_steps / hp.minibatch)
+    return steps * (mlp_flops(learner.actor, hp.minibatch, True) + mlp_flops(learner.critic, hp.minibatch, True))
+
+
 def counted_flops(learner, batch) -> int:
     from torch.utils.flop_counter import FlopCounterMode
     counter = FlopCounterMode(display=False)
@@ -102,14 +109,17 @@ def time_ours(trainer: Trainer, iterations: int) -> float:
     return iterations * trainer.hp.num_envs * trainer.hp.num_steps / (time.perf_counter() - start)
 
 
-def time_update(trainer: Trainer, repeats: int = 2) -> float:
-    batch = trainer.collector.collect(trainer.learner.actor, trainer.generator)
-    times = []
+def time_rollout_and_update(trainer: Trainer, repeats: int = 2) -> tuple[float, float]:
+    """Seconds of one rollout and of one update on it (best of ``repeats``)."""
+    rollouts, updates = [], []
     for _ in range(repeats):
         start = time.perf_counter()
+        batch = trainer.collector.collect(trainer.learner.actor, trainer.generator)
+        rollouts.append(time.perf_counter() - start)
+        start = time.perf_counter()
         trainer.learner.update(batch)
-        times.append(time.perf_counter() - start)
-    return min(times)
+        updates.append(time.perf_counter() - start)
+    return min(rollouts), min(updates)
 
 
 def make_sb3(hp: TrainConfig):
@@ -197,15 +207,17 @@ def main() -> None:
           f"minibatch {hp.minibatch}, {hp.epochs} epochs, {hp.hidden_layers} x {hp.hidden_units} ReLU")
     ppo, vbrs, sb3 = make_trainer("ppo", hp), make_trainer("vbrs", hp), make_sb3(hp)
     rates = {"ours ppo": [], "ours vbrs": [], "sb3 ppo": []}
-    updates = {"ppo": [], "vbrs": []}
+    updates, rollouts = {"ppo": [], "vbrs": []}, {"ppo": [], "vbrs": []}
     peak = []
     for _ in range(args.rounds):
         peak.append(matmul_gflops())
         rates["ours ppo"].append(time_ours(ppo, args.iterations))
         rates["sb3 ppo"].append(time_sb3(sb3, args.iterations))
         rates["ours vbrs"].append(time_ours(vbrs, args.iterations))
-        updates["ppo"].append(time_update(ppo))
-        updates["vbrs"].append(time_update(vbrs))
+        for method, trainer in (("ppo", ppo), ("vbrs", vbrs)):
+            rollout_s, update_s = time_rollout_and_update(trainer)
+            rollouts[method].append(rollout_s)
+            updates[method].append(update_s)
     med = {k: statistics.median(v) for k, v in rates.items()}
     for name, rate in med.items():
         print(f"{name:>10}: {rate:8.0f} env steps/s  (per round: {', '.join(f'{r:.0f}' for r in rates[name])})")
@@ -224,6 +236,15 @@ def main() -> None:
         print(f"{method} update: {flops / 1e9:.1f} GFLOP analytic ({counted / 1e9:.1f} counted by torch) in "
               f"{seconds:.2f} s = {achieved:.1f} GFLOP/s = {achieved / peak_gflops:.2f} of the matmul "
               f"(goal >= 0.5); the matmul floor of this update is {flops / 1e9 / peak_gflops:.2f} s")
+    # What the goals ask of the work itself: both updates are matmul-bound, so their FLOP
+    # ratios bound the speed ratios at equal efficiency.
+    rollout_s, update_s = statistics.median(rollouts["ppo"]), statistics.median(updates["ppo"])
+    vbrs_work = update_flops("vbrs", vbrs.learner, hp) / update_flops("ppo", ppo.learner, hp)
+    sb3_work = update_flops("ppo", ppo.learner, hp) / sb3_update_flops(ppo.learner, hp)
+    print(f"work: ours ppo rollout {rollout_s:.2f} s + update {update_s:.2f} s per iteration; update FLOPs "
+          f"vbrs / ppo = {vbrs_work:.2f}, ours ppo / sb3 ppo = {sb3_work:.2f}")
+    print(f"  vbrs / ppo cost if vbrs's update ran at ppo's FLOP/s: "
+          f"{(rollout_s + vbrs_work * update_s) / (rollout_s + update_s):.2f}x")
     project(args.projection_episodes)
 
 
