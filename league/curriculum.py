@@ -12,10 +12,10 @@ B is a PPO learner (SPEC §2.1) in seat ``b``; its partner C sits in seat ``a``:
 Beyond SPEC §3 (off by default): with ``selfplay_past_share`` = s > 0, a share s of the
 self-play arenas is played instead by an earlier partner, each such arena keeping one for
 the whole iteration, drawn uniformly from the still and bouncing partners and every earlier
-frozen B (B after stage 2 and the snapshots before the current copy). Pure self-play against
-the latest copy cycles and forgets (see README, "The opponent league"); fictitious-play-style
-mixing of past partners is the usual remedy. Evaluation points then measure B against the
-same mixture, one partner per evaluation arena.
+frozen B (B after stage 2 and the snapshots before the current copy): fictitious-play-style
+mixing, the usual remedy when self-play against the latest copy cycles and forgets. Evaluation
+points then measure B against the same mixture, one partner per evaluation arena. README ("The
+opponent league") has what it did to the tournament; it is off because it did not help there.
 
 Every stage is one ``train-ego`` run (agents/train.py) in its own directory under ``out``
 (``stage1``, ``stage2``, ``selfplay_01`` ...), warm-started from the previous stage's
