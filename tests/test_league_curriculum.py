@@ -134,47 +134,40 @@ def test_selfplay_partner_is_the_latest_copy_by_default_and_a_pool_beside_it_on_
     assert means == {tuple(a(obs)[0][0].tolist()) for a in earlier}
 
 
-def test_a_tiny_curriculum_with_past_partners_runs_and_resumes(tmp_path):
-    cfg = tiny_league(iterations=3)
-    cfg = LeagueConfig(cfg.curriculum.replace(selfplay_past_share=0.5), cfg.train)
-    straight = train_league(cfg, seed=2, out=tmp_path / "straight", quiet=True)
-
-    def kill_in_selfplay(stage, trainer):
-        if stage.name == "selfplay_02":
-            raise Killed
-
-    with pytest.raises(Killed):
-        train_league(cfg, seed=2, out=tmp_path / "killed", quiet=True, on_stage=kill_in_selfplay)
-    resumed = train_league(cfg, seed=2, out=tmp_path / "killed", quiet=True)
-    a, b = read_policy_file(straight)["state_dict"], read_policy_file(resumed)["state_dict"]
-    assert all(torch.equal(a[k], b[k]) for k in a)
-    spec = train_league(tiny_league(iterations=3), seed=2, out=tmp_path / "spec", quiet=True)
-    c = read_policy_file(spec)["state_dict"]
-    assert any(not torch.equal(a[k], c[k]) for k in a)  # the pool changed what B trained against
-
-
 class Killed(Exception):
     pass
 
 
-def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path):
-    config = tiny_league(iterations=3)
-    straight = train_league(config, seed=1, out=tmp_path / "straight", quiet=True)
+def straight_and_resumed(config, seed, tmp_path, kill_after):
+    """B's final weights from an uninterrupted run and from one killed after stage ``kill_after``, then rerun."""
+    straight = train_league(config, seed=seed, out=tmp_path / "straight", quiet=True)
 
-    def kill_after_stage2(stage, trainer):
-        if stage.name == "stage2":
+    def kill(stage, trainer):
+        if stage.name == kill_after:
             raise Killed
 
     with pytest.raises(Killed):
-        train_league(config, seed=1, out=tmp_path / "killed", quiet=True, on_stage=kill_after_stage2)
-    assert not (tmp_path / "killed" / "snapshot_01.pt").exists()
-    resumed = train_league(config, seed=1, out=tmp_path / "killed", quiet=True)
-    a, b = read_policy_file(straight)["state_dict"], read_policy_file(resumed)["state_dict"]
+        train_league(config, seed=seed, out=tmp_path / "killed", quiet=True, on_stage=kill)
+    assert not (tmp_path / "killed" / "opponent.pt").exists()
+    resumed = train_league(config, seed=seed, out=tmp_path / "killed", quiet=True)
+    return read_policy_file(straight)["state_dict"], read_policy_file(resumed)["state_dict"]
+
+
+def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path):
+    a, b = straight_and_resumed(tiny_league(iterations=3), 1, tmp_path, kill_after="stage2")
     assert all(torch.equal(a[k], b[k]) for k in a)
-    assert (tmp_path / "straight" / "stages.csv").read_text() != ""
     straight_rows = [r[:-1] for r in csv.reader((tmp_path / "straight" / "stages.csv").open())]
     resumed_rows = [r[:-1] for r in csv.reader((tmp_path / "killed" / "stages.csv").open())]
-    assert straight_rows == resumed_rows  # all but wall_s
+    assert len(straight_rows) > 1 and straight_rows == resumed_rows  # all but wall_s
+
+
+def test_a_tiny_curriculum_with_past_partners_resumes_and_differs_from_pure_self_play(tmp_path):
+    spec = tiny_league(iterations=3)
+    pooled = LeagueConfig(spec.curriculum.replace(selfplay_past_share=0.5), spec.train)
+    a, b = straight_and_resumed(pooled, 2, tmp_path, kill_after="selfplay_02")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    c = read_policy_file(train_league(spec, seed=2, out=tmp_path / "spec", quiet=True))["state_dict"]
+    assert any(not torch.equal(a[k], c[k]) for k in a)  # the pool changed what B trained against
 
 
 def test_train_opponent_refuses_a_bad_config(tmp_path, capsys):
