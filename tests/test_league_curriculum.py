@@ -10,11 +10,10 @@ import torch
 from agents.config import TrainConfig
 from duel2d import DuelConfig, duel_v0
 from duel2d.scripted import Bouncing, Still
-from agents.networks import ActorPolicy
 from league.cli import main
 from league.curriculum import CurriculumConfig, LeagueConfig, PartnerMix, selfplay_partner, train_league
 from league.policy import load_policy, read_policy_file, save_policy
-from agents.networks import Actor
+from agents.networks import Actor, ActorPolicy
 
 CFG = DuelConfig()
 
@@ -138,8 +137,9 @@ class Killed(Exception):
     pass
 
 
-def straight_and_resumed(config, seed, tmp_path, kill_after):
-    """B's final weights from an uninterrupted run and from one killed after stage ``kill_after``, then rerun."""
+def straight_and_resumed(config, seed, tmp_path, kill_after, unmade):
+    """B's final weights from an uninterrupted run and from one killed after stage ``kill_after``
+    (which must not have written ``unmade`` yet), then rerun."""
     straight = train_league(config, seed=seed, out=tmp_path / "straight", quiet=True)
 
     def kill(stage, trainer):
@@ -148,13 +148,14 @@ def straight_and_resumed(config, seed, tmp_path, kill_after):
 
     with pytest.raises(Killed):
         train_league(config, seed=seed, out=tmp_path / "killed", quiet=True, on_stage=kill)
-    assert not (tmp_path / "killed" / "opponent.pt").exists()
+    assert not (tmp_path / "killed" / unmade).exists()
     resumed = train_league(config, seed=seed, out=tmp_path / "killed", quiet=True)
     return read_policy_file(straight)["state_dict"], read_policy_file(resumed)["state_dict"]
 
 
 def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path):
-    a, b = straight_and_resumed(tiny_league(iterations=3), 1, tmp_path, kill_after="stage2")
+    a, b = straight_and_resumed(tiny_league(iterations=3), 1, tmp_path, kill_after="stage2",
+                                unmade="snapshot_01.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
     straight_rows = [r[:-1] for r in csv.reader((tmp_path / "straight" / "stages.csv").open())]
     resumed_rows = [r[:-1] for r in csv.reader((tmp_path / "killed" / "stages.csv").open())]
@@ -164,7 +165,7 @@ def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path):
 def test_a_tiny_curriculum_with_past_partners_resumes_and_differs_from_pure_self_play(tmp_path):
     spec = tiny_league(iterations=3)
     pooled = LeagueConfig(spec.curriculum.replace(selfplay_past_share=0.5), spec.train)
-    a, b = straight_and_resumed(pooled, 2, tmp_path, kill_after="selfplay_02")
+    a, b = straight_and_resumed(pooled, 2, tmp_path, kill_after="selfplay_02", unmade="snapshot_03.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
     c = read_policy_file(train_league(spec, seed=2, out=tmp_path / "spec", quiet=True))["state_dict"]
     assert any(not torch.equal(a[k], c[k]) for k in a)  # the pool changed what B trained against
