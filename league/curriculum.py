@@ -39,8 +39,8 @@ from agents.config import RunSpec, TrainConfig
 from agents.networks import ActorPolicy
 from agents.train import Trainer, atomic_write, derive_seed, train_ego
 from duel2d.config import ConfigError, TomlConfig, param, read_toml
-from duel2d.physics import DuelConfig
 from duel2d.match import reset_policy
+from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
 from league.policy import save_policy
 
@@ -137,10 +137,16 @@ def selfplay_partner(latest, earlier: list, past_share: float, num_arenas: int, 
     if past == 0:
         return copy_of_latest
     rng = np.random.default_rng(seed)
-    pool = [lambda: make_policy("stationary"), lambda: make_policy("bouncing", int(rng.integers(2**31)), duel_config)]
-    pool += [lambda actor=actor: ActorPolicy(copy.deepcopy(actor), seed=int(rng.integers(2**31))) for actor in earlier]
-    draws = rng.integers(len(pool), size=past)
-    members = [copy_of_latest] + [pool[d]() for d in draws]
+
+    def pool_member(d: int):  # 0: still, 1: bouncing, 2 + j: earlier[j]
+        if d == 0:
+            return make_policy("stationary")
+        if d == 1:
+            return make_policy("bouncing", int(rng.integers(2**31)), duel_config)
+        return ActorPolicy(copy.deepcopy(earlier[d - 2]), seed=int(rng.integers(2**31)))
+
+    draws = rng.integers(2 + len(earlier), size=past)
+    members = [copy_of_latest] + [pool_member(d) for d in draws]
     return PartnerMix(members, np.r_[np.zeros(num_arenas - past, dtype=np.intp), np.arange(1, past + 1)])
 
 
