@@ -45,7 +45,8 @@ class TrainConfig(TomlConfig):
     eval_every: int = param(50, "evaluate each time the finished training episodes cross a multiple of this",
                             low=1)
     eval_episodes: int = param(50, "episodes per evaluation (one per evaluation arena)", low=1)
-    eval_deterministic: bool = param(True, "evaluate the ego's mean action (true) or a sampled one (false)")
+    eval_deterministic: bool = param(False, "evaluate the ego's sampled actions (false, SPEC §4) or its mean "
+                                     "action (true: the greedy policy, never the study's primary figure)")
     eval_seed: int = param(1_000_000_000, "base seed of the evaluation arenas and opponents", low=0)
     torch_threads: int = param(1, "torch.set_num_threads for a run (1: fastest and deterministic here)",
                                low=1)

@@ -14,9 +14,9 @@ into ``out``:
   seeds are fixed per evaluation index j = episode / 50 (arena i: ``eval_seed + 50 j + i``,
   the same for every method and seed), against a fresh opponent with a sampling seed
   fixed per j; nothing of it enters learning. The
-  ego plays its mean action (``eval_deterministic = true``, configs/ego.toml): the
-  greedy policy, free of exploration noise and of any RNG; with ``false`` it samples
-  with a seed fixed per j. Columns: win, loss and draw rates, ``j_hat`` = the mean
+  ego samples its actions as in training, with a seed fixed per j, so that ``j_hat``
+  estimates J(pi) of the policy being trained (``eval_deterministic = true`` plays the
+  mean action instead, the greedy policy). Columns: win, loss and draw rates, ``j_hat`` = the mean
   discounted return sum_t gamma^t r_t under the preset reward r, and the ``beta`` of
   the last update (0 for methods without one);
 - ``train.csv``: one row per update (losses, entropy, approx KL, clip fraction, each

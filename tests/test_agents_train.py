@@ -134,8 +134,10 @@ def test_evaluation_is_fixed_per_index_and_never_feeds_learning(tiny, tmp_path):
     trainer = Trainer(RunSpec(method="ppo", opponent="random", seed=0, episodes=100), hp, None)
     actor, factory = trainer.learner.actor, opponent_factory("random")
     assert evaluate(actor, factory, 2, hp) == evaluate(actor, factory, 2, hp)
-    sampled = hp.replace(eval_deterministic=False)
-    assert evaluate(actor, factory, 5, sampled) == evaluate(actor, factory, 5, sampled)
+    greedy = hp.replace(eval_deterministic=True)
+    assert evaluate(actor, factory, 5, greedy) == evaluate(actor, factory, 5, greedy)
+    assert not hp.eval_deterministic  # SPEC §4: the policy is evaluated as it is, sampling its actions
+    assert evaluate(actor, factory, 5, hp)["j_hat"] != evaluate(actor, factory, 5, greedy)["j_hat"]
     # Training is the same whether evaluations run every 4 episodes or never.
     rare = tmp_path / "rare.toml"
     rare.write_text(TINY.replace("eval_every = 4", "eval_every = 1000"))
