@@ -2,20 +2,23 @@
 
 ``duel2d.duel_v0`` is the env module (``parallel_env``, ``env``, ``raw_env``);
 ``DuelVectorEnv`` steps many arenas at once for training; ``EgoEnv`` is the
-Gymnasium single-agent view, registered as ``duel2d/Ego-v0``.
+Gymnasium single-agent view, registered as ``duel2d/Ego-v0``. :mod:`duel2d.layout` defines the observation layout
+(``OBS_DIM``, ``ACT_DIM``, ``STATE_DIM`` and a slice per field, all exported here).
 """
 
 import gymnasium
 import pettingzoo
 
-from duel2d import duel_v0
+from duel2d import duel_v0, layout
 from duel2d.config import ConfigError
 from duel2d.ego import EgoEnv
+from duel2d.layout import *  # noqa: F403  (OBS_DIM, ACT_DIM, STATE_DIM and the field slices)
 from duel2d.physics import DuelConfig
 from duel2d.render import save_gif
 from duel2d.vector import DuelVectorEnv
 
-__all__ = ["ConfigError", "DuelConfig", "DuelVectorEnv", "EgoEnv", "duel_v0", "save_gif"]
+__all__ = ["ConfigError", "DuelConfig", "DuelVectorEnv", "EgoEnv", "duel_v0", "layout", "save_gif",
+           *layout.__all__]
 
 if "duel2d/Ego-v0" not in gymnasium.registry:
     gymnasium.register(id="duel2d/Ego-v0", entry_point="duel2d.ego:EgoEnv")

@@ -5,11 +5,11 @@
 | Actions            | Continuous                                                       |
 | Parallel API       | Yes (``duel_v0.parallel_env()``; ``duel_v0.env()`` is the AEC form)|
 | Agents             | ``agents = ["a", "b"]``                                          |
-| Action shape       | (2,)                                                             |
+| Action shape       | (2,) (``duel2d.ACT_DIM``)                                        |
 | Action values      | Box(-a_max, a_max, (2,), float32), a_max = 2 m/s^2              |
-| Observation shape  | (28,)                                                            |
+| Observation shape  | (28,) (``duel2d.OBS_DIM``; field slices in ``duel2d.layout``)    |
 | Observation values | Box(-1, 1, (28,), float32) with the default arena                |
-| State shape        | (28,)                                                            |
+| State shape        | (28,) (``duel2d.STATE_DIM``)                                     |
 
 Two point masses (radius 0.2 m) fly in the square [-10, 10]^2 m with two box obstacles
 O1 = [-5, -1] x [-2, 4] and O2 = [1, 5] x [-4, 2]. Seat ``a`` spawns uniformly in
@@ -25,7 +25,8 @@ rotated by 180 degrees, and its action is rotated back). In order: own position 
 velocity / v_max, own heading, the opponent's position / 10, velocity / v_max and heading,
 then the environment encoding: both obstacles (xmin, xmax, ymin, ymax) / 10 sorted by
 (xmin, ymin), and the arena's corners / 10 counter-clockwise from the lowest. The heading is
-the unit velocity while the speed exceeds 1e-3 m/s, else the last heading.
+the unit velocity while the speed exceeds 1e-3 m/s, else the last heading. ``duel2d.layout``
+names each field's slice (``OWN_POSITION`` = [0:2], ... ``ENCODING`` = [12:28]).
 
 **Firing and termination.** Agent i can fire when its attack angle
 theta_i = arccos(h_i . (p_j - p_i) / |p_j - p_i|) is at most 30 degrees, the distance is at
@@ -59,6 +60,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import OrderEnforcingWrapper
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from duel2d.layout import ACT_DIM, ENCODING, KINEMATICS, OBS_DIM
 from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, build_space, draw_spawns, encoding,
                             initial_heading, observation_bounds, shaping_reward, state_bounds)
 
@@ -97,15 +99,15 @@ class DuelEnv(ParallelEnv):
         self.render_mode = render_mode
         low, high = observation_bounds(config)
         self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in AGENTS}
-        self.action_spaces = {a: spaces.Box(-config.a_max, config.a_max, (2,), np.float32) for a in AGENTS}
+        self.action_spaces = {a: spaces.Box(-config.a_max, config.a_max, (ACT_DIM,), np.float32) for a in AGENTS}
         self.state_space = spaces.Box(*state_bounds(config), dtype=np.float32)
         self.space, (body_a, body_b) = build_space(config, 2)
         self._bodies = (body_a, body_b)
         self._contacts = Contacts(self.space, [body_a, body_b], config.eta)
-        # Both seats' observation rows; every step writes their first 12 entries into a copy.
-        self._obs_template = np.zeros((2, 28), dtype=np.float32)
-        self._obs_template[0, 12:] = encoding(config, FRAME_SIGN["a"])
-        self._obs_template[1, 12:] = encoding(config, FRAME_SIGN["b"])
+        # Both seats' observation rows; every step writes their KINEMATICS entries into a copy.
+        self._obs_template = np.zeros((2, OBS_DIM), dtype=np.float32)
+        self._obs_template[0, ENCODING] = encoding(config, FRAME_SIGN["a"])
+        self._obs_template[1, ENCODING] = encoding(config, FRAME_SIGN["b"])
         self._cos_phi_max = math.cos(math.radians(config.phi_max))
         self._renderer = None
         self._np_random = None
@@ -258,16 +260,17 @@ class DuelEnv(ParallelEnv):
         vax, vay, vbx, vby = va[0] * w, va[1] * w, vb[0] * w, vb[1] * w
         obs = self._obs_template.copy()
         # Seat b sees the world rotated by 180 degrees: its vectors negated.
-        obs[:, :12] = ((pax, pay, vax, vay, ha[0], ha[1], pbx, pby, vbx, vby, hb[0], hb[1]),
-                       (-pbx, -pby, -vbx, -vby, -hb[0], -hb[1], -pax, -pay, -vax, -vay, -ha[0], -ha[1]))
+        obs[:, KINEMATICS] = ((pax, pay, vax, vay, ha[0], ha[1], pbx, pby, vbx, vby, hb[0], hb[1]),
+                              (-pbx, -pby, -vbx, -vby, -hb[0], -hb[1], -pax, -pay, -vax, -vay, -ha[0], -ha[1]))
         return {"a": obs[0], "b": obs[1]}
 
     def state(self) -> np.ndarray:
-        """World-frame state: positions / 10, velocities / v_max and headings of a then b, then e."""
+        """World-frame state: positions / 10, velocities / v_max and headings of a then b, then e
+        (``duel2d.layout``'s ``STATE_POSITIONS``, ``STATE_VELOCITIES``, ``STATE_HEADINGS``, ``STATE_ENCODING``)."""
         (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
         w = 1.0 / self.config.v_max
         return np.array([pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1, va[0] * w, va[1] * w,
-                         vb[0] * w, vb[1] * w, *ha, *hb, *self._obs_template[0, 12:]], dtype=np.float32)
+                         vb[0] * w, vb[1] * w, *ha, *hb, *self._obs_template[0, ENCODING]], dtype=np.float32)
 
     # --- rendering ---------------------------------------------------------------------
 

@@ -8,6 +8,7 @@ import gymnasium
 import numpy as np
 
 from duel2d.duel_v0 import AGENTS, DuelEnv
+from duel2d.layout import ACT_DIM
 from duel2d.physics import DuelConfig
 
 Policy = Callable[[np.ndarray], Any]
@@ -15,13 +16,13 @@ Policy = Callable[[np.ndarray], Any]
 
 def stay_still(observation: np.ndarray) -> np.ndarray:
     """The default opponent: no acceleration, ever."""
-    return np.zeros(2, dtype=np.float32)
+    return np.zeros(ACT_DIM, dtype=np.float32)
 
 
 class EgoEnv(gymnasium.Env):
     """One seat of duel_v0 as a Gymnasium env; the other seat plays ``opponent``.
 
-    ``opponent`` maps the opponent's own-frame observation (28,) to its action (2,);
+    ``opponent`` maps the opponent's own-frame observation (OBS_DIM,) to its action (ACT_DIM,);
     the default stays still. Rewards, termination and truncation are the ego seat's,
     and ``info`` is the ego seat's info dict of duel_v0.
     """
@@ -50,7 +51,7 @@ class EgoEnv(gymnasium.Env):
         return observations[self.seat], infos[self.seat]
 
     def step(self, action):
-        opponent_action = np.asarray(self.opponent(self._opponent_obs), dtype=np.float64).reshape(2)
+        opponent_action = np.asarray(self.opponent(self._opponent_obs), dtype=np.float64).reshape(ACT_DIM)
         actions = {self.seat: action, self.opponent_seat: opponent_action}
         observations, rewards, terminations, truncations, infos = self.duel.step(actions)
         self._opponent_obs = observations[self.opponent_seat]

@@ -7,6 +7,7 @@ from typing import Callable
 
 import numpy as np
 
+from duel2d.layout import ACT_DIM
 from duel2d.physics import DuelConfig
 from duel2d.vector import DuelVectorEnv
 
@@ -45,7 +46,7 @@ def play_episodes(policy_a: BatchPolicy, policy_b: BatchPolicy, episodes: int, s
                   config: DuelConfig | None = None, gamma: float = 1.0) -> MatchResult:
     """Play ``episodes`` episodes, arena i seeded with ``seed + i``, seat a against seat b.
 
-    Each policy maps own-frame observations (m, 28) to actions (m, 2) for all arenas at once;
+    Each policy maps own-frame observations (m, OBS_DIM) to actions (m, ACT_DIM) for all arenas at once;
     an arena that finished keeps stepping (auto-reset) but its later episodes are not counted.
     ``discounted_return`` is seat a's ``sum_t gamma^t r_t`` under the preset reward.
     """
@@ -56,7 +57,7 @@ def play_episodes(policy_a: BatchPolicy, policy_b: BatchPolicy, episodes: int, s
     start = np.ones(episodes, dtype=bool)
     reset_policy(policy_a, start)
     reset_policy(policy_b, start)
-    joint = np.empty((episodes, 2, 2), dtype=np.float32)
+    joint = np.empty((episodes, 2, ACT_DIM), dtype=np.float32)
     outcome = np.zeros(episodes, dtype=np.int8)
     length = np.zeros(episodes, dtype=np.int64)
     returns, discount = np.zeros(episodes), np.ones(episodes)

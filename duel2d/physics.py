@@ -23,6 +23,8 @@ import pymunk
 import pymunk.batch
 
 from duel2d.config import ConfigError, TomlConfig, param
+from duel2d.layout import (NUM_OBSTACLES, OBS_DIM, OPP_HEADING, OPP_VELOCITY, OWN_HEADING, OWN_VELOCITY, STATE_DIM,
+                           STATE_HEADINGS, STATE_VELOCITIES)
 
 Box = tuple[float, float, float, float]
 
@@ -248,7 +250,11 @@ def encoding(config: DuelConfig, sign: float) -> np.ndarray:
 
     Each obstacle's (xmin, xmax, ymin, ymax) / 10, boxes sorted by (xmin, ymin), then the
     arena's corners / 10 counter-clockwise from the one of smallest x and y (SPEC §1.6).
+    The observation layout (``duel2d.layout``) has room for exactly ``NUM_OBSTACLES`` boxes.
     """
+    if len(config.obstacles) != NUM_OBSTACLES:
+        raise ValueError(f"the duel2d envs need exactly {NUM_OBSTACLES} obstacles (the observation layout encodes "
+                         f"{NUM_OBSTACLES} boxes), got {len(config.obstacles)}")
     boxes = []
     for xmin, xmax, ymin, ymax in config.obstacles:
         xs, ys = sorted((sign * xmin, sign * xmax)), sorted((sign * ymin, sign * ymax))
@@ -268,16 +274,18 @@ def draw_spawns(rng: np.random.Generator, config: DuelConfig) -> tuple[list[floa
 
 
 def observation_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds of the 28 observation entries: positions and e scale with the arena, the rest is unit."""
-    half = config.arena[1] / 10.0
-    high = np.array([half, half, 1, 1, 1, 1] * 2 + [half] * 16, dtype=np.float32)
+    """Bounds of the OBS_DIM observation entries: positions and e scale with the arena, the rest is unit."""
+    high = np.full(OBS_DIM, config.arena[1] / 10.0, dtype=np.float32)
+    for unit in (OWN_VELOCITY, OWN_HEADING, OPP_VELOCITY, OPP_HEADING):
+        high[unit] = 1.0
     return -high, high
 
 
 def state_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of ``state()``: both positions, both velocities, both headings, then e."""
-    half = config.arena[1] / 10.0
-    high = np.array([half] * 4 + [1] * 8 + [half] * 16, dtype=np.float32)
+    high = np.full(STATE_DIM, config.arena[1] / 10.0, dtype=np.float32)
+    high[STATE_VELOCITIES] = 1.0
+    high[STATE_HEADINGS] = 1.0
     return -high, high
 
 

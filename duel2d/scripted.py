@@ -1,6 +1,7 @@
 """Scripted policies: the league's partners (SPEC §3) and simple baselines.
 
-Every policy maps a batch of own-frame observations (m, 28) to own-frame actions (m, 2).
+Every policy maps a batch of own-frame observations (m, OBS_DIM) to own-frame actions (m, ACT_DIM),
+laid out as :mod:`duel2d.layout` says.
 ``policy.reset(done)`` is called with a boolean mask (m,) of the arenas whose episode just
 ended (and once with all True before the first step): stateful policies draw their
 per-episode state there.
@@ -10,18 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from duel2d.layout import ACT_DIM, OPP_HEADING, OPP_POSITION, OWN_POSITION, OWN_VELOCITY
 from duel2d.physics import DuelConfig
-
-# Slices of the own-frame observation (SPEC §1.6).
-OWN_POSITION, OWN_VELOCITY, OWN_HEADING = slice(0, 2), slice(2, 4), slice(4, 6)
-OPP_POSITION, OPP_HEADING = slice(6, 8), slice(10, 12)
 
 
 class Still:
     """Stage 1's partner: never accelerates, so it stays at its spawn."""
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return np.zeros((len(obs), 2), dtype=np.float32)
+        return np.zeros((len(obs), ACT_DIM), dtype=np.float32)
 
     def reset(self, done: np.ndarray) -> None:
         pass
@@ -35,7 +33,7 @@ class RandomPolicy:
         self.rng = np.random.default_rng(seed)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.rng.uniform(-self.a_max, self.a_max, (len(obs), 2)).astype(np.float32)
+        return self.rng.uniform(-self.a_max, self.a_max, (len(obs), ACT_DIM)).astype(np.float32)
 
     def reset(self, done: np.ndarray) -> None:
         pass

@@ -17,6 +17,7 @@ import pymunk.batch
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
+from duel2d.layout import ACT_DIM, ENCODING, OBS_DIM, OPP, OWN
 from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, body_order, build_space, draw_spawns,
                             encoding, initial_heading, observation_bounds, shaping_reward)
 
@@ -27,13 +28,14 @@ _POSITION_FIELD = pymunk.batch.BodyFields.POSITION
 class DuelVectorEnv:
     """``num_envs`` arenas; arrays are indexed ``[arena, seat]`` with seat 0 = ``a``, 1 = ``b``.
 
-    ``reset()`` returns observations of shape ``(num_envs, 2, 28)`` (each seat in its own
-    frame) and ``step(actions)`` takes own-frame actions of shape ``(num_envs, 2, 2)`` and
+    ``reset()`` returns observations of shape ``(num_envs, 2, OBS_DIM)`` (each seat in its own
+    frame, laid out as :mod:`duel2d.layout` says) and ``step(actions)`` takes own-frame actions
+    of shape ``(num_envs, 2, ACT_DIM)`` and
     returns ``(observations, rewards (num_envs, 2), terminated (num_envs,),
     truncated (num_envs,), infos)``. A finished arena is reset at once: its row of
     ``observations`` is then the first of the next episode. ``infos`` holds arrays for every
     arena: ``reward_terminal`` and ``reward_shaping`` (num_envs, 2); and, meaningful on the
-    rows where ``terminated | truncated``, ``final_observation`` (num_envs, 2, 28: the
+    rows where ``terminated | truncated``, ``final_observation`` (num_envs, 2, OBS_DIM: the
     observation the step reached, before the reset), ``outcome`` (num_envs, 2; +1 win,
     -1 loss, 0 draw) and ``episode_length`` (num_envs,).
     """
@@ -45,7 +47,7 @@ class DuelVectorEnv:
         self.config = config = config if config is not None else DuelConfig()
         low, high = observation_bounds(config)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
-        self.single_action_space = spaces.Box(-config.a_max, config.a_max, (2,), np.float32)
+        self.single_action_space = spaces.Box(-config.a_max, config.a_max, (ACT_DIM,), np.float32)
         self.space, bodies = build_space(config, 2 * self.num_envs)
         self._contacts = Contacts(self.space, bodies, config.eta)
         self._index_bodies()
@@ -94,8 +96,8 @@ class DuelVectorEnv:
             raise ValueError("step() called before reset()")
         cfg = self.config
         u = np.array(actions, dtype=np.float64)
-        if u.shape != (self.num_envs, 2, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2, 2), got {u.shape}")
+        if u.shape != (self.num_envs, 2, ACT_DIM):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2, {ACT_DIM}), got {u.shape}")
         finite = np.isfinite(u).all(axis=2)
         if not finite.all():
             arena, seat = np.argwhere(~finite)[0]
@@ -175,8 +177,8 @@ class DuelVectorEnv:
     def _observations(self) -> np.ndarray:
         own = np.concatenate([self.positions * 0.1, self.velocities * (1.0 / self.config.v_max), self.headings],
                              axis=2)
-        obs = np.empty((self.num_envs, 2, 28), dtype=np.float32)
-        obs[:, 0, :6], obs[:, 0, 6:12] = own[:, 0], own[:, 1]
-        obs[:, 1, :6], obs[:, 1, 6:12] = -own[:, 1], -own[:, 0]
-        obs[:, :, 12:] = self._encoding
+        obs = np.empty((self.num_envs, 2, OBS_DIM), dtype=np.float32)
+        obs[:, 0, OWN], obs[:, 0, OPP] = own[:, 0], own[:, 1]
+        obs[:, 1, OWN], obs[:, 1, OPP] = -own[:, 1], -own[:, 0]
+        obs[:, :, ENCODING] = self._encoding
         return obs

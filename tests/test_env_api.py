@@ -15,7 +15,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, seed_test, state_test
 
-from duel2d import EgoEnv, duel_v0
+import duel2d
+from duel2d import DuelConfig, DuelVectorEnv, EgoEnv, duel_v0
 from duel2d.duel_v0 import DuelEnv
 from conftest import FAR, act, place
 
@@ -377,3 +378,46 @@ def test_reset_accepts_positions_touching_a_surface():
 def test_bad_render_mode_is_refused():
     with pytest.raises(ValueError):
         duel_v0.parallel_env(render_mode="ascii")
+
+
+# --- the observation layout (SPEC §1.6), defined once in duel2d.layout ------------------------
+
+def test_layout_constants_by_hand():
+    assert (duel2d.OBS_DIM, duel2d.ACT_DIM, duel2d.STATE_DIM, duel2d.NUM_OBSTACLES) == (28, 2, 28, 2)
+    by_hand = {"OWN_POSITION": (0, 2), "OWN_VELOCITY": (2, 4), "OWN_HEADING": (4, 6), "OPP_POSITION": (6, 8),
+               "OPP_VELOCITY": (8, 10), "OPP_HEADING": (10, 12), "OWN": (0, 6), "OPP": (6, 12),
+               "KINEMATICS": (0, 12), "ENCODING": (12, 28), "ENCODING_OBSTACLES": (12, 20),
+               "ENCODING_CORNERS": (20, 28), "STATE_POSITIONS": (0, 4), "STATE_VELOCITIES": (4, 8),
+               "STATE_HEADINGS": (8, 12), "STATE_ENCODING": (12, 28)}
+    for name, (start, stop) in by_hand.items():
+        assert getattr(duel2d, name) == slice(start, stop), name
+        assert getattr(duel2d.layout, name) is getattr(duel2d, name)
+
+
+def test_every_env_uses_the_layout():
+    env = duel_v0.parallel_env()
+    assert env.observation_space("a").shape == (duel2d.OBS_DIM,)
+    assert env.action_space("b").shape == (duel2d.ACT_DIM,)
+    assert env.state_space.shape == (duel2d.STATE_DIM,)
+    vec = DuelVectorEnv(2, seed=0)
+    assert vec.reset()[0].shape == (2, 2, duel2d.OBS_DIM)
+    assert vec.single_action_space.shape == (duel2d.ACT_DIM,)
+    env, obs, _ = place({"a": (-8.0, -6.0), "b": (6.0, 8.0)}, velocities={"a": (0.4, 0.0)},
+                        headings={"a": (0.0, 1.0), "b": (1.0, 0.0)})
+    np.testing.assert_allclose(obs["a"][duel2d.OWN_POSITION], (-0.8, -0.6), atol=1e-7)
+    np.testing.assert_allclose(obs["a"][duel2d.OWN_VELOCITY], (0.2, 0.0), atol=1e-7)
+    np.testing.assert_allclose(obs["a"][duel2d.OPP_HEADING], (1.0, 0.0), atol=1e-7)
+    np.testing.assert_allclose(obs["b"][duel2d.OPP_POSITION], (0.8, 0.6), atol=1e-7)  # a, rotated 180 degrees
+    np.testing.assert_allclose(env.state()[duel2d.STATE_VELOCITIES], (0.2, 0.0, 0.0, 0.0), atol=1e-7)
+    np.testing.assert_allclose(obs["a"][duel2d.ENCODING_CORNERS], (-1, -1, 1, -1, 1, 1, -1, 1), atol=1e-7)
+
+
+@pytest.mark.parametrize("obstacles", [((-2.0, 2.0, -1.0, 1.0),),
+                                       ((-5.0, -1.0, -2.0, 4.0), (1.0, 5.0, -4.0, 2.0), (-1.0, 0.0, 6.0, 7.0))],
+                         ids=["one", "three"])
+def test_envs_refuse_an_obstacle_count_the_layout_cannot_hold(obstacles):
+    config = DuelConfig(obstacles=obstacles)
+    with pytest.raises(ValueError, match="exactly 2 obstacles"):
+        duel_v0.parallel_env(config=config)
+    with pytest.raises(ValueError, match="exactly 2 obstacles"):
+        DuelVectorEnv(1, config=config)
