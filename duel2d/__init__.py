@@ -2,7 +2,8 @@
 
 ``duel2d.duel_v0`` is the env module (``parallel_env``, ``env``, ``raw_env``);
 ``DuelVectorEnv`` steps many arenas at once for training; ``EgoEnv`` is the
-Gymnasium single-agent view, registered as ``duel2d/Ego-v0``. :mod:`duel2d.layout` defines the observation layout
+Gymnasium single-agent view, registered as ``duel2d/Ego-v0``. ``Outcome`` names the codes of
+``infos[agent]["outcome"]``; :mod:`duel2d.layout` defines the observation layout
 (``OBS_DIM``, ``ACT_DIM``, ``STATE_DIM`` and a slice per field, all exported here).
 """
 
@@ -13,11 +14,12 @@ from duel2d import duel_v0, layout
 from duel2d.config import ConfigError
 from duel2d.ego import EgoEnv
 from duel2d.layout import *  # noqa: F403  (OBS_DIM, ACT_DIM, STATE_DIM and the field slices)
+from duel2d.outcome import Outcome
 from duel2d.physics import DuelConfig
 from duel2d.render import save_gif
 from duel2d.vector import DuelVectorEnv
 
-__all__ = ["ConfigError", "DuelConfig", "DuelVectorEnv", "EgoEnv", "duel_v0", "layout", "save_gif",
+__all__ = ["ConfigError", "DuelConfig", "DuelVectorEnv", "EgoEnv", "Outcome", "duel_v0", "layout", "save_gif",
            *layout.__all__]
 
 if "duel2d/Ego-v0" not in gymnasium.registry:

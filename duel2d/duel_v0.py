@@ -36,9 +36,17 @@ can: it wins. The episode then terminates. After 300 steps with no shot it is tr
 
 **Rewards** (each from its own view): +10 / -10 / 0 on win / loss / draw, plus every step
 ``0.02 r_ang + 0.03 w(d) r_ang`` with ``r_ang = (cos theta_self - cos theta_opp) / 2`` and
-``w(d) = exp(-(d - 3.5)^2 / 2)``. ``infos[agent]`` splits it into ``reward_terminal`` and
-``reward_shaping`` and carries ``theta_self``, ``theta_opp``, ``distance``,
-``line_of_sight``, ``can_fire`` and, on the last step, ``outcome`` ("win"/"lose"/"draw").
+``w(d) = exp(-(d - 3.5)^2 / 2)``.
+
+**Infos.** ``infos[agent]`` has the same keys, all numbers, from ``reset()`` on (TorchRL
+and Tianshou stack them step after step): ``reward_terminal`` and ``reward_shaping`` (the
+reward's split; 0.0 in reset's infos), ``theta_self``, ``theta_opp`` (radians),
+``distance`` (m), ``line_of_sight``, ``can_fire`` (bools) and ``outcome``, an int code of
+:class:`duel2d.Outcome` from the agent's own view: 0 = NONE while the episode runs (and in
+reset's infos), then on the last step 1 = WIN, 2 = LOSS or 3 = DRAW (a time-out is a draw).
+The readable form stays on the env: ``env.last_outcome`` is ``{"a": "win", "b": "lose"}``
+(each seat's "win" / "lose" / "draw") for the most recently finished episode, kept through
+``reset()`` until the next one ends, and ``None`` before the first ends.
 
 **Arguments.** ``parallel_env(render_mode=None, config=None, **overrides)``: ``config`` is
 a :class:`duel2d.DuelConfig` (``configs/duel2d.toml``); keyword overrides name its keys,
@@ -61,13 +69,14 @@ from pettingzoo.utils import OrderEnforcingWrapper
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from duel2d.layout import ACT_DIM, ENCODING, KINEMATICS, OBS_DIM
+from duel2d.outcome import Outcome
 from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, build_space, draw_spawns, encoding,
                             initial_heading, observation_bounds, shaping_reward, state_bounds)
 
 AGENTS = ("a", "b")
 # Seat b's frame is the world rotated by 180 degrees: every vector negated.
 FRAME_SIGN = {"a": 1.0, "b": -1.0}
-OPPOSITE_OUTCOME = {"win": "lose", "lose": "win", "draw": "draw"}
+_NONE = int(Outcome.NONE)
 
 
 def parallel_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any) -> "DuelEnv":
@@ -116,6 +125,7 @@ class DuelEnv(ParallelEnv):
         self._v = [[0.0, 0.0], [0.0, 0.0]]
         self._h = [[1.0, 0.0], [-1.0, 0.0]]
         self._steps = 0
+        self.last_outcome: dict[str, str] | None = None
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
@@ -138,7 +148,7 @@ class DuelEnv(ParallelEnv):
         self.agents = list(AGENTS)
         geometry = self._geometry()
         observations = self._observations()
-        infos = self._infos(geometry, 0.0, 0.0)
+        infos = self._infos(geometry, 0.0, 0.0, _NONE, _NONE)
         if self.render_mode == "human":
             self.render()
         return observations, infos
@@ -206,12 +216,14 @@ class DuelEnv(ParallelEnv):
             terminated, truncated = True, False
         else:
             terminated, truncated = False, self._steps >= cfg.max_cycles
-        infos = self._infos(geometry, terminal, shaping)
         if terminated or truncated:
-            outcome = "draw" if can_a == can_b else ("win" if can_a else "lose")
-            infos["a"]["outcome"] = outcome
-            infos["b"]["outcome"] = OPPOSITE_OUTCOME[outcome]
+            outcome = Outcome.DRAW if can_a == can_b else (Outcome.WIN if can_a else Outcome.LOSS)
+            outcome_a, outcome_b = int(outcome), int(outcome.opposite)
+            self.last_outcome = {"a": outcome.label, "b": outcome.opposite.label}
             self.agents = []
+        else:
+            outcome_a = outcome_b = _NONE
+        infos = self._infos(geometry, terminal, shaping, outcome_a, outcome_b)
         if self.render_mode == "human":
             self.render()
         reward = shaping + terminal
@@ -245,13 +257,17 @@ class DuelEnv(ParallelEnv):
         return cos_a, cos_b, distance, math.acos(cos_a), math.acos(cos_b), can_a, can_b, clear
 
     @staticmethod
-    def _infos(geometry: tuple, terminal: float, shaping: float) -> dict[str, dict]:
-        """Each seat's info: its view of the geometry and its reward split (SPEC §1.4)."""
+    def _infos(geometry: tuple, terminal: float, shaping: float, outcome_a: int, outcome_b: int) -> dict[str, dict]:
+        """Each seat's info: its view of the geometry, its reward split (SPEC §1.4) and its Outcome code.
+
+        The same keys on every step, reset's infos included, each holding a number."""
         _, _, distance, theta_a, theta_b, can_a, can_b, clear = geometry
         return {"a": {"theta_self": theta_a, "theta_opp": theta_b, "distance": distance, "line_of_sight": clear,
-                      "can_fire": can_a, "reward_terminal": terminal, "reward_shaping": shaping},
+                      "can_fire": can_a, "reward_terminal": terminal, "reward_shaping": shaping,
+                      "outcome": outcome_a},
                 "b": {"theta_self": theta_b, "theta_opp": theta_a, "distance": distance, "line_of_sight": clear,
-                      "can_fire": can_b, "reward_terminal": -terminal, "reward_shaping": -shaping}}
+                      "can_fire": can_b, "reward_terminal": -terminal, "reward_shaping": -shaping,
+                      "outcome": outcome_b}}
 
     def _observations(self) -> dict[str, np.ndarray]:
         (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h

@@ -36,8 +36,12 @@ class DuelVectorEnv:
     ``observations`` is then the first of the next episode. ``infos`` holds arrays for every
     arena: ``reward_terminal`` and ``reward_shaping`` (num_envs, 2); and, meaningful on the
     rows where ``terminated | truncated``, ``final_observation`` (num_envs, 2, OBS_DIM: the
-    observation the step reached, before the reset), ``outcome`` (num_envs, 2; +1 win,
-    -1 loss, 0 draw) and ``episode_length`` (num_envs,).
+    observation the step reached, before the reset), ``outcome`` (num_envs, 2) and
+    ``episode_length`` (num_envs,).
+
+    ``outcome`` here is the signed result, +1 win, -1 loss, 0 draw, from each seat's view
+    (what ``MatchResult.outcome`` and the learners' rollouts store), not duel_v0's
+    :class:`duel2d.Outcome` code (0 none, 1 win, 2 loss, 3 draw); a win is 1 in both.
     """
 
     def __init__(self, num_envs: int, config: DuelConfig | None = None, seed: int | None = None):

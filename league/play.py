@@ -56,11 +56,11 @@ def run_play(args: argparse.Namespace) -> int:
             if args.gif:
                 frames.append(env.render())
             actions = {agent: policies[agent](observations[agent][None])[0] for agent in env.agents}
-            observations, _, _, _, infos = env.step(actions)
+            observations, *_ = env.step(actions)
             steps += 1
         if args.gif:
             frames.append(env.render())
-        outcome = infos["a"]["outcome"]
+        outcome = env.last_outcome["a"]  # seat a's "win" / "lose" / "draw" (infos hold the Outcome code)
         outcomes[outcome] += 1
         print(f"episode {episode}: seat a ({args.policy_a}) {outcome} after {steps} steps")
     print(f"seat a ({args.policy_a}) vs seat b ({args.policy_b}): "

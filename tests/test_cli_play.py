@@ -1,5 +1,7 @@
 """``duel2d-league play`` and the top-level command line."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -24,6 +26,9 @@ def test_play_prints_each_outcome_and_a_tally(capsys):
     assert main(["play", "--episodes", "3", "--seed", "1", "--a", "flank", "--b", "stationary"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split(":")[0] for line in lines[:3]] == ["episode 0", "episode 1", "episode 2"]
+    # Each episode line names seat a's outcome in words (the env's infos hold an Outcome code).
+    for line in lines[:3]:
+        assert re.fullmatch(r"episode \d: seat a \(flank\) win after \d+ steps", line), line
     # The flanking heuristic beats the still partner (tests/test_league_tournament.py measures it).
     assert lines[3].startswith("seat a (flank) vs seat b (stationary): 3 wins, 0 losses, 0 draws")
 

@@ -16,8 +16,9 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, seed_test, state_test
 
 import duel2d
-from duel2d import DuelConfig, DuelVectorEnv, EgoEnv, duel_v0
+from duel2d import DuelConfig, DuelVectorEnv, EgoEnv, Outcome, duel_v0
 from duel2d.duel_v0 import DuelEnv
+from duel2d.scripted import make_policy
 from conftest import FAR, act, place
 
 
@@ -158,7 +159,7 @@ def test_ego_seat_b_gets_seat_b_rewards_and_endings():
     _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
     shaping_a = 0.02 * 1.0 + 0.03 * math.exp(-1.125) * 1.0   # r_ang = 1, w(2) = exp(-1.125)
     assert reward == pytest.approx(-10.0 - shaping_a, abs=1e-12)
-    assert terminated and not truncated and info["outcome"] == "lose"
+    assert terminated and not truncated and info["outcome"] == Outcome.LOSS
 
 
 # --- determinism, seeding and pickling --------------------------------------------------
@@ -378,6 +379,61 @@ def test_reset_accepts_positions_touching_a_surface():
 def test_bad_render_mode_is_refused():
     with pytest.raises(ValueError):
         duel_v0.parallel_env(render_mode="ascii")
+
+
+# --- infos: the same numeric keys on every step (SPEC §1.4) ----------------------------------
+
+INFO_KEYS = {"theta_self", "theta_opp", "distance", "line_of_sight", "can_fire", "reward_terminal",
+             "reward_shaping", "outcome"}
+
+
+def test_outcome_codes():
+    # The documented codes (README, duel_v0's card); code outside duel2d relies on WIN == 1.
+    assert [(o.name, int(o)) for o in Outcome] == [("NONE", 0), ("WIN", 1), ("LOSS", 2), ("DRAW", 3)]
+    assert [o.label for o in Outcome] == ["none", "win", "lose", "draw"]
+    assert [o.opposite for o in Outcome] == [Outcome.NONE, Outcome.LOSS, Outcome.WIN, Outcome.DRAW]
+
+
+def test_infos_have_the_same_numeric_keys_on_every_step_from_reset_on():
+    # The chasing seat alternates per episode and the other flies at random, so both seats win
+    # some episodes; time-outs (max_cycles 150) are draws.
+    env = duel_v0.parallel_env(max_cycles=150)
+    chase, rng = make_policy("chase"), np.random.default_rng(0)
+    observations, infos = env.reset(seed=0)
+    endings = {code: 0 for code in Outcome}
+    episode = 0
+    for _ in range(3000):
+        for agent in ("a", "b"):
+            assert set(infos[agent]) == INFO_KEYS
+            for key, value in infos[agent].items():
+                assert isinstance(value, (bool, int, float)) and np.isfinite(value), (key, value)
+            assert type(infos[agent]["outcome"]) is int
+        if not env.agents:
+            observations, infos = env.reset()
+            assert infos["a"]["outcome"] == infos["b"]["outcome"] == Outcome.NONE
+            episode += 1
+            continue
+        chaser = "ab"[episode % 2]
+        actions = {a: rng.uniform(-2, 2, 2) for a in ("a", "b")}
+        actions[chaser] = chase(observations[chaser][None])[0]
+        observations, _, term, trunc, infos = env.step(actions)
+        code_a, code_b = Outcome(infos["a"]["outcome"]), Outcome(infos["b"]["outcome"])
+        assert (code_a == Outcome.NONE) == (not (term["a"] or trunc["a"]))
+        assert code_b == code_a.opposite
+        if code_a != Outcome.NONE:
+            assert env.last_outcome == {"a": code_a.label, "b": code_b.label}
+            assert (code_a == Outcome.DRAW) == (infos["a"]["can_fire"] == infos["b"]["can_fire"])
+        endings[code_a] += 1
+    assert min(endings[Outcome.WIN], endings[Outcome.LOSS], endings[Outcome.DRAW]) > 0, endings
+
+
+def test_last_outcome_is_kept_through_reset_until_the_next_ending():
+    env, *_ = place({"a": (-8.0, -8.0), "b": (-8.0, -6.0)}, headings={"a": (0.0, 1.0), "b": (0.0, 1.0)})
+    assert env.last_outcome is None
+    act(env)
+    assert env.last_outcome == {"a": "win", "b": "lose"}
+    env.reset(seed=1)
+    assert env.last_outcome == {"a": "win", "b": "lose"}
 
 
 # --- the observation layout (SPEC §1.6), defined once in duel2d.layout ------------------------

@@ -1,5 +1,6 @@
 """duel_v0 next to the rest of the stack: DuelVectorEnv against the parallel env, SuperSuit +
-Stable-Baselines3, and rendering with matplotlib / Pillow."""
+Stable-Baselines3, TorchRL (when installed: the ``test`` extra), and rendering with
+matplotlib / Pillow."""
 
 from __future__ import annotations
 
@@ -9,10 +10,11 @@ import cloudpickle
 import numpy as np
 import pytest
 
-from duel2d import DuelConfig, DuelVectorEnv, duel_v0, save_gif
+from duel2d import DuelConfig, DuelVectorEnv, Outcome, duel_v0, save_gif
 from conftest import act, place
 
-OUTCOME = {"win": 1, "lose": -1, "draw": 0}
+# duel_v0's Outcome code of a finished episode -> the vector env's signed result (+1 / -1 / 0).
+OUTCOME = {Outcome.WIN: 1, Outcome.LOSS: -1, Outcome.DRAW: 0}
 # Long range and a wide cone: many more episodes end in a shot (wins, losses and draws).
 TRIGGER_HAPPY = DuelConfig(d_max=9.0, phi_max=50.0, max_cycles=120)
 
@@ -229,6 +231,47 @@ def test_supersuit_copies_are_seeded_by_the_reset():
     o1, o2 = make_sb3_vec_env(3).reset(), make_sb3_vec_env(3).reset()
     np.testing.assert_array_equal(o1, o2)
     assert not np.array_equal(o1, make_sb3_vec_env(4).reset())
+
+
+# --- TorchRL ---------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def torchrl_modules():
+    pytest.importorskip("tensordict")
+    torchrl_envs = pytest.importorskip("torchrl.envs")
+    from torchrl.envs.utils import MarlGroupMapType, check_env_specs
+    return torchrl_envs.PettingZooWrapper, MarlGroupMapType, check_env_specs
+
+
+@pytest.mark.parametrize("group_map", ["ALL_IN_ONE_GROUP", "ONE_GROUP_PER_AGENT"])
+def test_torchrl_rollout_across_episode_ends(torchrl_modules, group_map):
+    import warnings
+
+    import torch
+
+    PettingZooWrapper, MarlGroupMapType, check_env_specs = torchrl_modules
+    torch.manual_seed(0)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested using version")
+        env = PettingZooWrapper(env=duel_v0.parallel_env(config=TRIGGER_HAPPY), seed=0,
+                                group_map=getattr(MarlGroupMapType, group_map))
+    check_env_specs(env)
+    # Through many episode ends: the env resets itself and every info key is stacked step after step.
+    rollout = env.rollout(1500, break_when_any_done=False)
+    assert rollout.batch_size == torch.Size([1500])
+    groups = {"ALL_IN_ONE_GROUP": [("agents", 0), ("agents", 1)], "ONE_GROUP_PER_AGENT": [("a", 0), ("b", 0)]}
+    (group_a, index_a), (group_b, index_b) = groups[group_map]
+    outcome_a = rollout["next", group_a, "info", "outcome"][:, index_a]
+    outcome_b = rollout["next", group_b, "info", "outcome"][:, index_b]
+    done = rollout["next", "done"].reshape(-1)
+    assert done.sum() >= 10  # max_cycles = 120: at least 12 episodes ended
+    assert set(outcome_a[done].tolist()) <= {int(Outcome.WIN), int(Outcome.LOSS), int(Outcome.DRAW)}
+    assert (outcome_a[~done] == int(Outcome.NONE)).all()
+    opposite = {int(o): int(o.opposite) for o in Outcome}
+    assert outcome_b.tolist() == [opposite[int(c)] for c in outcome_a.tolist()]
+    assert {int(c) for c in outcome_a[done].tolist()} & {int(Outcome.WIN), int(Outcome.LOSS)}  # some shots
+    # The step after an ending starts a new episode: its info is reset's (outcome NONE).
+    assert (rollout[group_a, "info", "outcome"][1:][done[:-1]] == int(Outcome.NONE)).all()
 
 
 # --- rendering -----------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from duel2d import duel_v0
+from duel2d import Outcome, duel_v0
 from conftest import (D_MAX, DT, ETA, FAR, HALF, HEADING_EPS, OBSTACLES, RADIUS, V_MAX, WIN, act, box_distance,
                       expected_shaping, place, unit)
 
@@ -345,7 +345,7 @@ def test_obstacle_blocks_a_shot_within_range_and_angle():
     assert infos["a"]["theta_self"] == pytest.approx(0.0, abs=1e-7)
     assert infos["a"]["line_of_sight"] is False
     assert infos["a"]["can_fire"] is False
-    assert not term["a"] and not trunc["a"] and "outcome" not in infos["a"]
+    assert not term["a"] and not trunc["a"] and infos["a"]["outcome"] == Outcome.NONE
     assert infos["a"]["reward_terminal"] == 0.0
 
 
@@ -364,7 +364,8 @@ def test_a_alone_can_fire_and_wins():
     assert rewards["a"] == pytest.approx(WIN + shaping, abs=1e-12)
     assert rewards["b"] == pytest.approx(-WIN - shaping, abs=1e-12)
     assert term == {"a": True, "b": True} and trunc == {"a": False, "b": False}
-    assert infos["a"]["outcome"] == "win" and infos["b"]["outcome"] == "lose"
+    assert infos["a"]["outcome"] == Outcome.WIN and infos["b"]["outcome"] == Outcome.LOSS
+    assert env.last_outcome == {"a": "win", "b": "lose"}
     assert infos["a"]["reward_terminal"] == WIN and infos["b"]["reward_terminal"] == -WIN
     assert env.agents == []
 
@@ -377,7 +378,8 @@ def test_b_alone_can_fire_and_wins():
     assert rewards["b"] == pytest.approx(WIN - shaping_a, abs=1e-12)
     assert rewards["a"] == pytest.approx(-WIN + shaping_a, abs=1e-12)
     assert term["a"] and term["b"] and not trunc["a"] and not trunc["b"]
-    assert infos["b"]["outcome"] == "win" and infos["a"]["outcome"] == "lose"
+    assert infos["b"]["outcome"] == Outcome.WIN and infos["a"]["outcome"] == Outcome.LOSS
+    assert env.last_outcome == {"a": "lose", "b": "win"}
 
 
 def test_both_can_fire_is_a_terminated_draw():
@@ -385,7 +387,8 @@ def test_both_can_fire_is_a_terminated_draw():
     # r_ang = (1 - 1)/2 = 0, no terminal reward.
     assert rewards == {"a": pytest.approx(0.0, abs=1e-12), "b": pytest.approx(0.0, abs=1e-12)}
     assert term == {"a": True, "b": True} and trunc == {"a": False, "b": False}
-    assert infos["a"]["outcome"] == "draw" and infos["b"]["outcome"] == "draw"
+    assert infos["a"]["outcome"] == Outcome.DRAW and infos["b"]["outcome"] == Outcome.DRAW
+    assert env.last_outcome == {"a": "draw", "b": "draw"}
     assert infos["a"]["reward_terminal"] == 0.0
     assert env.agents == []
 
@@ -415,7 +418,7 @@ def test_firing_is_checked_after_the_motion():
     assert infos0["a"]["can_fire"] is False
     _, _, term, _, infos = act(env)
     assert infos["a"]["distance"] == pytest.approx(2.9, abs=1e-9)
-    assert term["a"] and infos["a"]["outcome"] == "win"
+    assert term["a"] and infos["a"]["outcome"] == Outcome.WIN
 
 
 def test_outcome_follows_who_fired_even_with_zero_win_reward():
@@ -424,13 +427,13 @@ def test_outcome_follows_who_fired_even_with_zero_win_reward():
     env, (_, rewards, term, _, infos) = _duel((-8.0, -8.0), (0.0, 1.0), (-8.0, -6.0), (0.0, 1.0), win_reward=0.0)
     assert infos["a"]["can_fire"] is True and infos["b"]["can_fire"] is False and term["a"]
     assert rewards["a"] == pytest.approx(expected_shaping(1.0, -1.0, 2.0), abs=1e-12)
-    assert infos["a"]["outcome"] == "win" and infos["b"]["outcome"] == "lose"
+    assert infos["a"]["outcome"] == Outcome.WIN and infos["b"]["outcome"] == Outcome.LOSS
 
 
 def test_a_shot_on_the_last_step_terminates_and_does_not_truncate():
     env, (_, _, term, trunc, infos) = _duel((-8.0, -8.0), (0.0, 1.0), (-8.0, -6.0), (0.0, 1.0), max_cycles=1)
     assert term == {"a": True, "b": True} and trunc == {"a": False, "b": False}
-    assert infos["a"]["outcome"] == "win"
+    assert infos["a"]["outcome"] == Outcome.WIN
 
 
 def test_time_out_is_a_truncated_draw():
@@ -440,8 +443,10 @@ def test_time_out_is_a_truncated_draw():
         assert term == {"a": False, "b": False}
         assert trunc == {"a": step == 3, "b": step == 3}
         if step < 3:
-            assert "outcome" not in infos["a"] and env.agents == ["a", "b"]
-    assert infos["a"]["outcome"] == "draw" and infos["b"]["outcome"] == "draw"
+            assert infos["a"]["outcome"] == Outcome.NONE and env.agents == ["a", "b"]
+            assert env.last_outcome is None  # no episode has ended yet
+    assert infos["a"]["outcome"] == Outcome.DRAW and infos["b"]["outcome"] == Outcome.DRAW
+    assert env.last_outcome == {"a": "draw", "b": "draw"}
     assert infos["a"]["reward_terminal"] == 0.0
     assert env.agents == []
     with pytest.raises(ValueError):

@@ -1,0 +1,33 @@
+"""Outcome: the integer code of how an episode of duel_v0 ended, from one seat's view."""
+
+from __future__ import annotations
+
+import enum
+
+
+class Outcome(enum.IntEnum):
+    """``infos[agent]["outcome"]`` of duel_v0: NONE (0) on every step while the episode runs
+    (and in reset's infos), then WIN (1), LOSS (2) or DRAW (3) on its last step.
+
+    The env stores plain ints (so every info value is a number TorchRL, Tianshou and
+    numpy take as is); ``Outcome(code)`` names one. ``label`` is the readable form used by
+    ``DuelEnv.last_outcome``: "win", "lose", "draw" (and "none").
+    """
+
+    NONE = 0
+    WIN = 1
+    LOSS = 2
+    DRAW = 3
+
+    @property
+    def label(self) -> str:
+        return _LABELS[self]
+
+    @property
+    def opposite(self) -> "Outcome":
+        """The other seat's view of the same ending: WIN <-> LOSS; DRAW and NONE stay."""
+        return _OPPOSITES.get(self, self)
+
+
+_LABELS = {Outcome.NONE: "none", Outcome.WIN: "win", Outcome.LOSS: "lose", Outcome.DRAW: "draw"}
+_OPPOSITES = {Outcome.WIN: Outcome.LOSS, Outcome.LOSS: Outcome.WIN}
