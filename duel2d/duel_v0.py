@@ -52,6 +52,10 @@ The readable form stays on the env: ``env.last_outcome`` is ``{"a": "win", "b": 
 a :class:`duel2d.DuelConfig` (``configs/duel2d.toml``); keyword overrides name its keys,
 e.g. ``max_cycles=100``. ``reset(seed, options)`` takes ``options`` with any of
 ``positions``, ``velocities``, ``headings``, each a dict from agent to a world-frame pair.
+``env.np_random`` is the env's numpy Generator (the spawn draws), seeded by
+``reset(seed=...)`` as in Gymnasium; wrappers that draw from it (SuperSuit's
+``frame_skip_v0``) shift later unseeded spawns. ``render()`` ignores any positional
+argument (RLlib passes the render mode).
 
 Every constant and formula is fixed by ``shared/SPEC.md`` §1.
 """
@@ -126,6 +130,18 @@ class DuelEnv(ParallelEnv):
         self._h = [[1.0, 0.0], [-1.0, 0.0]]
         self._steps = 0
         self.last_outcome: dict[str, str] | None = None
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's random generator (it draws the spawns), as in Gymnasium and PettingZoo:
+        ``reset(seed=...)`` seeds it; used before any seeded reset, it starts unseeded."""
+        if self._np_random is None:
+            self._np_random, _ = seeding.np_random()
+        return self._np_random
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._np_random = value
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
@@ -290,7 +306,8 @@ class DuelEnv(ParallelEnv):
 
     # --- rendering ---------------------------------------------------------------------
 
-    def render(self):
+    def render(self, *_: Any):
+        """A frame in ``render_mode``; positional arguments are ignored (RLlib's wrapper passes the mode)."""
         if self.render_mode is None:
             return None
         if self._renderer is None:

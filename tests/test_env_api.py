@@ -436,6 +436,33 @@ def test_last_outcome_is_kept_through_reset_until_the_next_ending():
     assert env.last_outcome == {"a": "win", "b": "lose"}
 
 
+# --- np_random (Gymnasium / PettingZoo convention) -------------------------------------------
+
+def test_np_random_is_a_generator_seeded_by_reset():
+    env1, env2 = duel_v0.parallel_env(), duel_v0.parallel_env()
+    env1.reset(seed=5)
+    env2.reset(seed=5)
+    assert isinstance(env1.np_random, np.random.Generator)
+    np.testing.assert_array_equal(env1.np_random.random(4), env2.np_random.random(4))
+    env2.reset(seed=6)
+    assert env1.np_random.random() != env2.np_random.random()
+
+
+def test_np_random_draws_the_spawns():
+    env1, env2 = duel_v0.parallel_env(), duel_v0.parallel_env()
+    env1.reset(seed=5)
+    env2.reset(seed=5)
+    env1.np_random.random()  # a wrapper's draw shifts the next unseeded spawn
+    assert not np.array_equal(env1.reset()[0]["a"], env2.reset()[0]["a"])
+    env1.np_random = np.random.default_rng(0)
+    env2.np_random = np.random.default_rng(0)
+    np.testing.assert_array_equal(env1.reset()[0]["a"], env2.reset()[0]["a"])
+
+
+def test_np_random_exists_before_the_first_reset():
+    assert isinstance(duel_v0.parallel_env().np_random, np.random.Generator)
+
+
 # --- the observation layout (SPEC §1.6), defined once in duel2d.layout ------------------------
 
 def test_layout_constants_by_hand():

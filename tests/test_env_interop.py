@@ -1,6 +1,6 @@
 """duel_v0 next to the rest of the stack: DuelVectorEnv against the parallel env, SuperSuit +
-Stable-Baselines3, TorchRL (when installed: the ``test`` extra), and rendering with
-matplotlib / Pillow."""
+Stable-Baselines3, SuperSuit's frame_skip, TorchRL (when installed: the ``test`` extra), RLlib's
+render call, and rendering with matplotlib / Pillow."""
 
 from __future__ import annotations
 
@@ -233,7 +233,46 @@ def test_supersuit_copies_are_seeded_by_the_reset():
     assert not np.array_equal(o1, make_sb3_vec_env(4).reset())
 
 
-# --- TorchRL ---------------------------------------------------------------------------------
+# --- SuperSuit's frame_skip, TorchRL, RLlib's render call -------------------------------------
+
+@pytest.mark.parametrize("num_frames", [3, (2, 5)], ids=["fixed", "drawn"])
+def test_supersuit_frame_skip(num_frames):
+    import supersuit as ss
+
+    def trace(seed):
+        env = ss.frame_skip_v0(duel_v0.parallel_env(config=TRIGGER_HAPPY), num_frames)
+        env.reset(seed=seed)
+        rng, out, counts = np.random.default_rng(seed), [], []
+        for _ in range(120):
+            if not env.agents:
+                env.reset()
+            before = env.unwrapped._steps
+            observations, rewards, term, trunc, infos = env.step({a: rng.uniform(-2, 2, 2) for a in ("a", "b")})
+            counts.append(env.unwrapped._steps - before if not (term["a"] or trunc["a"]) else None)
+            out.append((observations["a"], rewards["a"], infos["a"]["outcome"]))
+        return out, counts
+
+    out, counts = trace(4)
+    low, high = (num_frames, num_frames) if isinstance(num_frames, int) else num_frames
+    skipped = [c for c in counts if c is not None]
+    assert skipped and all(low <= c <= high for c in skipped)
+    if low != high:
+        assert len(set(skipped)) > 1  # drawn from the env's np_random
+    again, _ = trace(4)  # seeded by reset(seed=...): the same draws
+    for (o1, r1, c1), (o2, r2, c2) in zip(out, again):
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2 and c1 == c2
+
+
+def test_render_accepts_and_ignores_a_positional_mode():
+    # RLlib's ParallelPettingZooEnv calls env.render(render_mode).
+    env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, render_mode="rgb_array")
+    np.testing.assert_array_equal(env.render("rgb_array"), env.render())
+    np.testing.assert_array_equal(env.render("human"), env.render())  # ignored: the env's own mode draws
+    env.close()
+    quiet, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
+    assert quiet.render("rgb_array") is None
+
 
 @pytest.fixture(scope="module")
 def torchrl_modules():
