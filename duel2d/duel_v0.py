@@ -51,7 +51,8 @@ The readable form stays on the env: ``env.last_outcome`` is ``{"a": "win", "b": 
 **Arguments.** ``parallel_env(render_mode=None, config=None, **overrides)``: ``config`` is
 a :class:`duel2d.DuelConfig` (``configs/duel2d.toml``); keyword overrides name its keys,
 e.g. ``max_cycles=100``. ``reset(seed, options)`` takes ``options`` with any of
-``positions``, ``velocities``, ``headings``, each a dict from agent to a world-frame pair.
+``positions``, ``velocities``, ``headings``, each a dict from agent to a world-frame pair;
+any other key is a ValueError (except ``"options"``, the probe PettingZoo's API tests pass).
 ``env.np_random`` is the env's numpy Generator (the spawn draws), seeded by
 ``reset(seed=...)`` as in Gymnasium; wrappers that draw from it (SuperSuit's
 ``frame_skip_v0``) shift later unseeded spawns. ``render()`` ignores any positional
@@ -80,6 +81,9 @@ from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, build_sp
 AGENTS = ("a", "b")
 # Seat b's frame is the world rotated by 180 degrees: every vector negated.
 FRAME_SIGN = {"a": 1.0, "b": -1.0}
+OPTIONS = ("positions", "velocities", "headings")
+# PettingZoo's api_test and parallel_api_test call reset(options={"options": 1}) to probe the signature.
+PROBE_OPTIONS = ("options",)
 _NONE = int(Outcome.NONE)
 
 
@@ -152,12 +156,20 @@ class DuelEnv(ParallelEnv):
     # --- episode ---------------------------------------------------------------------
 
     def reset(self, seed: int | None = None, options: dict | None = None):
+        # Options are checked first: a refused reset draws nothing and changes nothing.
+        placed = self._parse_options({} if options is None else options)
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
         positions = draw_spawns(self._np_random, self.config)
         self._p = [list(p) for p in positions]
         self._v = [[0.0, 0.0], [0.0, 0.0]]
-        self._apply_options(options or {})
+        for i, pair in placed["positions"].items():
+            self._p[i] = pair
+        for i, pair in placed["velocities"].items():
+            self._v[i] = pair
+        self._h = [list(initial_heading(*p)) for p in self._p]
+        for i, pair in placed["headings"].items():
+            self._h[i] = pair
         for body, p, v in zip(self._bodies, self._p, self._v):
             body.position, body.velocity = p, v
         self._steps = 0
@@ -169,36 +181,48 @@ class DuelEnv(ParallelEnv):
             self.render()
         return observations, infos
 
-    def _option_pairs(self, options: dict, key: str):
+    @staticmethod
+    def _option_pairs(options: dict, key: str):
         table = options.get(key, {})
         if not isinstance(table, dict):
             raise ValueError(f"options[{key!r}] must be a dict from agent to an (x, y) pair, got {table!r}")
         for agent, pair in table.items():
             if agent not in AGENTS:
                 raise ValueError(f"options[{key!r}] names unknown agent {agent!r}; agents are {list(AGENTS)}")
-            values = np.asarray(pair, dtype=np.float64)
+            try:
+                values = np.asarray(pair, dtype=np.float64)
+            except (TypeError, ValueError):
+                values = np.full(0, np.nan)
             if values.shape != (2,) or not np.all(np.isfinite(values)):
                 raise ValueError(f"options[{key!r}][{agent!r}] must be two finite numbers, got {pair!r}")
             yield AGENTS.index(agent), values.tolist()
 
-    def _apply_options(self, options: dict) -> None:
-        """Place agents as ``options`` asks; other keys are ignored (PettingZoo's API test passes its own)."""
+    def _parse_options(self, options: dict) -> dict[str, dict[int, list[float]]]:
+        """``options`` checked, as {option: {agent index: world-frame pair}}; headings normalised.
+
+        An unknown key is an error: a typo ("position") would otherwise do nothing."""
+        if not isinstance(options, dict):
+            raise ValueError(f"options must be a dict with any of the keys {', '.join(OPTIONS)}, got {options!r}")
+        for key in options:
+            if key not in OPTIONS and key not in PROBE_OPTIONS:
+                raise ValueError(f"unknown reset option {key!r}; the known options are {', '.join(OPTIONS)}")
+        placed: dict[str, dict[int, list[float]]] = {key: {} for key in OPTIONS}
         for i, (x, y) in self._option_pairs(options, "positions"):
             if not self.config.disc_fits(x, y):
                 raise ValueError(f"options['positions'][{AGENTS[i]!r}] = ({x}, {y}) puts agent {AGENTS[i]!r} "
                                  f"(radius {self.config.agent_radius}) inside an obstacle or outside the arena")
-            self._p[i] = [x, y]
+            placed["positions"][i] = [x, y]
         for i, (vx, vy) in self._option_pairs(options, "velocities"):
             if math.hypot(vx, vy) > self.config.v_max:
                 raise ValueError(f"options['velocities'][{AGENTS[i]!r}] = ({vx}, {vy}) exceeds "
                                  f"v_max = {self.config.v_max}")
-            self._v[i] = [vx, vy]
-        self._h = [list(initial_heading(*p)) for p in self._p]
+            placed["velocities"][i] = [vx, vy]
         for i, (hx, hy) in self._option_pairs(options, "headings"):
             norm = math.hypot(hx, hy)
             if norm == 0.0:
                 raise ValueError(f"options['headings'][{AGENTS[i]!r}] must be a non-zero vector")
-            self._h[i] = [hx / norm, hy / norm]
+            placed["headings"][i] = [hx / norm, hy / norm]
+        return placed
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -209,10 +233,12 @@ class DuelEnv(ParallelEnv):
         cfg = self.config
         body_a, body_b = self._bodies
         (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
-        ux, uy = _action_pair("a", actions["a"])
-        body_a.velocity = _accelerate(va, ux, uy, cfg.a_max, cfg.dt, cfg.v_max)
-        ux, uy = _action_pair("b", actions["b"])  # seat b's frame is rotated by 180 degrees
-        body_b.velocity = _accelerate(vb, -ux, -uy, cfg.a_max, cfg.dt, cfg.v_max)
+        # Both actions are checked before anything moves: a refused step leaves the state as it was.
+        uax, uay = _action_pair("a", actions["a"])
+        ubx, uby = _action_pair("b", actions["b"])
+        body_a.velocity = _accelerate(va, uax, uay, cfg.a_max, cfg.dt, cfg.v_max)
+        # Seat b's frame is rotated by 180 degrees.
+        body_b.velocity = _accelerate(vb, -ubx, -uby, cfg.a_max, cfg.dt, cfg.v_max)
         self.space.step(cfg.dt)
         pa[0], pa[1] = body_a.position
         pb[0], pb[1] = body_b.position

@@ -381,6 +381,60 @@ def test_bad_render_mode_is_refused():
         duel_v0.parallel_env(render_mode="ascii")
 
 
+@pytest.mark.parametrize("bad_seat", ["a", "b"])
+@pytest.mark.parametrize("bad", [np.array([math.nan, 0.0], np.float32), np.zeros(3, np.float32), "up"],
+                         ids=["nan", "len3", "string"])
+def test_a_refused_step_changes_nothing(bad_seat, bad):
+    # Both agents are moving, so an action applied before the refusal would show in the state.
+    env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, velocities={"a": (0.5, 0.25), "b": (-1.0, 0.0)})
+    act(env, (1.0, 1.0), (1.0, -1.0))
+    before = (env.state(), [list(p) for p in env._p], [list(v) for v in env._v], [list(h) for h in env._h],
+              env._steps, [tuple(b.position) for b in env._bodies], [tuple(b.velocity) for b in env._bodies])
+    actions = {"a": np.array([2.0, -2.0], np.float32), "b": np.array([-2.0, 2.0], np.float32), bad_seat: bad}
+    with pytest.raises(ValueError, match=f"'{bad_seat}'"):
+        env.step(actions)
+    after = (env.state(), env._p, env._v, env._h, env._steps, [tuple(b.position) for b in env._bodies],
+             [tuple(b.velocity) for b in env._bodies])
+    np.testing.assert_array_equal(after[0], before[0])
+    assert after[1:] == before[1:]
+    # The episode goes on as if the refused step had never been tried.
+    twin, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, velocities={"a": (0.5, 0.25), "b": (-1.0, 0.0)})
+    act(twin, (1.0, 1.0), (1.0, -1.0))
+    np.testing.assert_array_equal(act(env, (0.5, 0.0))[0]["a"], act(twin, (0.5, 0.0))[0]["a"])
+
+
+@pytest.mark.parametrize("key", ["position", "velocity", "heading", "seed", "Positions"])
+def test_reset_refuses_an_unknown_option_naming_it_and_the_known_ones(key):
+    env = duel_v0.parallel_env()
+    with pytest.raises(ValueError, match=f"'{key}'.*positions, velocities, headings"):
+        env.reset(seed=0, options={key: {"a": (0.0, 5.0)}})
+
+
+def test_a_refused_reset_draws_nothing():
+    env, fresh = duel_v0.parallel_env(), duel_v0.parallel_env()
+    env.reset(seed=3)
+    fresh.reset(seed=3)
+    with pytest.raises(ValueError):
+        env.reset(options={"position": {"a": (0.0, 5.0)}})
+    with pytest.raises(ValueError):
+        env.reset(options={"positions": {"a": (-3.0, 1.0)}})  # inside O1
+    np.testing.assert_array_equal(env.reset()[0]["a"], fresh.reset()[0]["a"])
+
+
+def test_reset_accepts_pettingzoo_api_probe_and_empty_options():
+    # PettingZoo's api_test / parallel_api_test call reset(seed=0, options={"options": 1}).
+    env = duel_v0.parallel_env()
+    probed, _ = env.reset(seed=0, options={"options": 1})
+    plain, _ = duel_v0.parallel_env().reset(seed=0, options={})
+    np.testing.assert_array_equal(probed["a"], plain["a"])
+
+
+@pytest.mark.parametrize("options", [["positions"], "positions", 3], ids=["list", "str", "int"])
+def test_reset_refuses_options_that_are_no_dict(options):
+    with pytest.raises(ValueError, match="options must be a dict"):
+        duel_v0.parallel_env().reset(seed=0, options=options)
+
+
 # --- infos: the same numeric keys on every step (SPEC §1.4) ----------------------------------
 
 INFO_KEYS = {"theta_self", "theta_opp", "distance", "line_of_sight", "can_fire", "reward_terminal",
