@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 import pickle
+import subprocess
+import sys
 import warnings
 
 import cloudpickle
@@ -118,6 +120,24 @@ def test_pettingzoo_make_passes_max_cycles():
     env.reset(options={"positions": {"a": FAR["sw"], "b": FAR["ne"]}})
     assert not any(act(env)[3].values())
     assert all(act(env)[3].values())
+
+
+REGISTRY_SCRIPT = """
+import duel2d  # registers duel2d/duel-v0: PettingZoo 1.27's registry reads no entry points
+import pettingzoo
+env = pettingzoo.make("parallel", "duel2d/duel-v0", max_cycles=7)
+observations, _ = env.reset(seed=0)
+aec = pettingzoo.make("aec", "duel2d/duel-v0")
+aec.reset(seed=0)
+print(type(env).__name__, env.config.max_cycles, observations["a"].shape, aec.agent_selection)
+"""
+
+
+def test_pettingzoo_make_in_a_fresh_process_after_importing_duel2d():
+    # The README's recipe, in a process where nothing imported duel2d before (as a user's script).
+    done = subprocess.run([sys.executable, "-c", REGISTRY_SCRIPT], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["DuelEnv", "7", "(28,)", "a"]
 
 
 def test_gymnasium_make_ego_with_an_opponent():
