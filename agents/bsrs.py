@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import torch
 
-from agents.config import TrainConfig
 from agents.critic import values
 from agents.learner import Learner
 from agents.rollout import Rollout
@@ -36,10 +35,6 @@ def bsrs_reward(rewards: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, te
 
 
 class BSRS(Learner):
-    def __init__(self, obs_dim: int, act_dim: int, hp: TrainConfig, cfg: BSRSConfig, generator: torch.Generator):
-        super().__init__(obs_dim, act_dim, hp, generator)
-        self.cfg = cfg
-
     def update(self, batch: Rollout) -> dict[str, float]:
         # The potential is the critic before its update, detached (also GAE's baseline).
         v, v_next = values(self.critic, batch)

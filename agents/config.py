@@ -1,23 +1,18 @@
-"""The ego learners' configs: shared hyperparameters, one table per method, the run itself.
+"""The hyperparameters every ego learner shares: the top level of ``configs/ego.toml``.
 
-``configs/ego.toml`` mirrors these dataclasses one to one: its top-level keys are
-:class:`TrainConfig` (SPEC §2.6, Table 1), and its tables ``[pbrs]``, ``[rnd]``,
-``[vbrs]`` and ``[bsrs]`` are the method dataclasses defined beside each method
-(``agents/pbrs.py`` and so on). A file that names an unknown key or table, or a
-value of the wrong type or out of range, is refused with a :class:`ConfigError`
-that names it. The resolved config a run writes (``<out>/config.toml``) holds the
-shared keys, a ``[run]`` table (:class:`RunSpec`) and the table of its own method.
+:class:`TrainConfig` mirrors those keys one to one (docs/model.md §2.6, Table 1). Each
+method's own table is a dataclass beside the method (``agents/pbrs.py`` and so on); the
+registry of methods, the whole config file and the run itself are in agents/methods.py.
+This module knows no method.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from duel2d.config import ConfigError, TomlConfig, param, read_toml
+from duel2d.config import ConfigError, TomlConfig, param
 
-METHODS = ("ppo", "pbrs", "rnd", "vbrs", "vbrs-fixed", "bsrs")
 ACTORS = ("ppo", "a2c")
 
 
@@ -57,87 +52,6 @@ class TrainConfig(TomlConfig):
         if self.minibatch > self.num_envs * self.num_steps:
             raise ConfigError(f"minibatch: {self.minibatch} exceeds the rollout of "
                               f"num_envs * num_steps = {self.num_envs * self.num_steps} steps")
-
-
-@dataclass(frozen=True)
-class RunSpec(TomlConfig):
-    """What one ``train-ego`` run trains: the ``[run]`` table of ``<out>/config.toml``."""
-
-    method: str = param("vbrs", "learner", choices=METHODS)
-    opponent: str = param("stationary", "frozen opponent in seat b: a scripted name or an opponent file")
-    seed: int = param(0, "training seed", low=0)
-    episodes: int = param(20_000, "training episodes", low=1)
-    seat: str = param("a", "the learner's seat; the opponent takes the other (the league trains B in b)",
-                      choices=("a", "b"))
-
-
-def method_table(method: str) -> str | None:
-    """The TOML table a method reads its own constants from (``vbrs-fixed`` shares ``[vbrs]``)."""
-    return {"ppo": None, "vbrs-fixed": "vbrs"}.get(method, method)
-
-
-def method_config_classes() -> dict[str, type[TomlConfig]]:
-    """Table name -> config dataclass of that method."""
-    from agents.bsrs import BSRSConfig
-    from agents.pbrs import PBRSConfig
-    from agents.rnd import RNDConfig
-    from agents.vbrs import VBRSConfig
-    return {"pbrs": PBRSConfig, "rnd": RNDConfig, "vbrs": VBRSConfig, "bsrs": BSRSConfig}
-
-
-@dataclass(frozen=True)
-class EgoConfig:
-    """A whole ego config file: the shared keys and every method table."""
-
-    train: TrainConfig
-    methods: dict[str, TomlConfig]
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any], origin: str = "config") -> "EgoConfig":
-        classes = method_config_classes()
-        shared = {k: v for k, v in values.items() if not isinstance(v, dict)}
-        # A run's resolved config.toml also holds [run]; as --config it is ignored (the CLI says what to run).
-        tables = {k: v for k, v in values.items() if isinstance(v, dict) and k != "run"}
-        unknown = sorted(set(tables) - set(classes))
-        if unknown:
-            raise ConfigError(f"{origin}: unknown table(s) {', '.join('[' + t + ']' for t in unknown)}; "
-                              f"known tables: {', '.join('[' + t + ']' for t in classes)}")
-        try:
-            train = TrainConfig.from_dict(shared)
-        except ConfigError as err:
-            raise ConfigError(f"{origin}: {err}") from None
-        methods = {}
-        for name, klass in classes.items():
-            try:
-                methods[name] = klass.from_dict(tables.get(name, {}))
-            except ConfigError as err:
-                raise ConfigError(f"{origin}: [{name}] {err}") from None
-        return cls(train, methods)
-
-    @classmethod
-    def from_toml(cls, path: str | Path | None) -> "EgoConfig":
-        """Read ``path`` (every key optional); ``None`` gives the defaults (those of configs/ego.toml)."""
-        if path is None:
-            return cls.from_dict({}, "defaults")
-        values = read_toml(Path(path))
-        return cls.from_dict(values, str(path))
-
-    def method_config(self, method: str) -> TomlConfig | None:
-        table = method_table(method)
-        return None if table is None else self.methods[table]
-
-
-def resolved_toml(run: RunSpec, train: TrainConfig, method_cfg: TomlConfig | None) -> str:
-    """The text of ``<out>/config.toml``: shared keys, then ``[run]``, then the method's table."""
-    parts = ["# Resolved config of one train-ego run (agents/config.py).", train.to_toml(), "[run]", run.to_toml()]
-    if method_cfg is not None:
-        parts += [f"[{method_table(run.method)}]", method_cfg.to_toml()]
-    return "\n".join(parts)
-
-
-def read_resolved(path: Path) -> dict[str, Any]:
-    """``<out>/config.toml`` as plain TOML values, for comparing a resumed run with its request."""
-    return read_toml(path)
 
 
 def differing_keys(stored: dict[str, Any], requested: dict[str, Any], prefix: str = "") -> list[str]:

@@ -10,10 +10,9 @@ is that shared end of every method's update, applied to the method's reward:
 3. the critic's masked-TD fit to the same reward (agents/critic.py);
 4. the actor update on those advantages (agents/actor.py).
 
-Every method reports the main critic's batch TD loss after its update and its EMA:
-VBRS's main critic V_m drives beta with them (agents/vbrs.py); for the one-critic
-methods the main critic is their only critic, and the EMA (rho = LOG_EMA_RHO, VBRS's
-default) is logged only, so curves of all methods compare.
+Every method is constructed the same way, ``Method(hp, cfg, generator, duel_config)``
+(its own table of configs/ego.toml as ``cfg``, None for a method without one), so that
+the registry in agents/methods.py builds any of them.
 """
 
 from __future__ import annotations
@@ -24,47 +23,38 @@ import torch
 
 from agents.actor import ACTOR_UPDATES
 from agents.config import TrainConfig
-from agents.critic import td_loss, td_update, values
+from agents.critic import td_update, values
 from agents.gae import explained_variance, gae
 from agents.networks import Actor, Critic
 from agents.optim import adam
 from agents.rollout import Rollout
-
-LOG_EMA_RHO = 0.05
+from duel2d import ACT_DIM, OBS_DIM
+from duel2d.config import TomlConfig
+from duel2d.physics import DuelConfig
 
 
 class Learner:
     """Base of every method; a method implements :meth:`update` on top of :meth:`policy_step`."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hp: TrainConfig, generator: torch.Generator):
-        self.hp, self.generator = hp, generator
-        self.actor = Actor(obs_dim, act_dim, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
-        self.critic = self.new_critic(obs_dim)
+    def __init__(self, hp: TrainConfig, cfg: TomlConfig | None, generator: torch.Generator,
+                 duel_config: DuelConfig):
+        self.hp, self.cfg, self.generator = hp, cfg, generator
+        self.actor = Actor(OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
+        self.critic = self.new_critic()
         self.actor_opt = adam(self.actor, hp.actor_lr)
         self.critic_opt = adam(self.critic, hp.critic_lr)
         self.actor_update = ACTOR_UPDATES[hp.actor]
-        self.td_ema: float | None = None
         self.last: dict[str, torch.Tensor] = {}  # tensors of the last update, for tests and diagnostics
 
-    def new_critic(self, obs_dim: int) -> Critic:
-        return Critic(obs_dim, self.hp.hidden_units, self.hp.hidden_layers)
-
-    @property
-    def beta(self) -> float:
-        """The shaping coefficient applied in the last update (VBRS only; 0 elsewhere)."""
-        return 0.0
+    def new_critic(self) -> Critic:
+        return Critic(OBS_DIM, self.hp.hidden_units, self.hp.hidden_layers)
 
     def update(self, batch: Rollout) -> dict[str, float]:
         raise NotImplementedError
 
     def policy_step(self, batch: Rollout, reward: torch.Tensor,
-                    critic_values: tuple[torch.Tensor, torch.Tensor] | None = None,
-                    main_critic: bool = True) -> dict[str, float]:
-        """Steps 1-4 above for ``reward`` [T, N]; ``critic_values`` are (V(s), V(s')) if already known.
-
-        With ``main_critic`` the critic is the method's main critic and its post-update TD
-        loss and EMA are reported as ``main_td_loss``/``main_td_loss_ema``.
-        """
+                    critic_values: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict[str, float]:
+        """Steps 1-4 above for ``reward`` [T, N]; ``critic_values`` are (V(s), V(s')) if already known."""
         hp, flat = self.hp, batch.flat
         v, v_next = critic_values if critic_values is not None else values(self.critic, batch)
         advantages = gae(reward, v, v_next, batch.terminated, batch.dones, hp.gamma, hp.gae_lambda)
@@ -74,10 +64,6 @@ class Learner:
         stats.update(self.actor_update(self.actor, self.actor_opt, flat(batch.obs), flat(batch.actions),
                                        flat(batch.logprobs), flat(advantages), hp, self.generator))
         self.last = {"reward": reward, "advantages": advantages, "values": v, "next_values": v_next}
-        if main_critic:
-            loss = td_loss(*values(self.critic, batch), reward, batch.terminated, hp.gamma)
-            self.td_ema = loss if self.td_ema is None else (1 - LOG_EMA_RHO) * self.td_ema + LOG_EMA_RHO * loss
-            stats.update(main_td_loss=loss, main_td_loss_ema=self.td_ema, main_ev=stats["critic_ev"])
         stats["reward_mean"] = float(reward.mean())
         return stats
 
@@ -89,10 +75,11 @@ class Learner:
                 "critic_opt": self.critic_opt}
 
     def extra_state(self) -> dict[str, Any]:
-        return {"td_ema": self.td_ema}
+        """Method state beyond modules and optimisers (VBRS's beta schedule, RND's normalisers)."""
+        return {}
 
     def load_extra_state(self, state: dict[str, Any]) -> None:
-        self.td_ema = state["td_ema"]
+        pass
 
     def state_dict(self) -> dict[str, Any]:
         return {"components": {k: c.state_dict() for k, c in self.components().items()},

@@ -1,33 +1,120 @@
-"""The ego learners by name (SPEC §2): ppo, pbrs, rnd, vbrs, vbrs-fixed, bsrs."""
+"""The registry of ego learners (docs/model.md §2), the whole ego config file, and one run's spec.
+
+Each method is one entry of :data:`METHODS`: its learner class (built as
+``Learner(hp, cfg, generator, duel_config)``), the dataclass of its own table of
+``configs/ego.toml`` (None for a method with no constants of its own), the table's name,
+and a one-line description. Adding a method is one new file and one line here.
+
+``configs/ego.toml`` holds the shared keys (:class:`agents.config.TrainConfig`) and one
+table per method config; a file that names an unknown key or table, or a value of the
+wrong type or out of range, is refused with a :class:`ConfigError` that names it. The
+resolved config a run writes (``<out>/config.toml``) holds the shared keys, a ``[run]``
+table (:class:`RunSpec`) and the table of its own method.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
 import torch
 
-from agents.bsrs import BSRS
+from agents.bsrs import BSRS, BSRSConfig
 from agents.config import TrainConfig
 from agents.learner import Learner
-from agents.pbrs import PBRS
+from agents.pbrs import PBRS, PBRSConfig
 from agents.ppo import PPO
-from agents.rnd import RND
-from agents.vbrs import VBRS
-from duel2d.config import TomlConfig
+from agents.rnd import RND, RNDConfig
+from agents.vbrs import VBRS, VBRSConfig, VBRSFixed
+from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.physics import DuelConfig
 
-OBS_DIM, ACT_DIM = 28, 2  # SPEC §1.6
+SEED_MAX = 2**32 - 1  # seeds are 32-bit: every generator seeded from one takes it whole
 
 
-def make_learner(method: str, hp: TrainConfig, method_cfg: TomlConfig | None, generator: torch.Generator,
+@dataclass(frozen=True)
+class Method:
+    learner: type[Learner]
+    config: type[TomlConfig] | None    # the dataclass of its table in configs/ego.toml
+    table: str | None                  # that table's name (vbrs-fixed reads [vbrs])
+    description: str
+
+
+METHODS: dict[str, Method] = {
+    "ppo": Method(PPO, None, None, "PPO on the preset reward (the baseline)"),
+    "pbrs": Method(PBRS, PBRSConfig, "pbrs", "potential-based shaping with a hand-made potential"),
+    "rnd": Method(RND, RNDConfig, "rnd", "random network distillation as an exploration bonus"),
+    "vbrs": Method(VBRS, VBRSConfig, "vbrs", "value-based reward shaping, dynamic beta (the paper's method)"),
+    "vbrs-fixed": Method(VBRSFixed, VBRSConfig, "vbrs", "value-based reward shaping, beta = beta_max throughout"),
+    "bsrs": Method(BSRS, BSRSConfig, "bsrs", "bootstrapped shaping with the agent's own critic as potential"),
+}
+TABLES: dict[str, type[TomlConfig]] = {m.table: m.config for m in METHODS.values() if m.table is not None}
+
+
+def make_learner(method: str, hp: TrainConfig, cfg: TomlConfig | None, generator: torch.Generator,
                  duel_config: DuelConfig | None = None) -> Learner:
     """A fresh learner; its networks are initialised from torch's global RNG."""
-    if method == "ppo":
-        return PPO(OBS_DIM, ACT_DIM, hp, generator)
-    if method == "pbrs":
-        return PBRS(OBS_DIM, ACT_DIM, hp, method_cfg, generator, duel_config or DuelConfig())
-    if method == "rnd":
-        return RND(OBS_DIM, ACT_DIM, hp, method_cfg, generator)
-    if method in ("vbrs", "vbrs-fixed"):
-        return VBRS(OBS_DIM, ACT_DIM, hp, method_cfg, generator, fixed=method == "vbrs-fixed")
-    if method == "bsrs":
-        return BSRS(OBS_DIM, ACT_DIM, hp, method_cfg, generator)
-    raise ValueError(f"unknown method {method!r}")
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
+    return METHODS[method].learner(hp, cfg, generator, duel_config or DuelConfig())
+
+
+@dataclass(frozen=True)
+class RunSpec(TomlConfig):
+    """What one ``train-ego`` run trains: the ``[run]`` table of ``<out>/config.toml``."""
+
+    method: str = param("vbrs", "learner", choices=tuple(METHODS))
+    opponent: str = param("stationary", "frozen opponent in seat b: a scripted name or an opponent file")
+    seed: int = param(0, "training seed", low=0, high=SEED_MAX)
+    episodes: int = param(20_000, "training episodes", low=1)
+    seat: str = param("a", "the learner's seat; the opponent takes the other (the league trains B in b)",
+                      choices=("a", "b"))
+
+
+@dataclass(frozen=True)
+class EgoConfig:
+    """A whole ego config file: the shared keys and every method table."""
+
+    train: TrainConfig
+    methods: dict[str, TomlConfig]
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], origin: str = "config") -> "EgoConfig":
+        shared = {k: v for k, v in values.items() if not isinstance(v, dict)}
+        # A run's resolved config.toml also holds [run]; as --config it is ignored (the CLI says what to run).
+        tables = {k: v for k, v in values.items() if isinstance(v, dict) and k != "run"}
+        unknown = sorted(set(tables) - set(TABLES))
+        if unknown:
+            raise ConfigError(f"{origin}: unknown table(s) {', '.join('[' + t + ']' for t in unknown)}; "
+                              f"known tables: {', '.join('[' + t + ']' for t in TABLES)}")
+        try:
+            train = TrainConfig.from_dict(shared)
+        except ConfigError as err:
+            raise ConfigError(f"{origin}: {err}") from None
+        methods = {}
+        for name, klass in TABLES.items():
+            try:
+                methods[name] = klass.from_dict(tables.get(name, {}))
+            except ConfigError as err:
+                raise ConfigError(f"{origin}: [{name}] {err}") from None
+        return cls(train, methods)
+
+    @classmethod
+    def from_toml(cls, path: str | Path | None) -> "EgoConfig":
+        """Read ``path`` (every key optional); ``None`` gives the defaults (those of configs/ego.toml)."""
+        if path is None:
+            return cls.from_dict({}, "defaults")
+        return cls.from_dict(read_toml(Path(path)), str(path))
+
+    def method_config(self, method: str) -> TomlConfig | None:
+        table = METHODS[method].table
+        return None if table is None else self.methods[table]
+
+
+def resolved_toml(run: RunSpec, train: TrainConfig, method_cfg: TomlConfig | None) -> str:
+    """The text of ``<out>/config.toml``: shared keys, then ``[run]``, then the method's table."""
+    parts = ["# Resolved config of one train-ego run (agents/methods.py).", train.to_toml(), "[run]", run.to_toml()]
+    if method_cfg is not None:
+        parts += [f"[{METHODS[run.method].table}]", method_cfg.to_toml()]
+    return "\n".join(parts)

@@ -55,10 +55,8 @@ def pbrs_reward(rewards: torch.Tensor, obs: torch.Tensor, next_obs: torch.Tensor
 
 
 class PBRS(Learner):
-    def __init__(self, obs_dim: int, act_dim: int, hp: TrainConfig, cfg: PBRSConfig, generator: torch.Generator,
-                 duel_config: DuelConfig):
-        super().__init__(obs_dim, act_dim, hp, generator)
-        self.cfg = cfg
+    def __init__(self, hp: TrainConfig, cfg: PBRSConfig, generator: torch.Generator, duel_config: DuelConfig):
+        super().__init__(hp, cfg, generator, duel_config)
         low, high = duel_config.arena
         self.diagonal = (high - low) * math.sqrt(2.0)
 

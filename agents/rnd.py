@@ -27,7 +27,9 @@ from agents.learner import Learner
 from agents.networks import mlp
 from agents.optim import adam, clipped_step, minibatches
 from agents.rollout import Rollout
+from duel2d import OBS_DIM
 from duel2d.config import TomlConfig, param
+from duel2d.physics import DuelConfig
 
 
 @dataclass(frozen=True)
@@ -67,13 +69,12 @@ class RunningMeanStd:
 
 
 class RND(Learner):
-    def __init__(self, obs_dim: int, act_dim: int, hp: TrainConfig, cfg: RNDConfig, generator: torch.Generator):
-        super().__init__(obs_dim, act_dim, hp, generator)
-        self.cfg = cfg
-        self.target = mlp(obs_dim, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers).requires_grad_(False)
-        self.predictor = mlp(obs_dim, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers)
+    def __init__(self, hp: TrainConfig, cfg: RNDConfig, generator: torch.Generator, duel_config: DuelConfig):
+        super().__init__(hp, cfg, generator, duel_config)
+        self.target = mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers).requires_grad_(False)
+        self.predictor = mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers)
         self.predictor_opt = adam(self.predictor, hp.critic_lr)
-        self.obs_rms = RunningMeanStd((obs_dim,))
+        self.obs_rms = RunningMeanStd((OBS_DIM,))
         self.return_rms = RunningMeanStd()
         self.int_return = torch.zeros(hp.num_envs, dtype=torch.float64)
 

@@ -22,34 +22,34 @@ into ``out``:
 - ``train.csv``: one row per update (losses, entropy, approx KL, clip fraction, each
   critic's explained variance, beta, the main critic's TD loss and its EMA, ...);
 - ``checkpoint.pt``: written atomically (tmp file + os.replace) after every iteration;
+  its content is checksummed and checked on load (agents/rundir.py);
   it holds the learner (networks, optimisers, method state), the torch generator, the
   torch and numpy global RNG states, the env and opponent states, the counters and how
   many CSV rows were written. Rerunning the same command resumes from it and gives
   the same files as an uninterrupted run; a different config is refused.
 
-Runs use ``torch.set_num_threads(torch_threads)`` (1 by default): for 128-unit layers one
+The run holds the directory's lock (``.run.lock``) while it writes: a second writer of the
+same ``out`` is refused. Runs use ``torch.set_num_threads(torch_threads)`` (1 by default): for 128-unit layers one
 thread is faster than several on this machine, and results are then reproducible.
 """
 
 from __future__ import annotations
 
-import csv
-import inspect
-import io
 import math
-import os
-import sys
 import time
+import tomllib
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 import torch
 
-from agents.config import RunSpec, TrainConfig, differing_keys, read_resolved, resolved_toml
-from agents.methods import make_learner
+from agents.config import TrainConfig, differing_keys
+from agents.methods import RunSpec, make_learner, resolved_toml
 from agents.networks import ActorPolicy
+from agents.progress import Progress
 from agents.rollout import Policy, RolloutCollector
+from agents.rundir import CsvLog, RunDir, RunDirError, atomic_write, load_checkpoint, save_checkpoint, writable_dir
 from duel2d import DuelVectorEnv
 from duel2d.config import TomlConfig
 from duel2d.match import play_episodes
@@ -57,6 +57,7 @@ from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 
 CHECKPOINT_VERSION = 1
+OpponentLoader = Callable[[Path, int], Policy]  # (opponent file, sampling seed) -> policy
 
 
 class TrainError(ValueError):
@@ -70,38 +71,36 @@ def derive_seed(*key: int) -> int:
 
 # --- opponents -------------------------------------------------------------------------
 
-def opponent_factory(spec: str, duel_config: DuelConfig | None = None) -> Callable[[int], Policy]:
-    """``seed -> policy`` for a scripted name (duel2d.scripted) or an opponent file.
+def opponent_factory(spec: str, duel_config: DuelConfig | None = None,
+                     load_file: OpponentLoader | None = None) -> Callable[[int], Policy]:
+    """``seed -> policy`` for a scripted name (duel2d.scripted) or, with ``load_file``, an opponent file.
 
-    Opponent files are read by ``league.load_policy(path)`` (a later part of the project);
-    without it, or for a missing file or one it refuses, a :class:`TrainError` is raised.
+    Opponent files belong to the layer above (league.policy); its caller passes their loader
+    in. A missing file, or one ``load_file`` refuses, is a :class:`TrainError` now, before
+    anything is written.
     """
     if spec in SCRIPTED:
         return lambda seed: make_policy(spec, seed, duel_config)
     path = Path(spec)
-    if not path.exists():
-        raise TrainError(f"opponent {spec!r}: no such file (scripted opponents: {', '.join(SCRIPTED)})")
+    if load_file is None:
+        raise TrainError(f"opponent {spec!r}: not a scripted opponent ({', '.join(SCRIPTED)})")
     if not path.is_file():
-        raise TrainError(f"opponent {spec!r} is not a file (scripted opponents: {', '.join(SCRIPTED)})")
-    import league
-    load_policy = getattr(league, "load_policy", None)
-    if load_policy is None:
-        raise TrainError(f"opponent {spec!r}: opponent files need the league module (league.load_policy), "
-                         f"which this version does not have; use one of {', '.join(SCRIPTED)}")
-    takes_seed = "seed" in inspect.signature(load_policy).parameters
+        what = "no such file" if not path.exists() else "not a file"
+        raise TrainError(f"opponent {spec!r}: {what} (scripted opponents: {', '.join(SCRIPTED)})")
 
     def load(seed: int) -> Policy:
         try:
-            policy = load_policy(path, seed=seed) if takes_seed else load_policy(path)
-        except Exception as err:  # the league module decides what it accepts; report any refusal
-            raise TrainError(f"opponent {spec!r} is not an opponent policy file: {err}") from err
-        if not callable(policy):
-            raise TrainError(f"opponent {spec!r}: league.load_policy returned {type(policy).__name__}, "
-                             f"not a policy")
-        return policy
+            return load_file(path, seed)
+        except ValueError as err:  # the loader's refusal names the file and the reason
+            raise TrainError(str(err)) from None
 
-    load(0)  # refuse a wrong file now, before anything is written
+    load(0)
     return load
+
+
+def shaping_beta(learner) -> float:
+    """The ``beta`` column of eval.csv and train.csv: VBRS's coefficient, 0 for a method without one."""
+    return float(getattr(learner, "beta", 0.0))
 
 
 # --- evaluation ------------------------------------------------------------------------
@@ -168,7 +167,7 @@ class Trainer:
             row = {"episode": self.next_eval, "env_steps": steps}
             index = self.next_eval // hp.eval_every
             row.update(evaluate(self.learner.actor, self.make_opponent, index, hp, self.duel_config, self.run.seat))
-            row["beta"] = self.learner.beta
+            row["beta"] = shaping_beta(self.learner)
             evals.append(row)
             self.next_eval += hp.eval_every
         self.episodes = int(cumulative[-1])
@@ -178,7 +177,7 @@ class Trainer:
         stats = self.learner.update(batch)
         self.iteration += 1
         row = {"iteration": self.iteration, "episodes": self.episodes, "env_steps": self.env_steps,
-               "beta": self.learner.beta, **stats}
+               "beta": shaping_beta(self.learner), **stats}
         outcomes = batch.outcomes
         row["train_win_rate"] = float(np.mean(outcomes == 1)) if len(outcomes) else math.nan
         row["episode_length"] = float(np.mean(batch.lengths)) if len(batch.lengths) else math.nan
@@ -201,80 +200,7 @@ class Trainer:
             setattr(self, name, value)
 
 
-# --- files -----------------------------------------------------------------------------
-
-class CsvLog:
-    """An append-only CSV whose header is fixed by its first row."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.rows = 0
-        self.columns: list[str] | None = None
-
-    def append(self, row: dict[str, Any]) -> None:
-        new = self.columns is None
-        if new:
-            self.columns = list(row)
-        with self.path.open("a", newline="") as fh:
-            writer = csv.DictWriter(fh, self.columns)
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-        self.rows += 1
-
-    def keep(self, rows: int) -> None:
-        """Keep the header and the first ``rows`` rows, those the checkpoint knows (0: an empty file)."""
-        lines: list[list[str]] = []
-        if rows:
-            if self.path.exists():
-                with self.path.open(newline="") as fh:
-                    lines = list(csv.reader(fh))[:rows + 1]
-            if len(lines) < rows + 1:
-                raise TrainError(f"{self.path} has {max(len(lines) - 1, 0)} rows, the checkpoint expects {rows}")
-        self.rows = rows
-        self.columns = lines[0] if lines else None
-        text = io.StringIO(newline="")
-        csv.writer(text).writerows(lines)
-        atomic_write(self.path, text.getvalue().encode())
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write a tmp file, then os.replace it: a kill never leaves half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    buffer = io.BytesIO()
-    torch.save(state, buffer)
-    atomic_write(path, buffer.getvalue())
-
-
-class Progress:
-    """A one-line progress bar on stderr (carriage returns), only on a terminal and outside CI."""
-
-    def __init__(self, total: int, label: str, quiet: bool):
-        self.enabled = not quiet and sys.stderr.isatty() and not os.environ.get("CI")
-        self.total, self.label = total, label
-        self.start, self.start_steps = time.perf_counter(), None
-
-    def show(self, episodes: int, env_steps: int, win_rate: float, beta: float) -> None:
-        if not self.enabled:
-            return
-        if self.start_steps is None:
-            self.start_steps, self.start = env_steps, time.perf_counter()
-            rate = 0.0
-        else:
-            rate = (env_steps - self.start_steps) / max(time.perf_counter() - self.start, 1e-9)
-        sys.stderr.write(f"\r{self.label}: episodes {episodes}/{self.total} | win {win_rate:.2f} | "
-                         f"beta {beta:.5f} | {rate:,.0f} steps/s   ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-
+# --- the run ---------------------------------------------------------------------------
 
 def tensorboard_writer(logdir: str | None):
     """A SummaryWriter for ``logdir``, or None; TrainError when tensorboard is not installed."""
@@ -288,19 +214,15 @@ def tensorboard_writer(logdir: str | None):
     return SummaryWriter(logdir)
 
 
-def check_resumable(out: Path, config_text: str) -> bool:
-    """Whether ``out`` holds a run to resume; TrainError if it holds a different one."""
-    if out.exists() and not out.is_dir():
-        raise TrainError(f"--out {out} exists and is not a directory")
-    stored_path = out / "config.toml"
-    if not stored_path.exists():
+def check_resumable(run_dir: RunDir, config_text: str) -> bool:
+    """Whether ``run_dir`` holds a run to resume; TrainError if it holds a different one."""
+    if not run_dir.config_path.exists():
         return False
-    import tomllib
-    differences = differing_keys(read_resolved(stored_path), tomllib.loads(config_text))
+    differences = differing_keys(run_dir.read_config(), tomllib.loads(config_text))
     if differences:
-        raise TrainError(f"{out} holds a run with a different config; refusing to resume. Differences: "
+        raise TrainError(f"{run_dir.path} holds a run with a different config; refusing to resume. Differences: "
                          + "; ".join(differences) + ". Use another --out, or delete it to start over.")
-    return (out / "checkpoint.pt").exists()
+    return run_dir.checkpoint_path.exists()
 
 
 def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path, *,
@@ -315,59 +237,64 @@ def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out:
     warm-starts a fresh run, as the league's stages do; a resumed run ignores it.
     ``label`` names the run on the progress bar.
     """
-    out = Path(out)
-    config_text = resolved_toml(run, hp, method_cfg)
-    resume = check_resumable(out, config_text)
     writer = tensorboard_writer(tensorboard)
-    torch.set_num_threads(hp.torch_threads)
-    trainer = Trainer(run, hp, method_cfg, make_opponent, duel_config)
-    eval_log, train_log = CsvLog(out / "eval.csv"), CsvLog(out / "train.csv")
-    wall_before, last_win = 0.0, math.nan
-    if resume:
-        state = torch.load(out / "checkpoint.pt", weights_only=False)
-        if state.get("version") != CHECKPOINT_VERSION:
-            raise TrainError(f"{out / 'checkpoint.pt'} is of another version; delete {out} to start over")
-        trainer.load_state_dict(state["trainer"])
-        eval_log.keep(state["eval_rows"])
-        train_log.keep(state["train_rows"])
-        wall_before, last_win = state["wall_s"], state["last_win_rate"]
-        if state["done"]:
-            return trainer
-    else:
-        if init_learner is not None:
-            trainer.learner.load_state_dict(init_learner)
-        out.mkdir(parents=True, exist_ok=True)
-        for log in (eval_log, train_log):
-            log.keep(0)
-        atomic_write(out / "config.toml", config_text.encode())
-    progress = Progress(run.episodes, label or f"{run.method} vs {run.opponent} s{run.seed}", quiet)
-    start = time.perf_counter()
     try:
-        while True:
-            train_row, eval_rows = trainer.iterate()
-            wall = wall_before + time.perf_counter() - start
-            for row in eval_rows:
-                row["wall_s"] = wall
-                eval_log.append(row)
-                last_win = row["win_rate"]
-            if train_row is not None:
-                train_row["wall_s"] = wall
-                train_log.append(train_row)
-            if writer is not None:
-                _write_scalars(writer, train_row, eval_rows, trainer.env_steps)
-            save_checkpoint(out / "checkpoint.pt", {
-                "version": CHECKPOINT_VERSION, "config": config_text, "trainer": trainer.state_dict(),
-                "eval_rows": eval_log.rows, "train_rows": train_log.rows, "wall_s": wall,
-                "last_win_rate": last_win, "done": trainer.finished})
-            progress.show(trainer.episodes, trainer.env_steps, last_win, trainer.learner.beta)
-            if on_iteration is not None:
-                on_iteration(trainer)
-            if trainer.finished:
+        run_dir = RunDir(writable_dir(out))
+    except RunDirError as err:
+        raise TrainError(str(err)) from None
+    with run_dir.lock():
+        out = run_dir.path
+        config_text = resolved_toml(run, hp, method_cfg)
+        resume = check_resumable(run_dir, config_text)
+        torch.set_num_threads(hp.torch_threads)
+        trainer = Trainer(run, hp, method_cfg, make_opponent, duel_config)
+        eval_log, train_log = CsvLog(run_dir.eval_path), CsvLog(run_dir.train_path)
+        wall_before, last_win = 0.0, math.nan
+        if resume:
+            state = load_checkpoint(run_dir.checkpoint_path, weights_only=False)
+            if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+                raise TrainError(f"{run_dir.checkpoint_path} is not a checkpoint of this version; delete {out} to "
+                                 f"start over")
+            trainer.load_state_dict(state["trainer"])
+            eval_log.keep(state["eval_rows"])
+            train_log.keep(state["train_rows"])
+            wall_before, last_win = state["wall_s"], state["last_win_rate"]
+            if state["done"]:
                 return trainer
-    finally:
-        progress.close()
-        if writer is not None:
-            writer.close()
+        else:
+            if init_learner is not None:
+                trainer.learner.load_state_dict(init_learner)
+            for log in (eval_log, train_log):
+                log.keep(0)
+            atomic_write(run_dir.config_path, config_text.encode())
+        progress = Progress(run.episodes, label or f"{run.method} vs {run.opponent} s{run.seed}", quiet)
+        start = time.perf_counter()
+        try:
+            while True:
+                train_row, eval_rows = trainer.iterate()
+                wall = wall_before + time.perf_counter() - start
+                for row in eval_rows:
+                    row["wall_s"] = wall
+                    eval_log.append(row)
+                    last_win = row["win_rate"]
+                if train_row is not None:
+                    train_row["wall_s"] = wall
+                    train_log.append(train_row)
+                if writer is not None:
+                    _write_scalars(writer, train_row, eval_rows, trainer.env_steps)
+                save_checkpoint(run_dir.checkpoint_path, {
+                    "version": CHECKPOINT_VERSION, "config": config_text, "trainer": trainer.state_dict(),
+                    "eval_rows": eval_log.rows, "train_rows": train_log.rows, "wall_s": wall,
+                    "last_win_rate": last_win, "done": trainer.finished})
+                progress.show(trainer.episodes, trainer.env_steps, last_win, shaping_beta(trainer.learner))
+                if on_iteration is not None:
+                    on_iteration(trainer)
+                if trainer.finished:
+                    return trainer
+        finally:
+            progress.close()
+            if writer is not None:
+                writer.close()
 
 
 def _write_scalars(writer, train_row: dict | None, eval_rows: list[dict], env_steps: int) -> None:

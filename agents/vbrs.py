@@ -38,6 +38,7 @@ from agents.learner import Learner
 from agents.optim import adam
 from agents.rollout import Rollout
 from duel2d.config import TomlConfig, param
+from duel2d.physics import DuelConfig
 
 
 @dataclass(frozen=True)
@@ -84,11 +85,11 @@ def shaped_reward(rewards: torch.Tensor, main_next_values: torch.Tensor, termina
 class VBRS(Learner):
     """``self.critic`` is the auxiliary critic V_x (it feeds the actor); ``self.main`` is V_m."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hp: TrainConfig, cfg: VBRSConfig, generator: torch.Generator,
-                 fixed: bool = False):
-        super().__init__(obs_dim, act_dim, hp, generator)
-        self.cfg, self.fixed = cfg, fixed
-        self.main = self.new_critic(obs_dim)
+    fixed = False  # VBRSFixed holds beta at beta_max
+
+    def __init__(self, hp: TrainConfig, cfg: VBRSConfig, generator: torch.Generator, duel_config: DuelConfig):
+        super().__init__(hp, cfg, generator, duel_config)
+        self.main = self.new_critic()
         self.main_opt = adam(self.main, hp.critic_lr)
         self.schedule = BetaSchedule(beta=cfg.beta0)
 
@@ -111,7 +112,7 @@ class VBRS(Learner):
         # 4. Shaped reward with the updated V_m, detached, 0 at terminal s'.
         shaped = shaped_reward(batch.rewards, v_m_next, batch.terminated, self.schedule.beta)
         # 5. V_x on r~ feeds GAE over delta~, then the actor update.
-        stats = self.policy_step(batch, shaped, main_critic=False)
+        stats = self.policy_step(batch, shaped)
         stats.update(main_critic_loss=main_loss, main_td_loss=loss_k, main_td_loss_ema=self.schedule.lbar,
                      main_ev=main_ev, confidence=self.schedule.confidence, beta_target=self.schedule.target,
                      shaping_mean=float((shaped - batch.rewards).mean()))
@@ -126,3 +127,9 @@ class VBRS(Learner):
     def load_extra_state(self, state: dict[str, Any]) -> None:
         super().load_extra_state(state)
         self.schedule = BetaSchedule(**state["schedule"])
+
+
+class VBRSFixed(VBRS):
+    """The ablation "VBRS fixed": beta_k = beta_max throughout."""
+
+    fixed = True

@@ -34,7 +34,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from agents.config import EgoConfig, RunSpec, TrainConfig
+from agents.config import TrainConfig
+from agents.methods import EgoConfig, RunSpec
 from agents.train import Trainer, train_ego
 
 

@@ -30,14 +30,18 @@ from __future__ import annotations
 import copy
 import csv
 import io
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from agents.config import RunSpec, TrainConfig
+from agents.cli import count, seed_arg
+from agents.config import TrainConfig
+from agents.methods import RunSpec
 from agents.networks import ActorPolicy
-from agents.train import Trainer, atomic_write, derive_seed, train_ego
+from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
+from agents.train import Trainer, TrainError, derive_seed, train_ego
 from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.match import reset_policy
 from duel2d.physics import DuelConfig
@@ -160,9 +164,16 @@ def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: boo
 
     ``on_stage(stage, trainer)`` is called after each stage (tests use it to stop part-way).
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    duel_config = duel_config or DuelConfig()
+    try:
+        out = writable_dir(out)
+    except RunDirError as err:
+        raise TrainError(str(err)) from None
+    with DirLock(out / ".league.lock", f"league directory {out}"):
+        return _train_league(config, seed, out, quiet, duel_config or DuelConfig(), on_stage)
+
+
+def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_config: DuelConfig,
+                  on_stage) -> Path:
     previous: Trainer | None = None
     frozen = []  # B after stage 2 and after each self-play iteration, oldest first
     episodes_so_far = 0
@@ -202,11 +213,11 @@ def write_stages_csv(cfg: CurriculumConfig, out: Path) -> Path:
     """Every stage's ``eval.csv`` rows, tagged with stage and iteration, in curriculum order."""
     rows, offset = [], 0
     for stage in stages(cfg):
-        with (out / stage.name / "eval.csv").open(newline="") as fh:
-            for row in csv.DictReader(fh):
-                rows.append({"stage": stage.stage, "iteration": stage.iteration, "partner": stage.partner,
-                             "episode": row["episode"], "total_episode": offset + int(row["episode"]),
-                             **{k: row[k] for k in STAGE_COLUMNS[5:]}})
+        columns = RunDir(out / stage.name).read_eval()
+        for i, episode in enumerate(columns["episode"].astype(int)):
+            rows.append({"stage": stage.stage, "iteration": stage.iteration, "partner": stage.partner,
+                         "episode": episode, "total_episode": offset + episode,
+                         "env_steps": int(columns["env_steps"][i]), **{k: float(columns[k][i]) for k in STAGE_COLUMNS[6:]}})
         offset += stage.episodes
     path = out / "stages.csv"
     text = io.StringIO(newline="")
@@ -253,21 +264,21 @@ def add_train_opponent_parser(subparsers) -> None:
                                    description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default=None, metavar="TOML",
                         help="curriculum and PPO settings, e.g. configs/league.toml (default: its values, built in)")
-    parser.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="training seed, 0 to 2^32 - 1 (default 0)")
     parser.add_argument("--out", required=True, metavar="DIR", help="league directory (rerun to resume)")
-    parser.add_argument("--stage-episodes", type=int, nargs=3, metavar=("S1", "S2", "S3"), default=None,
-                        help="episodes of stage 1, stage 2 and of each self-play iteration")
-    parser.add_argument("--iterations", type=int, default=None, help="self-play iterations (default 15)")
+    defaults = CurriculumConfig()
+    parser.add_argument("--stage-episodes", type=count(1), nargs=3, metavar=("S1", "S2", "S3"), default=None,
+                        help="episodes of stage 1, stage 2 and of each self-play iteration (default: the "
+                             f"config's; built in {defaults.stage1_episodes} {defaults.stage2_episodes} "
+                             f"{defaults.selfplay_episodes})")
+    parser.add_argument("--iterations", type=count(1), default=None,
+                        help=f"self-play iterations (default: the config's; built in {defaults.iterations})")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(handler=run_train_opponent)
 
 
 def run_train_opponent(args) -> int:
-    import sys
-    from agents.train import TrainError
     try:
-        if args.seed < 0:
-            raise ConfigError(f"--seed must be non-negative, got {args.seed}")
         config = LeagueConfig.from_toml(args.config)
         overrides = {}
         if args.stage_episodes is not None:
@@ -277,7 +288,7 @@ def run_train_opponent(args) -> int:
         if overrides:
             config = LeagueConfig(config.curriculum.replace(**overrides), config.train)
         opponent = train_league(config, args.seed, args.out, quiet=args.quiet)
-    except (ConfigError, TrainError) as err:
+    except (ConfigError, TrainError, RunDirError) as err:
         print(f"duel2d-league train-opponent: error: {err}", file=sys.stderr)
         return 2
     print(f"opponent: {opponent}")

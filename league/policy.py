@@ -9,20 +9,25 @@ with pickled code in it is refused. It describes itself:
 - ``env_config``: the :class:`duel2d.DuelConfig` it was trained under, as a dict;
 - ``network``: the actor's layout (``obs_dim``, ``act_dim``, ``hidden_units``, ``hidden_layers``,
   ``log_std_min``, ``log_std_max``) and ``state_dict``: its weights.
+
+The archive's checksums are checked before anything is read (agents/rundir.py), so a
+damaged file is refused with its name, what is wrong and what to do. :func:`load_policy`
+also takes a ``train-ego`` run directory and plays its trained actor, read from the run's
+checkpoint with the same weights-only loading (plain tensors, numbers and numpy arrays).
 """
 
 from __future__ import annotations
 
-import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from agents.config import TrainConfig
 from agents.networks import Actor, ActorPolicy
-from agents.train import save_checkpoint
+from agents.rundir import DamagedFileError, RunDir, load_checkpoint, save_checkpoint
+from duel2d import ACT_DIM, OBS_DIM
 from duel2d.physics import DuelConfig
 
 FORMAT = "duel2d-league/opponent"
@@ -59,20 +64,26 @@ def save_policy(path: str | Path, actor: Actor, env_config: DuelConfig, *, kind:
     return path
 
 
+# numpy arrays (a run's RNG and env states) are data: allowed beside tensors when reading a checkpoint.
+NUMPY_ARRAYS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype,
+                *{type(np.dtype(code)) for code in "?bBhHiIlLqQefdgFDG"}]
+
+
+def _weights_only(path: Path, remedy: str, numpy_arrays: bool = False) -> Any:
+    """``torch.load(weights_only=True)`` of a checksummed archive; never runs code from the file."""
+    try:
+        with torch.serialization.safe_globals(NUMPY_ARRAYS if numpy_arrays else []):
+            return load_checkpoint(path, weights_only=True, remedy=remedy)
+    except DamagedFileError as err:
+        raise OpponentFileError(str(err)) from None
+
+
 def read_policy_file(path: str | Path) -> dict:
     """The file's contents, checked to be an opponent file; never runs code from it."""
     path = Path(path)
     if not path.is_file():
         raise OpponentFileError(f"opponent file not found: {path}")
-    if not zipfile.is_zipfile(path):
-        raise OpponentFileError(f"{path}: not an opponent file (not an archive written by torch.save)")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as err:
-        raise OpponentFileError(f"{path}: refused: the file holds pickled objects other than tensors and plain "
-                                f"values, which could run code ({str(err).splitlines()[0]})") from None
-    except Exception as err:  # torch raises several types for files that are not torch files at all
-        raise OpponentFileError(f"{path}: not an opponent file ({type(err).__name__}: {err})") from None
+    payload = _weights_only(path, "not an opponent file: use one that train-opponent wrote")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise OpponentFileError(f"{path}: not an opponent file (no format tag {FORMAT!r})")
     if payload.get("version") != VERSION:
@@ -84,22 +95,50 @@ def read_policy_file(path: str | Path) -> dict:
     return payload
 
 
+# The preset reward's weights change nothing a frozen policy sees or does: a policy trained
+# under one set stays valid under another (the misalignment ablation scales them).
+REWARD_KEYS = ("win_reward", "d_safe", "sigma", "k_ang", "k_dist")
+
+
 def check_env_config(payload: dict, env_config: DuelConfig, path: str | Path) -> None:
     """Refuse a policy trained under another arena: its observations would mean something else."""
     try:
         trained = DuelConfig.from_dict(payload["env_config"])
     except ValueError as err:
         raise OpponentFileError(f"{path}: its env config is not valid here: {err}") from None
-    if trained != env_config:
-        changed = [k for k, v in trained.to_dict().items() if v != getattr(env_config, k)]
+    changed = [k for k, v in trained.to_dict().items() if v != getattr(env_config, k) and k not in REWARD_KEYS]
+    if changed:
         raise OpponentFileError(f"{path}: trained under another env config (differs in {', '.join(changed)}); "
                                 f"refusing to play it in this arena")
 
 
+def read_run_actor(run: str | Path) -> dict:
+    """The trained actor of a train-ego run directory, in an opponent file's layout (weights only)."""
+    run_dir = RunDir(run)
+    if not run_dir.checkpoint_path.is_file():
+        raise OpponentFileError(f"{run}: not a train-ego run directory (no {run_dir.checkpoint_path.name})")
+    try:
+        hp = TrainConfig.from_dict({k: v for k, v in run_dir.read_config().items() if not isinstance(v, dict)})
+    except (OSError, ValueError) as err:
+        raise OpponentFileError(f"{run}: its config.toml does not read ({err})") from None
+    state = _weights_only(run_dir.checkpoint_path, "train the run again", numpy_arrays=True)
+    try:
+        weights = state["trainer"]["learner"]["components"]["actor"]
+    except (KeyError, TypeError):
+        raise OpponentFileError(f"{run_dir.checkpoint_path}: not a train-ego checkpoint") from None
+    layout = {"obs_dim": OBS_DIM, "act_dim": ACT_DIM, "hidden_units": hp.hidden_units,
+              "hidden_layers": hp.hidden_layers, "log_std_min": hp.log_std_min, "log_std_max": hp.log_std_max}
+    episodes = int(state["trainer"]["counters"]["episodes"])
+    return {"kind": "run", "stage": 0, "iteration": 0, "episodes": episodes,
+            "env_config": {k: _plain(v) for k, v in DuelConfig().to_dict().items()},
+            "network": layout, "state_dict": weights}
+
+
 def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | None = 0,
                 env_config: DuelConfig | None = None) -> ActorPolicy:
-    """Load an opponent file as a policy; refuse foreign files and files from another arena."""
-    payload = read_policy_file(path)
+    """Load an opponent file, or a train-ego run directory's actor, as a policy; refuse foreign
+    files and files from another arena."""
+    payload = read_run_actor(path) if Path(path).is_dir() else read_policy_file(path)
     check_env_config(payload, env_config if env_config is not None else DuelConfig(), path)
     try:
         actor = Actor(**payload["network"])
@@ -108,3 +147,8 @@ def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | No
         raise OpponentFileError(f"{path}: its network does not load: {err}") from None
     info = {k: payload[k] for k in ("kind", "stage", "iteration", "episodes") if k in payload}
     return ActorPolicy(actor.eval(), deterministic=deterministic, seed=seed, info=info)
+
+
+def load_opponent(path: Path, seed: int) -> ActorPolicy:
+    """The opponent loader the trainer takes (agents.train.OpponentLoader): sampling with ``seed``."""
+    return load_policy(path, seed=seed)

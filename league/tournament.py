@@ -21,6 +21,9 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.special import expit, log_expit
 
+from agents.cli import count, seed_arg
+from agents.progress import StatusLine
+from agents.rundir import RunDirError, writable_dir
 from duel2d.match import play_episodes
 from duel2d.physics import DuelConfig
 
@@ -92,8 +95,7 @@ def round_robin(players: dict[str, Callable[[int], object]], episodes: int, seed
 
 def write_results(result: TournamentResult, out: str | Path) -> dict[str, Path]:
     """``payoff.csv``, ``ratings.csv`` (strongest first) and ``payoff.png`` in ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = writable_dir(out)
     payoff = result.payoff
     paths = {"payoff": out / "payoff.csv", "ratings": out / "ratings.csv", "heatmap": out / "payoff.png"}
     with paths["payoff"].open("w", newline="") as fh:
@@ -119,18 +121,21 @@ def _heatmap(result: TournamentResult, path: Path) -> None:
     order = result.ranking()
     names = [result.names[i] for i in order]
     payoff = result.payoff[np.ix_(order, order)]
-    size = max(4.0, 0.45 * len(names) + 2.0)
-    figure = Figure(figsize=(size + 1.0, size))
+    size = max(5.0, 0.55 * len(names) + 3.0)
+    figure = Figure(figsize=(size + 1.5, size), layout="constrained")  # room for every label and the title
     FigureCanvasAgg(figure)
     ax = figure.add_subplot()
     image = ax.imshow(payoff, vmin=0.0, vmax=1.0, cmap="viridis")
+    for (row, column), value in np.ndenumerate(payoff):  # the number in each cell, legible on either end
+        if np.isfinite(value):
+            ax.text(column, row, f"{value:.2f}", ha="center", va="center", fontsize=6,
+                    color="black" if value > 0.6 else "white")
     ax.set_xticks(range(len(names)), names, rotation=90)
     ax.set_yticks(range(len(names)), [f"{n} ({result.ratings[i]:.0f})" for n, i in zip(names, order)])
     ax.set_xlabel("opponent (column)")
     ax.set_ylabel("player (row), Elo in brackets, strongest first")
-    ax.set_title("win rate of row against column, both seatings")
+    ax.set_title("Win rate of row against column, both seatings")
     figure.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
-    figure.tight_layout()
     figure.savefig(path, dpi=120)
 
 
@@ -153,24 +158,20 @@ SCRIPTED_PARTNERS = ("stationary", "bouncing")
 def add_tournament_parser(subparsers) -> None:
     parser = subparsers.add_parser("tournament", help="round robin of a league's snapshots and scripted partners",
                                    description=__doc__.split("\n\n")[0])
-    parser.add_argument("league_dir", help="a train-opponent output directory (snapshot_NN.pt files)")
-    parser.add_argument("--episodes", type=int, default=100, help="episodes per pair and seating (default 100)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first match (default 0)")
+    parser.add_argument("league_dir", metavar="LEAGUE", help="a train-opponent output directory (snapshot_NN.pt files)")
+    parser.add_argument("--episodes", type=count(1), default=100, help="episodes per pair and seating (default 100)")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the first match (default 0)")
     parser.add_argument("--out", default=None, help="output directory (default LEAGUE_DIR/tournament)")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
     parser.set_defaults(handler=run_tournament)
 
 
 def run_tournament(args) -> int:
-    import os
     import sys
 
     from duel2d.scripted import make_policy
     from league.policy import OpponentFileError, load_policy
 
-    if args.episodes < 1:
-        print("duel2d-league tournament: error: --episodes must be at least 1", file=sys.stderr)
-        return 2
     try:
         players = {path.stem: (lambda seed, path=path: load_policy(path, seed=seed)) for path in
                    snapshot_paths(args.league_dir)}
@@ -181,17 +182,15 @@ def run_tournament(args) -> int:
         return 2
     for name in SCRIPTED_PARTNERS:
         players[name] = lambda seed, name=name: make_policy(name, seed)
-    show = not args.quiet and sys.stderr.isatty() and not os.environ.get("CI")
-
-    def progress(done: int, total: int) -> None:
-        if show:
-            sys.stderr.write(f"\rtournament: {done}/{total} pairings played")
-            sys.stderr.flush()
-
-    result = round_robin(players, args.episodes, args.seed, progress=progress)
-    if show:
-        sys.stderr.write("\n")
-    paths = write_results(result, args.out or Path(args.league_dir) / "tournament")
+    status = StatusLine(args.quiet)
+    result = round_robin(players, args.episodes, args.seed,
+                         progress=lambda done, total: status.write(f"tournament: {done}/{total} pairings played"))
+    status.close()
+    try:
+        paths = write_results(result, args.out or Path(args.league_dir) / "tournament")
+    except RunDirError as err:
+        print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
+        return 2
     best = result.ranking()[0]
     print(f"strongest: {result.names[best]} (Elo {result.ratings[best]:.0f}); wrote "
           + ", ".join(str(p) for p in paths.values()))

@@ -15,7 +15,7 @@ import csv
 
 import pytest
 
-from agents.config import EgoConfig, RunSpec
+from agents.methods import EgoConfig, RunSpec
 from agents.train import train_ego
 
 

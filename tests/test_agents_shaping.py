@@ -21,7 +21,8 @@ from agents.optim import adam
 from agents.pbrs import PBRSConfig, attack_angle_and_distance, pbrs_reward, potential
 from agents.rnd import RND, RNDConfig
 from agents.rollout import Rollout
-from agents.vbrs import VBRS, BetaSchedule, VBRSConfig, beta_step, shaped_reward
+from agents.vbrs import VBRS, BetaSchedule, VBRSConfig, VBRSFixed, beta_step, shaped_reward
+from duel2d.physics import DuelConfig
 
 RHO, L0, BETA_MAX, TAU, DBETA = 0.05, 1.0, 0.01, 0.1, 0.0005
 GAMMA = 0.99
@@ -137,7 +138,7 @@ def test_shaped_reward_formula():
 
 def vbrs_with_probes(fixed=False):
     hp = small_hp(critic_lr=0.0)  # the critics never move: their targets are then known exactly
-    learner = VBRS(28, 2, hp, VBRSConfig(), torch.Generator().manual_seed(0), fixed=fixed)
+    learner = (VBRSFixed if fixed else VBRS)(hp, VBRSConfig(), torch.Generator().manual_seed(0), DuelConfig())
     learner.main, learner.critic = Probe(), Probe()
     learner.critic.w.data.fill_(0.5)  # V_x = 0.5 (s_0 + 2 s_1), V_m = s_0 + 2 s_1
     learner.main_opt, learner.critic_opt = adam(learner.main, 0.0), adam(learner.critic, 0.0)
@@ -200,8 +201,8 @@ def test_vbrs_fixed_shapes_with_beta_max_from_the_start():
 
 def test_vbrs_shapes_with_the_main_critic_after_its_update():
     torch.manual_seed(0)
-    learner = VBRS(28, 2, small_hp(), VBRSConfig(beta_max=0.05, dbeta=1.0, tau=1.0),
-                   torch.Generator().manual_seed(0))
+    learner = VBRS(small_hp(), VBRSConfig(beta_max=0.05, dbeta=1.0, tau=1.0),
+                   torch.Generator().manual_seed(0), DuelConfig())
     before = copy.deepcopy(learner.main)
     batch = make_batch()
     learner.update(batch)
@@ -269,7 +270,7 @@ def test_bsrs_reward_formula():
 
 def test_bsrs_uses_its_critic_before_the_update():
     torch.manual_seed(1)
-    learner = BSRS(28, 2, small_hp(), BSRSConfig(), torch.Generator().manual_seed(0))
+    learner = BSRS(small_hp(), BSRSConfig(), torch.Generator().manual_seed(0), DuelConfig())
     before = copy.deepcopy(learner.critic)
     batch = make_batch()
     learner.update(batch)
@@ -285,7 +286,7 @@ def test_bsrs_uses_its_critic_before_the_update():
 def test_rnd_novelty_falls_on_familiar_states_and_stays_high_on_new_ones():
     torch.manual_seed(0)
     hp = TrainConfig(num_envs=16, num_steps=64, minibatch=256, epochs=1)
-    learner = RND(28, 2, hp, RNDConfig(), torch.Generator().manual_seed(0))
+    learner = RND(hp, RNDConfig(), torch.Generator().manual_seed(0), DuelConfig())
     g = torch.Generator().manual_seed(1)
     familiar = torch.rand((1024, 28), generator=g) * 0.5          # one corner of observation space
     learner.obs_rms.update(familiar)
@@ -305,7 +306,7 @@ def test_rnd_novelty_falls_on_familiar_states_and_stays_high_on_new_ones():
 def test_rnd_reward_is_r_plus_scaled_intrinsic():
     torch.manual_seed(0)
     hp = small_hp(critic_lr=0.0)
-    learner = RND(28, 2, hp, RNDConfig(), torch.Generator().manual_seed(0))
+    learner = RND(hp, RNDConfig(), torch.Generator().manual_seed(0), DuelConfig())
     batch = make_batch()
     learner.update(batch)
     # Recompute by hand with the statistics the update left (obs stats from s', one batch).

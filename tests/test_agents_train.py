@@ -14,8 +14,8 @@ import sys
 import pytest
 import torch
 
-import league
-from agents.config import EgoConfig, RunSpec, TrainConfig
+from agents.config import TrainConfig
+from agents.methods import EgoConfig, RunSpec
 from agents.train import Progress, Trainer, evaluate, opponent_factory, train_ego
 from agents.cli import add_train_ego_parser
 from duel2d.config import ConfigError
@@ -39,16 +39,16 @@ def tiny(tmp_path):
     return path
 
 
-def cli(*args: str) -> int:
+def cli(*args: str, loader=None) -> int:
     """``duel2d-league train-ego --quiet ARGS``, on a parser holding only this subcommand."""
     parser = argparse.ArgumentParser(prog="duel2d-league")
-    add_train_ego_parser(parser.add_subparsers(dest="command", required=True))
+    add_train_ego_parser(parser.add_subparsers(dest="command", required=True), loader)
     parsed = parser.parse_args(["train-ego", "--quiet", *args])
     return parsed.handler(parsed)
 
 
 def test_the_main_command_line_has_train_ego():
-    from league.cli import build_parser
+    from study.cli import build_parser
     args = build_parser().parse_args(["train-ego", "--method", "vbrs", "--opponent", "random", "--out", "x"])
     assert (args.method, args.opponent, args.seed, args.episodes, args.actor) == ("vbrs", "random", 0, 20000, None)
     assert callable(args.handler)
@@ -74,7 +74,7 @@ def test_run_writes_its_files_and_evaluates_every_multiple(tiny, tmp_path):
     out = tmp_path / "run"
     assert cli("--method", "ppo", "--opponent", "stationary", "--episodes", "12", "--config", str(tiny),
                "--out", str(out)) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.pt", "config.toml", "eval.csv", "train.csv"]
+    assert sorted(p.name for p in out.iterdir()) == [".run.lock", "checkpoint.pt", "config.toml", "eval.csv", "train.csv"]
     evals = rows(out / "eval.csv", drop=())
     assert [int(r["episode"]) for r in evals] == [0, 4, 8, 12]
     assert list(evals[0]) == ["episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta",
@@ -86,9 +86,9 @@ def test_run_writes_its_files_and_evaluates_every_multiple(tiny, tmp_path):
         assert sum(rates) == pytest.approx(1.0) and all(x * 4 == round(x * 4) for x in rates)
         assert float(r["beta"]) == 0.0
     train = rows(out / "train.csv", drop=())
-    for column in ("pg_loss", "entropy", "approx_kl", "clip_frac", "critic_ev", "main_ev", "beta",
-                   "main_td_loss", "main_td_loss_ema", "critic_loss"):
+    for column in ("pg_loss", "entropy", "approx_kl", "clip_frac", "critic_ev", "beta", "critic_loss"):
         assert column in train[0]
+    assert "main_td_loss" not in train[0]  # a one-critic method logs no second pass over its critic
     assert [int(r["iteration"]) for r in train] == list(range(1, len(train) + 1))
     # The env_steps of an evaluation is when its multiple was reached: after the
     # previous iteration's steps and no later than its own iteration's.
@@ -191,38 +191,35 @@ def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys, args, code, me
     assert not out.exists()
 
 
-def test_missing_and_wrong_opponent_files(tmp_path, capsys, monkeypatch):
+def test_missing_and_wrong_opponent_files(tmp_path, capsys):
     out = tmp_path / "run"
-    assert cli("--method", "ppo", "--opponent", str(tmp_path / "nope.pt"), "--out", str(out)) == 2
+
+    def refuse(path, seed):
+        raise ValueError(f"{path}: not an opponent file")
+    assert cli("--method", "ppo", "--opponent", str(tmp_path / "nope.pt"), "--out", str(out), loader=refuse) == 2
     assert "no such file" in capsys.readouterr().err
-    assert cli("--method", "ppo", "--opponent", "chaser", "--out", str(out)) == 2  # a typo of a name
+    assert cli("--method", "ppo", "--opponent", "chaser", "--out", str(out), loader=refuse) == 2  # a typo of a name
     assert "no such file" in capsys.readouterr().err
     wrong = tmp_path / "notes.txt"
     wrong.write_text("not a policy")
-    monkeypatch.delattr(league, "load_policy", raising=False)
-    assert cli("--method", "ppo", "--opponent", str(wrong), "--out", str(out)) == 2
-    assert "opponent files need the league module" in capsys.readouterr().err
-
-    def refuse(path, **kwargs):
-        raise ValueError(f"{path}: not an opponent file")
-    monkeypatch.setattr(league, "load_policy", refuse, raising=False)
-    assert cli("--method", "ppo", "--opponent", str(wrong), "--out", str(out)) == 2
-    assert "is not an opponent policy file" in capsys.readouterr().err
+    assert cli("--method", "ppo", "--opponent", str(wrong), "--out", str(out), loader=refuse) == 2
+    assert "notes.txt: not an opponent file" in capsys.readouterr().err
+    assert cli("--method", "ppo", "--opponent", str(wrong), "--out", str(out)) == 2  # no loader: names only
+    assert "not a scripted opponent" in capsys.readouterr().err
     assert not out.exists()
 
 
-def test_opponent_file_is_loaded_through_league(tmp_path, monkeypatch):
+def test_opponent_file_is_loaded_through_the_callers_loader(tmp_path):
     from duel2d.scripted import Still
     path = tmp_path / "b.pt"
     path.write_bytes(b"x")
     seeds = []
 
-    def load_policy(p, *, seed=0):
-        seeds.append(seed)
+    def load(p, seed):
+        seeds.append((p, seed))
         return Still()
-    monkeypatch.setattr(league, "load_policy", load_policy, raising=False)
-    factory = opponent_factory(str(path))
-    assert callable(factory(7)) and seeds[-1] == 7
+    factory = opponent_factory(str(path), load_file=load)
+    assert callable(factory(7)) and seeds == [(path, 0), (path, 7)]  # checked once up front, then per seed
 
 
 def test_bad_config_exits_2_naming_the_key(tmp_path, capsys):

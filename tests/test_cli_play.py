@@ -9,7 +9,7 @@ from PIL import Image
 
 from agents.networks import Actor
 from duel2d import DuelConfig
-from league.cli import build_parser, main
+from study.cli import build_parser, main
 from league.policy import save_policy
 
 

@@ -10,7 +10,7 @@ import torch
 from agents.config import TrainConfig
 from duel2d import DuelConfig, duel_v0
 from duel2d.scripted import Bouncing, Still
-from league.cli import main
+from study.cli import main
 from league.curriculum import CurriculumConfig, LeagueConfig, PartnerMix, selfplay_partner, train_league
 from league.policy import load_policy, read_policy_file, save_policy
 from agents.networks import Actor, ActorPolicy

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from league.cli import main
+from study.cli import main
 
 T_975_9DF = 2.2621571628
 EPISODES, EVERY = 1000, 50
@@ -144,7 +144,7 @@ def test_full_study_tables_and_figures(full_study, capsys):
 
 
 def test_report_data_at_full_precision(full_study):
-    from league.report import write_report
+    from study.report import write_report
     data = write_report(full_study)
     assert data["final"]["ppo"][3] == pytest.approx(PPO[3])
     assert data["final"]["vbrs"][9] == pytest.approx(VBRS[9])
@@ -200,7 +200,7 @@ def test_partial_study_names_what_is_missing_and_skips_tests(tmp_path, capsys):
     assert "seed 4 at episode 500 of 1000" in text
     assert "`pbrs`: seeds 1, 2, 4 missing." in text
     assert "seed 3: no evaluation yet" in text
-    assert "`pbrs/seed04/eval.csv` left out: not an eval.csv" in text
+    assert "`pbrs/seed04` left out, damaged: eval.csv: not a eval.csv" in text
 
     t2 = table(text, "## Table 2")
     assert t2["vbrs"][0] == "3"                                     # seeds 1, 2, 3; not the unfinished 4

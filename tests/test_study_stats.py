@@ -1,4 +1,4 @@
-"""league.stats on small hand-made data whose answers are known independently of the code.
+"""study.stats on small hand-made data whose answers are known independently of the code.
 
 The expectations are worked out here by hand: the exact Wilcoxon null distribution by
 enumerating all 2^n sign patterns, the t-interval from its formula with the t quantile for
@@ -12,7 +12,7 @@ import math
 
 import pytest
 
-from league import stats
+from study import stats
 
 T_975_9DF = 2.2621571628  # the 0.975 quantile of Student's t with 9 df (statistical tables)
 

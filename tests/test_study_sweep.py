@@ -20,9 +20,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from league import sweep
-from league.cli import main
-from league.sweep import RunResult, RunState, SweepError, SweepProgress, make_grid, parse_seeds
+from study import execute as sweep
+from study.cli import main
+from agents.rundir import RunStatus as RunState
+from study.execute import RunResult, SweepProgress
+from study.grid import SweepError, make_grid, parse_seeds
 
 TINY = """num_envs = 4
 num_steps = 32
@@ -44,7 +46,7 @@ def tiny_config(tmp_path) -> Path:
 
 
 def sweep_command(out: Path, config: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "league.cli", "sweep", "--opponent", "stationary", "--out", str(out),
+    return [sys.executable, "-m", "study.cli", "sweep", "--opponent", "stationary", "--out", str(out),
             "--config", str(config), *extra]
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import os
 import re
 import sys
 import tomllib
@@ -32,13 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from league import stats
-from league.sweep import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
+from agents.rundir import EVAL_FILE, RunDir
+from agents.vbrs import VBRSConfig
+from study import stats
+from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
 
 SEED_DIR = re.compile(r"^seed(\d+)$")
 BASELINE = "ppo"
 PAPER_EPISODES, ZOOM_EPISODES = 20_000, 4_000
-DEFAULT_BETA_MAX = 0.01     # SPEC §2.4, for a `vbrs` run whose config is not at hand
+DEFAULT_BETA_MAX = VBRSConfig().beta_max   # for a `vbrs` run whose config is not at hand
 REPORT_FILE = "REPORT.md"
 
 
@@ -55,8 +58,7 @@ class RunData:
     path: Path
     columns: dict[str, np.ndarray]
     target: int | None          # training episodes the run was asked for, where known
-    eval_every: int | None
-    skipped_rows: int = 0
+    done: bool                  # every evaluation point of the run is there (agents/rundir.py)
 
     @property
     def episodes(self) -> np.ndarray:
@@ -67,15 +69,13 @@ class RunData:
         return int(self.episodes[-1]) if self.episodes.size else -1
 
     @property
+    def eval_every(self) -> int | None:
+        return int(self.episodes[1] - self.episodes[0]) if self.episodes.size > 1 else None
+
+    @property
     def finished(self) -> bool:
-        """Whether the run has its last evaluation: the largest multiple of eval_every within
-        its episodes (true when the run length is not known)."""
-        if not self.episodes.size:
-            return False
-        if self.target is None:
-            return True
-        every = self.eval_every or 1
-        return self.last_episode >= (self.target // every) * every
+        """Whether the run has its last evaluation (true when the run length is not known)."""
+        return self.done and self.episodes.size > 0
 
 
 @dataclass
@@ -91,37 +91,12 @@ class Study:
         return {s: r for s, r in sorted(self.runs.get(group, {}).items()) if r.finished}
 
 
-def read_eval(path: Path) -> tuple[dict[str, np.ndarray], int]:
-    """The columns of an eval.csv as float arrays, and how many rows were unreadable (a run
-    being written may end in half a row)."""
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        names = reader.fieldnames or []
-        if not names:  # a run that has just started: no evaluation yet
-            return {"episode": np.zeros(0), "win_rate": np.zeros(0)}, 0
-        if "episode" not in names or "win_rate" not in names:
-            raise ValueError(f"not an eval.csv (columns {', '.join(names)})")
-        rows, bad = [], 0
-        for row in reader:
-            try:
-                rows.append({k: float(row[k]) for k in names})
-            except (TypeError, ValueError):
-                bad += 1
-    columns = {k: np.array([r[k] for r in rows], dtype=float) for k in names}
-    return columns, bad
-
-
-def _run_config(run_dir: Path) -> tuple[int | None, int | None, dict]:
-    """(episodes, eval_every, the [vbrs] table) from a run's config.toml, where readable."""
+def _vbrs_table(run_dir: RunDir) -> dict:
+    """The [vbrs] table of a run's config.toml, where it has one."""
     try:
-        with (run_dir / "config.toml").open("rb") as fh:
-            config = tomllib.load(fh)
-    except (OSError, tomllib.TOMLDecodeError):
-        return None, None, {}
-    episodes = config.get("run", {}).get("episodes")
-    every = config.get("eval_every")
-    return (episodes if isinstance(episodes, int) else None, every if isinstance(every, int) else None,
-            config.get("vbrs", {}))
+        return run_dir.read_config().get("vbrs", {}) if run_dir.config_path.exists() else {}
+    except ValueError:
+        return {}
 
 
 def _group_order(name: str) -> tuple:
@@ -145,7 +120,7 @@ def load_study(root: str | Path) -> Study:
             meta = tomllib.loads(study_file.read_text())
         except (OSError, tomllib.TOMLDecodeError) as err:
             raise StudyError(f"{study_file}: not readable ({err})") from None
-    csvs = sorted(p for p in root.glob("*/seed*/eval.csv") if SEED_DIR.match(p.parent.name))
+    csvs = sorted(p for p in root.glob(f"*/seed*/{EVAL_FILE}") if SEED_DIR.match(p.parent.name))
     if not meta and not csvs:
         raise StudyError(f"{root} is not a study: it has neither {STUDY_FILE} nor any <method>/seedNN/eval.csv "
                          f"(run duel2d-league sweep --out {root} first)")
@@ -155,18 +130,16 @@ def load_study(root: str | Path) -> Study:
     beta_max = dict(meta.get("beta_max", {}))
     for path in csvs:
         group, seed = path.parent.parent.name, int(SEED_DIR.match(path.parent.name).group(1))
-        try:
-            columns, bad = read_eval(path)
-        except (OSError, ValueError) as err:
-            notes.append(f"`{group}/seed{seed:02d}/eval.csv` left out: {err}")
+        run_dir = RunDir(path.parent)
+        status = run_dir.status(episodes=study_episodes)  # the sweep's own test of a finished, intact run
+        if status.kind == "damaged":
+            where = status.note.replace(f"{run_dir.path}{os.sep}", "")
+            notes.append(f"`{group}/seed{seed:02d}` left out, damaged: {where}")
             continue
-        episodes, every, vbrs = _run_config(path.parent)
-        if every is None and columns["episode"].size > 1:
-            every = int(columns["episode"][1] - columns["episode"][0])
-        run = RunData(group, seed, path.parent, columns, episodes or study_episodes, every, bad)
-        runs.setdefault(group, {})[seed] = run
-        if bad:
-            notes.append(f"`{group}/seed{seed:02d}/eval.csv`: {bad} unreadable row(s) ignored")
+        columns = run_dir.read_eval(study_episodes)
+        target = run_dir.run_length(study_episodes)[0]
+        runs.setdefault(group, {})[seed] = RunData(group, seed, path.parent, columns, target, status.kind == "done")
+        vbrs = _vbrs_table(run_dir)
         if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
             try:
                 method, beta = parse_group(group)

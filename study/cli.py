@@ -1,4 +1,10 @@
-"""duel2d-league: train duel agents, build the opponent league and run the VBRS study."""
+"""duel2d-league: train duel agents, build the opponent league and run the VBRS study.
+
+The command line sits at the top of the layers, duel2d <- agents <- league <- study: every
+subcommand lives beside what it runs and registers itself with an ``add_*_parser(subparsers)``
+function, and only this module knows them all. It hands the trainer the one thing the
+lower layer must not import: the loader of opponent files (league.policy).
+"""
 
 from __future__ import annotations
 
@@ -8,18 +14,19 @@ import sys
 from agents.cli import add_train_ego_parser
 from league.curriculum import add_train_opponent_parser
 from league.play import add_play_parser
-from league.quickstart import add_quickstart_parser
-from league.report import add_report_parser
-from league.sweep import add_sweep_parser
+from league.policy import load_opponent
 from league.tournament import add_tournament_parser
+from study.quickstart import add_quickstart_parser
+from study.report import add_report_parser
+from study.sweep import add_sweep_parser
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="duel2d-league", description=__doc__)
+    parser = argparse.ArgumentParser(prog="duel2d-league", description=__doc__.split("\n\n")[0])
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_quickstart_parser(subparsers)
     add_play_parser(subparsers)
-    add_train_ego_parser(subparsers)
+    add_train_ego_parser(subparsers, load_opponent)
     add_train_opponent_parser(subparsers)
     add_tournament_parser(subparsers)
     add_sweep_parser(subparsers)

@@ -1,0 +1,310 @@
+"""A run directory: the files one training run writes, and the one place that reads them.
+
+``train-ego`` (agents/train.py) writes, into its ``--out``:
+
+- ``config.toml``: the resolved config (agents/methods.py, ``resolved_toml``);
+- ``eval.csv``: one row per evaluation point, at episodes 0, e, 2e, ... (e = ``eval_every``)
+  up to the run's last multiple of e (docs/model.md §4);
+- ``train.csv``: one row per update, iterations 1, 2, ...;
+- ``checkpoint.pt``: everything a resume needs, written atomically after every iteration;
+- ``error.txt``: the traceback of a run that failed under a sweep;
+- ``.run.lock``: held (``flock``) by the one process that writes the run.
+
+What a finished, intact run is, is decided here once, from the files a published study
+keeps (``config.toml`` and the CSVs, never the checkpoint), and both the sweep and the
+report ask :meth:`RunDir.status`. A damaged file is named with what is wrong and what to do.
+
+Every file is written whole or not at all (a tmp file, then ``os.replace``), so a kill
+never leaves half a file. Checkpoints and opponent files are ``torch.save`` archives: zip
+files that carry a CRC-32 of every member; :func:`load_checkpoint` checks every CRC before
+it unpickles anything, so a flipped byte is refused instead of trained on.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import pickle
+import tomllib
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.config import differing_keys
+
+CONFIG_FILE, EVAL_FILE, TRAIN_FILE = "config.toml", "eval.csv", "train.csv"
+CHECKPOINT_FILE, ERROR_FILE, LOCK_FILE = "checkpoint.pt", "error.txt", ".run.lock"
+EVAL_COLUMNS = ("episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta")
+
+
+class RunDirError(ValueError):
+    """A run directory, or a file in it, that cannot be used as asked; exit code 2."""
+
+
+class DamagedFileError(RunDirError):
+    """A file that is not what it should be: truncated, emptied, altered or foreign."""
+
+
+class RunBusy(RunDirError):
+    """Another process holds the directory's lock."""
+
+
+# --- whole-file writes and checked reads ----------------------------------------------------
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write a tmp file, then os.replace it: a kill never leaves half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """``torch.save`` into a zip archive with a CRC-32 per member, written atomically."""
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write(Path(path), buffer.getvalue())
+
+
+def verify_archive(path: Path, remedy: str) -> None:
+    """Refuse a file that is not an intact ``torch.save`` archive (every member's CRC checked)."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, EOFError, ValueError) as err:
+        raise DamagedFileError(f"{path} is damaged: not a complete torch archive ({err}); {remedy}") from None
+    if bad is not None:
+        raise DamagedFileError(f"{path} is damaged: the checksum of its member {bad!r} does not match its "
+                               f"content; {remedy}")
+
+
+def load_checkpoint(path: Path, *, weights_only: bool, remedy: str | None = None) -> Any:
+    """``torch.load`` of a file that :func:`verify_archive` passed; DamagedFileError otherwise."""
+    path = Path(path)
+    remedy = remedy or f"delete {path.parent} to start that run from nothing"
+    verify_archive(path, remedy)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=weights_only)
+    except pickle.UnpicklingError as err:  # weights-only loading met a global: code, not data
+        raise DamagedFileError(f"{path}: refused: it holds pickled objects other than tensors and plain values, "
+                               f"which could run code ({str(err).splitlines()[-1].strip()[:200]})") from None
+    except Exception as err:  # an intact archive that torch still cannot read: not ours
+        raise DamagedFileError(f"{path} is not readable ({type(err).__name__}: {str(err).splitlines()[0]}); "
+                               f"{remedy}") from None
+
+
+class DirLock:
+    """An exclusive, non-blocking ``flock`` on ``path``, released by the kernel when its holder dies."""
+
+    def __init__(self, path: Path, what: str):
+        self.path, self.what, self.fh = Path(path), what, None
+
+    def __enter__(self) -> "DirLock":
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: no locking
+            return self
+        self.fh = self.path.open("a")
+        try:
+            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.fh.close()
+            self.fh = None
+            raise RunBusy(f"{self.what} is in use by another process ({self.path} is locked); wait for it to "
+                          f"finish, or stop it") from None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.fh is not None:
+            self.fh.close()
+            self.fh = None
+
+
+class CsvLog:
+    """An append-only CSV whose header is fixed by its first row."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.rows = 0
+        self.columns: list[str] | None = None
+
+    def append(self, row: dict[str, Any]) -> None:
+        new = self.columns is None
+        if new:
+            self.columns = list(row)
+        with self.path.open("a", newline="") as fh:
+            writer = csv.DictWriter(fh, self.columns)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        self.rows += 1
+
+    def keep(self, rows: int) -> None:
+        """Keep the header and the first ``rows`` rows, those the checkpoint knows (0: an empty file)."""
+        lines: list[list[str]] = []
+        if rows:
+            if self.path.exists():
+                with self.path.open(newline="") as fh:
+                    lines = list(csv.reader(fh))[:rows + 1]
+            if len(lines) < rows + 1:
+                raise DamagedFileError(f"{self.path} has {max(len(lines) - 1, 0)} rows, its checkpoint expects "
+                                       f"{rows}; delete {self.path.parent} to start that run from nothing")
+        self.rows = rows
+        self.columns = lines[0] if lines else None
+        text = io.StringIO(newline="")
+        csv.writer(text).writerows(lines)
+        atomic_write(self.path, text.getvalue().encode())
+
+
+# --- reading a run -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunStatus:
+    """What a run directory holds.
+
+    ``kind``: ``"new"`` (nothing to read), ``"partial"`` (intact, not finished), ``"done"``
+    (intact and finished: every evaluation point the run's config asks for), ``"damaged"``
+    (``note`` says what is wrong), or ``"other"`` (a run of another config).
+    """
+
+    kind: str
+    episodes: int = 0       # the episode of the last evaluation point read
+    note: str = ""
+
+
+def read_csv_columns(path: Path, required: tuple[str, ...], finite: bool) -> dict[str, np.ndarray]:
+    """A CSV's columns as float arrays; DamagedFileError for a missing column, an unreadable row,
+    or (``finite``) a non-finite cell. A last row cut short by a kill mid-write is dropped."""
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        return {name: np.zeros(0) for name in required}
+    header = rows[0]
+    missing = [name for name in required if name not in header]
+    if missing:
+        raise DamagedFileError(f"{path}: not a {path.name} (no column {', '.join(missing)}; columns: "
+                               f"{', '.join(header) or 'none'})")
+    body = rows[1:]
+    if body and len(body[-1]) != len(header):
+        body = body[:-1]  # the half row a kill mid-append leaves; the resume rewrites it
+    values = np.empty((len(body), len(header)))
+    for i, row in enumerate(body, start=2):
+        try:
+            if len(row) != len(header):
+                raise ValueError(f"{len(row)} cells, the header has {len(header)}")
+            values[i - 2] = [float(cell) for cell in row]
+        except ValueError as err:
+            raise DamagedFileError(f"{path}, line {i}: unreadable row ({err})") from None
+        if finite and not np.isfinite(values[i - 2]).all():
+            bad = [header[j] for j in np.flatnonzero(~np.isfinite(values[i - 2]))]
+            raise DamagedFileError(f"{path}, line {i}: non-finite {', '.join(bad)}")
+    return {name: values[:, j] for j, name in enumerate(header)}
+
+
+class RunDir:
+    """The files of one run (see the module docstring)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    config_path = property(lambda self: self.path / CONFIG_FILE)
+    eval_path = property(lambda self: self.path / EVAL_FILE)
+    train_path = property(lambda self: self.path / TRAIN_FILE)
+    checkpoint_path = property(lambda self: self.path / CHECKPOINT_FILE)
+    error_path = property(lambda self: self.path / ERROR_FILE)
+
+    def lock(self) -> DirLock:
+        """The run's lock: every writer of the directory holds it (RunBusy for a second one)."""
+        return DirLock(self.path / LOCK_FILE, f"run directory {self.path}")
+
+    def read_config(self) -> dict[str, Any]:
+        try:
+            with self.config_path.open("rb") as fh:
+                return tomllib.load(fh)
+        except tomllib.TOMLDecodeError as err:
+            raise DamagedFileError(f"{self.config_path}: not readable as TOML ({err})") from None
+
+    def run_length(self, episodes: int | None = None, eval_every: int | None = None
+                   ) -> tuple[int | None, int | None]:
+        """(training episodes, eval_every) from config.toml; the arguments where it has none."""
+        if self.config_path.exists():
+            config = self.read_config()
+            episodes, eval_every = config.get("run", {}).get("episodes"), config.get("eval_every")
+            if not isinstance(episodes, int) or not isinstance(eval_every, int) or eval_every < 1:
+                raise DamagedFileError(f"{self.config_path}: no [run] episodes or eval_every")
+        return episodes, eval_every
+
+    def _planned(self, found: np.ndarray, episodes: int | None, eval_every: int | None) -> np.ndarray | None:
+        """The episodes of every evaluation point of the whole run: 0, e, ..., its last (None: the
+        run's length is not known). e is taken from the first two rows when no config says it."""
+        episodes, every = self.run_length(episodes, eval_every)
+        if every is None:
+            every = int(found[1] - found[0]) if found.size > 1 and found[1] > found[0] else None
+        if episodes is None or every is None:
+            return None
+        return np.arange(0, episodes // every * every + 1, every, dtype=float)
+
+    def read_eval(self, episodes: int | None = None, eval_every: int | None = None) -> dict[str, np.ndarray]:
+        """eval.csv's columns, checked: finite cells, evaluation points 0, e, 2e, ... in order, none
+        past the run's length. Run length and e come from config.toml, else from the arguments."""
+        columns = read_csv_columns(self.eval_path, EVAL_COLUMNS, finite=True)
+        found = columns["episode"]
+        planned = self._planned(found, episodes, eval_every)
+        if planned is None:  # the spacing of the rows is all there is to check against
+            every = found[1] - found[0] if found.size > 1 else 1.0
+            planned = np.arange(found.size) * every
+        if found.size > planned.size:
+            raise DamagedFileError(f"{self.eval_path}: {found.size} rows, more than the {planned.size} evaluation "
+                                   f"points of the run (a repeated row?)")
+        wrong = np.flatnonzero(found != planned[:found.size])
+        if wrong.size:
+            i = int(wrong[0])
+            raise DamagedFileError(f"{self.eval_path}, line {i + 2}: episode {found[i]:g} where the evaluation at "
+                                   f"episode {planned[i]:g} belongs (a repeated or missing row?)")
+        return columns
+
+    def read_train(self) -> dict[str, np.ndarray]:
+        """train.csv's columns (NaN allowed: a statistic with no data that iteration), iterations 1, 2, ..."""
+        columns = read_csv_columns(self.train_path, ("iteration",), finite=False)
+        if not np.array_equal(columns["iteration"], np.arange(1, columns["iteration"].size + 1)):
+            raise DamagedFileError(f"{self.train_path}: iterations are not 1, 2, ... in order (a repeated row?)")
+        return columns
+
+    def status(self, config_text: str | None = None, *, episodes: int | None = None,
+               eval_every: int | None = None) -> RunStatus:
+        """Whether the run is new, partial, done, damaged, or (``config_text`` given) of another
+        config. ``episodes`` and ``eval_every`` stand in for a config.toml the run lacks; a run of
+        unknown length counts as done."""
+        if not self.config_path.exists() and not self.eval_path.exists():
+            return RunStatus("new")
+        try:
+            if config_text is not None:
+                differences = differing_keys(self.read_config(), tomllib.loads(config_text))
+                if differences:
+                    return RunStatus("other", note="a run of another config: " + "; ".join(differences))
+            found = self.read_eval(episodes, eval_every)["episode"]
+            if self.train_path.exists():
+                self.read_train()
+            planned = self._planned(found, episodes, eval_every)
+        except (OSError, DamagedFileError) as err:
+            return RunStatus("damaged", note=str(err))
+        done = found.size > 0 and (planned is None or found.size == planned.size)
+        return RunStatus("done" if done else "partial", int(found[-1]) if found.size else 0)
+
+
+def writable_dir(path: str | Path) -> Path:
+    """``path`` as a directory this process can write (made if missing); RunDirError in one line if not."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise RunDirError(f"cannot write to {path}: it exists and is not a directory") from None
+    except OSError as err:
+        raise RunDirError(f"cannot write to {path}: {err.strerror or err}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise RunDirError(f"cannot write to {path}: not writable (read-only file system or no permission)")
+    return path

@@ -1,0 +1,260 @@
+"""The grid of a study (docs/model.md §4): groups, seeds, presets, and ``study.toml``.
+
+A group is a learner of ``agents.methods.METHODS`` or ``vbrs-beta<value>``: dynamic VBRS
+with ``beta_max = value``, the Figure 5 sweep (docs/model.md §2.4, beta_max in {0.002,
+0.01, 0.05}). The sweep point equal to the config's own ``[vbrs] beta_max`` (0.01 by
+default) *is* the plain ``vbrs`` run, so it is not run twice: ``vbrs-beta0.01`` is read as
+``vbrs``, and ``study.toml`` maps each dynamic-VBRS group to its beta_max for the report.
+
+Layout of a study directory OUT: ``OUT/study.toml`` (this grid and the resolved
+hyperparameters; a later sweep into the same OUT may add groups and seeds, which are
+merged, but must keep the episodes, opponent and hyperparameters) and one run directory
+per group and seed, ``OUT/<group>/seedNN/`` (agents/rundir.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+from agents.config import TrainConfig, differing_keys
+from agents.methods import METHODS, EgoConfig, RunSpec
+from duel2d.config import ConfigError, TomlConfig, toml_value
+from duel2d.scripted import SCRIPTED
+
+MAIN_METHODS = ("ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "bsrs")   # the order of the paper's tables
+BETA_MAX_SWEEP = (0.002, 0.01, 0.05)                                  # docs/model.md §2.4, Figure 5
+BETA_PREFIX = "vbrs-beta"
+STUDY_FILE = "study.toml"
+
+
+@dataclass(frozen=True)
+class Preset:
+    methods: tuple[str, ...]
+    seeds: int
+    episodes: int
+    beta_max_sweep: tuple[float, ...]
+    about: str
+
+
+PRESETS = {
+    "paper": Preset(MAIN_METHODS, 10, 20_000, BETA_MAX_SWEEP,
+                    "docs/model.md §2.6 and §4: six methods x 10 seeds x 20,000 episodes, and the beta_max sweep"),
+    # Sized on this project's 2-core machine: the 24 runs took 11.5 minutes against `stationary`
+    # with other jobs sharing the machine (54 s per 200-episode run on average), and 7 min 47 s
+    # against the default league's opponent.pt on an otherwise idle machine (38 s median).
+    "quick": Preset(MAIN_METHODS, 3, 200, BETA_MAX_SWEEP,
+                    "the same grid at 3 seeds x 200 episodes (about 8-12 minutes on 2 cores): a smoke test "
+                    "of the pipeline, not a result"),
+}
+
+
+class SweepError(ValueError):
+    """A study request that cannot run (bad grid, a study of another grid, no ray); exit code 2."""
+
+
+# --- groups ----------------------------------------------------------------------------
+
+def beta_group(beta_max: float) -> str:
+    """The directory of dynamic VBRS with this beta_max, e.g. ``vbrs-beta0.002``."""
+    return f"{BETA_PREFIX}{beta_max:g}"
+
+
+def parse_group(name: str) -> tuple[str, float | None]:
+    """``(method, beta_max)`` of a group name; beta_max is None for a plain method."""
+    if name in METHODS:
+        return name, None
+    if name.startswith(BETA_PREFIX):
+        try:
+            value = float(name[len(BETA_PREFIX):])
+        except ValueError:
+            value = math.nan
+        if math.isfinite(value) and value >= 0:
+            return "vbrs", value
+    raise SweepError(f"unknown method {name!r}: choose from {', '.join(METHODS)} or "
+                     f"{BETA_PREFIX}<beta_max> (dynamic VBRS with that beta_max, e.g. {beta_group(0.002)})")
+
+
+def canonical_groups(names: Iterable[str], vbrs_beta_max: float) -> list[str]:
+    """Validated group names without repeats; ``vbrs-beta<v>`` with v = the config's beta_max
+    is the plain ``vbrs`` run."""
+    groups: list[str] = []
+    for name in names:
+        method, beta = parse_group(name)
+        group = "vbrs" if beta is not None and beta == vbrs_beta_max else (
+            beta_group(beta) if beta is not None else method)
+        if group not in groups:
+            groups.append(group)
+    return groups
+
+
+def seed_dir(seed: int) -> str:
+    return f"seed{seed:02d}"
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """Everything a worker needs for one run; plain picklable values."""
+
+    group: str
+    run: RunSpec
+    hp: TrainConfig
+    method_cfg: TomlConfig | None
+    out: str             # absolute run directory
+    opponent: str        # what the worker loads: a scripted name or an absolute path
+
+    @property
+    def name(self) -> str:
+        return f"{self.group}/{seed_dir(self.run.seed)}"
+
+
+# --- the grid --------------------------------------------------------------------------
+
+@dataclass
+class Grid:
+    preset: str
+    groups: list[str]
+    seeds: list[int]
+    episodes: int
+    opponent: str
+    config_path: str | None
+    config: EgoConfig
+    beta_max: dict[str, float] = field(default_factory=dict)   # dynamic-VBRS group -> beta_max
+
+    def tasks(self, out: Path) -> list[RunTask]:
+        opponent = self.opponent if self.opponent in SCRIPTED else str(Path(self.opponent).resolve())
+        tasks = []
+        for group in self.groups:
+            method, beta = parse_group(group)
+            method_cfg = self.config.method_config(method)
+            if beta is not None:
+                method_cfg = method_cfg.replace(beta_max=beta)
+            for seed in self.seeds:
+                run = RunSpec(method=method, opponent=self.opponent, seed=seed, episodes=self.episodes)
+                tasks.append(RunTask(group, run, self.config.train, method_cfg,
+                                     str((out / group / seed_dir(seed)).resolve()), opponent))
+        return tasks
+
+
+def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int] | None = None,
+              episodes: int | None = None, opponent: str, config_path: str | None = None) -> Grid:
+    """The groups and seeds of a preset, with the command line's overrides."""
+    if preset not in PRESETS:
+        raise SweepError(f"unknown preset {preset!r}: choose from {', '.join(PRESETS)}")
+    spec = PRESETS[preset]
+    try:
+        config = EgoConfig.from_toml(config_path)
+    except ConfigError as err:
+        raise SweepError(str(err)) from None
+    vbrs_beta = config.methods["vbrs"].beta_max
+    if methods is None:
+        names = list(spec.methods) + [beta_group(b) for b in spec.beta_max_sweep]
+    else:
+        names = methods
+    groups = canonical_groups(names, vbrs_beta)
+    if not groups:
+        raise SweepError("no methods to run")
+    seeds = list(range(spec.seeds)) if seeds is None else seeds
+    if not seeds:
+        raise SweepError("no seeds to run")
+    grid = Grid(preset, groups, seeds, spec.episodes if episodes is None else episodes, opponent, config_path,
+                config)
+    for group in groups:
+        method, beta = parse_group(group)
+        if method == "vbrs":
+            grid.beta_max[group] = vbrs_beta if beta is None else beta
+    try:
+        grid.tasks(Path("."))  # every method table accepts its beta_max, every RunSpec its values
+    except ConfigError as err:
+        raise SweepError(str(err)) from None
+    return grid
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``10`` is a count (seeds 0..9); ``0,3,7`` (any comma) is a list of seeds."""
+    try:
+        if "," in text:
+            seeds = [int(part) for part in text.split(",") if part.strip()]
+        else:
+            count = int(text)
+            if count < 1:
+                raise argparse.ArgumentTypeError(f"a seed count must be at least 1, got {count}")
+            seeds = list(range(count))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a count or a comma-separated list of seeds, got {text!r}"
+                                         ) from None
+    if any(s < 0 for s in seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be non-negative, got {text!r}")
+    return sorted(set(seeds))
+
+
+# --- study.toml ------------------------------------------------------------------------
+
+def _hyperparameters(config: EgoConfig) -> dict[str, Any]:
+    """The resolved hyperparameters as TOML would read them back (tuples as lists)."""
+    text = "\n".join([config.train.to_toml()] + [f"[{name}]\n{cfg.to_toml()}" for name, cfg in config.methods.items()])
+    return tomllib.loads(text)
+
+
+def study_document(grid: Grid) -> dict[str, Any]:
+    return {"preset": grid.preset, "methods": grid.groups, "seeds": grid.seeds, "episodes": grid.episodes,
+            "opponent": grid.opponent, "config": grid.config_path or "", "beta_max": dict(grid.beta_max),
+            "hyperparameters": _hyperparameters(grid.config)}
+
+
+def render_study(doc: dict[str, Any]) -> str:
+    lines = ["# The grid of a `duel2d-league sweep` (study/grid.py); `duel2d-league report` reads it.",
+             "# methods: directories OUT/<method>/seedNN; vbrs-beta<v> is dynamic VBRS with beta_max = v.",
+             f"preset = {toml_value(doc['preset'])}",
+             f"methods = {toml_value(doc['methods'])}",
+             f"seeds = {toml_value(doc['seeds'])}",
+             f"episodes = {toml_value(doc['episodes'])}",
+             f"opponent = {toml_value(doc['opponent'])}",
+             f"config = {toml_value(doc['config'])}  # the --config file ('': the built-in defaults of configs/ego.toml)",
+             "",
+             "# beta_max of each dynamic-VBRS group (the beta_max sweep of docs/model.md §2.4; the plain `vbrs`",
+             "# run is the sweep's point at the config's own beta_max and is not run twice)",
+             "[beta_max]"]
+    lines += [f"{toml_value(group)} = {toml_value(value)}" for group, value in doc["beta_max"].items()]
+    lines += ["", "# the resolved hyperparameters every run of this study uses", "[hyperparameters]"]
+    hyper = doc["hyperparameters"]
+    lines += [f"{key} = {toml_value(value)}" for key, value in hyper.items() if not isinstance(value, dict)]
+    for table, values in hyper.items():
+        if isinstance(values, dict):
+            lines += ["", f"[hyperparameters.{table}]"] + [f"{k} = {toml_value(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
+    """The study document to write: this grid, merged with the groups and seeds of an existing
+    study.toml of the same episodes, opponent and hyperparameters (else SweepError)."""
+    doc = study_document(grid)
+    path = out / STUDY_FILE
+    if not path.exists():
+        return doc
+    try:
+        old = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise SweepError(f"{path} is not readable as a study file ({err}); move it away to start a new study"
+                         ) from None
+    conflicts = [f"{key} (stored {old.get(key)!r}, requested {doc[key]!r})" for key in ("episodes", "opponent")
+                 if old.get(key) != doc[key]]
+    conflicts += ["hyperparameters." + d for d in differing_keys(old.get("hyperparameters", {}),
+                                                                  doc["hyperparameters"])]
+    conflicts += [f"beta_max of {g} (stored {old['beta_max'][g]!r}, requested {v!r})"
+                  for g, v in doc["beta_max"].items() if g in old.get("beta_max", {}) and old["beta_max"][g] != v]
+    if conflicts:
+        raise SweepError(f"{out} holds a study of another grid; refusing to mix them. Differences: "
+                         + "; ".join(conflicts) + ". Use another --out.")
+    doc["methods"] = list(old.get("methods", [])) + [g for g in doc["methods"] if g not in old.get("methods", [])]
+    doc["seeds"] = sorted(set(old.get("seeds", [])) | set(doc["seeds"]))
+    doc["beta_max"] = {**old.get("beta_max", {}), **doc["beta_max"]}
+    if old.get("preset") != doc["preset"]:
+        doc["preset"] = "mixed"
+    if old.get("config", "") != doc["config"]:
+        doc["config"] = old.get("config", "") or doc["config"]
+    return doc

@@ -1,0 +1,152 @@
+"""``duel2d-league sweep``: run a study's grid (study/grid.py) with a backend (study/execute.py).
+
+Rerunning the same command skips the runs that are done and intact (agents/rundir.py's
+:meth:`RunDir.status`, the same test the report applies), resumes the others from their
+checkpoints, and names the damaged ones without touching them; the sweep then exits 1.
+Only one sweep at a time may use an OUT (``OUT/.sweep.lock``), and one process at a time a
+run directory (its ``.run.lock``), so that a stray worker never writes beside another.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from agents.cli import count
+from agents.methods import METHODS
+from agents.rundir import DirLock, RunDirError, atomic_write, writable_dir
+from agents.train import TrainError, opponent_factory
+from duel2d.scripted import SCRIPTED
+from league.policy import load_opponent
+from study.execute import LocalBackend, RayBackend, SweepOutcome, execute, hms, run_state
+from study.grid import (BETA_PREFIX, PRESETS, STUDY_FILE, Grid, SweepError, make_grid, merge_study, parse_seeds,
+                        render_study)
+
+DESCRIPTION = """Run the multi-seed study of docs/model.md §4: one train-ego run per (method, seed), each
+in its own single-threaded process, into OUT/<method>/seedNN/ (the beta_max sweep of docs/model.md
+§2.4 as OUT/vbrs-beta<value>/seedNN/; beta_max 0.01 is the plain vbrs run). Rerunning the same
+command skips finished runs and resumes the others. Then: duel2d-league report OUT."""
+
+
+def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``sweep`` on the main parser's subparsers."""
+    presets = "; ".join(f"{name}: {p.about}" for name, p in PRESETS.items())
+    parser = subparsers.add_parser("sweep", help="run the multi-seed study (every method x seed)",
+                                   description=DESCRIPTION)
+    parser.add_argument("--preset", choices=tuple(PRESETS), default="paper",
+                        help=f"the grid (default paper; {presets})")
+    parser.add_argument("--opponent", required=True, metavar="{" + ",".join(SCRIPTED) + ",PATH}",
+                        help="the frozen opponent of every run: a scripted name or an opponent file")
+    parser.add_argument("--out", required=True, metavar="OUT", help="study directory")
+    parser.add_argument("--methods", default=None, metavar="LIST",
+                        help="comma-separated groups instead of the preset's: " + ", ".join(METHODS)
+                             + f", {BETA_PREFIX}<beta_max> (without any, no beta_max sweep)")
+    parser.add_argument("--seeds", type=parse_seeds, default=None, metavar="N|LIST",
+                        help="a count (seeds 0..N-1) or a comma-separated list of seeds (default: the "
+                             "preset's)")
+    parser.add_argument("--episodes", type=count(1), default=None,
+                        help="training episodes of every run (default: the preset's)")
+    parser.add_argument("--config", default=None, metavar="TOML", help="hyperparameters (configs/ego.toml)")
+    parser.add_argument("--workers", type=count(1), default=None,
+                        help=f"runs at a time (default: the CPU count, {os.cpu_count()}; with --ray: the "
+                             f"cluster's CPUs)")
+    parser.add_argument("--ray", default=None, metavar="auto|local|ADDRESS",
+                        help="run as Ray tasks: on the cluster at ADDRESS (auto: the running one) or on a "
+                             "Ray started here (local); needs pip install 'duel2d-league[ray]'")
+    parser.add_argument("--dry-run", action="store_true", help="list the runs and their state, run nothing")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.set_defaults(handler=run_sweep_command)
+    return parser
+
+
+def check_opponent(spec: str) -> None:
+    """Refuse a missing or wrong opponent now, before anything is written (agents.train's rules)."""
+    try:
+        opponent_factory(spec, load_file=load_opponent)
+    except TrainError as err:
+        raise SweepError(str(err)) from None
+
+
+def run_sweep(grid: Grid, out: Path, *, workers: int | None = None, ray: str | None = None,
+              quiet: bool = False) -> SweepOutcome:
+    """Run ``grid`` into the study directory ``out``: lock it, merge and write ``study.toml``, then
+    execute every run that is not done; SweepError (or RunDirError) for a request that cannot run."""
+    check_opponent(grid.opponent)
+    tasks = grid.tasks(out)
+    writable_dir(out)
+    with DirLock(out / ".sweep.lock", f"study {out}"):
+        study = merge_study(out, grid)
+        states = {t.name: run_state(t) for t in tasks}
+        todo = sum(s.kind in ("new", "partial") for s in states.values())
+        local = workers or os.cpu_count() or 1   # a cluster (ray auto or ADDRESS) offers its own CPUs
+        backend = None
+        if todo and ray is not None:
+            backend = RayBackend(ray, local if ray == "local" else workers)
+        elif any(s.kind != "done" for s in states.values()):
+            backend = LocalBackend(max(1, min(local, todo)))  # starts processes only for runs to do
+        atomic_write(out / STUDY_FILE, render_study(study).encode())
+        if backend is None:
+            return SweepOutcome({}, [t.name for t in tasks], 0.0)
+        return _with_sigterm(lambda: execute(tasks, backend, quiet=quiet, states=states))
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    try:
+        methods = None if args.methods is None else [m.strip() for m in args.methods.split(",") if m.strip()]
+        grid = make_grid(args.preset, methods=methods, seeds=args.seeds, episodes=args.episodes,
+                         opponent=args.opponent, config_path=args.config)
+        if args.dry_run:
+            check_opponent(args.opponent)
+            merge_study(out, grid)  # refuse a study of another grid here too
+            tasks = grid.tasks(out)
+            for task in tasks:
+                state = run_state(task)
+                detail = {"done": "done: skipped", "partial": f"resume at episode {state.episodes}",
+                          "new": "new", "damaged": f"not run: {state.note}",
+                          "other": f"refused by its worker: {state.note}"}[state.kind]
+                print(f"{task.name}: {task.run.method}, {task.run.episodes} episodes, {detail}")
+            print(f"sweep: {len(tasks)} runs ({len(grid.groups)} methods x {len(grid.seeds)} seeds) -> {out}")
+            return 0
+        outcome = run_sweep(grid, out, workers=args.workers, ray=args.ray, quiet=args.quiet)
+    except (SweepError, RunDirError, TrainError) as err:
+        print(f"duel2d-league sweep: error: {err}", file=sys.stderr)
+        return 2
+    return summarize(outcome, len(grid.seeds) * len(grid.groups), out)
+
+
+def _with_sigterm(fn):
+    """Run ``fn`` with SIGTERM turned into KeyboardInterrupt, so a terminated sweep stops its workers."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # not the main thread
+        return fn()
+    try:
+        return fn()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def summarize(outcome: SweepOutcome, total: int, out: Path) -> int:
+    trained = sum(r.status == "done" for r in outcome.results.values())
+    failed = outcome.failed
+    if failed:
+        print(f"sweep: failed runs: {', '.join(r.name for r in failed)} (each run's traceback: its error.txt)",
+              file=sys.stderr)
+    line = (f"sweep: {total} run{'s' if total != 1 else ''} in {hms(outcome.wall_s)}: {trained} trained, {len(outcome.skipped)} skipped "
+            f"(already done), {len(failed)} failed")
+    if outcome.interrupted:
+        line += f", {total - trained - len(outcome.skipped) - len(failed)} not finished: interrupted; rerun " \
+                f"the same command to resume"
+        print(line, flush=True)
+        return 130
+    line += f" -> {out}" + ("" if failed else f" (next: duel2d-league report {out})")
+    print(line, flush=True)
+    return 1 if failed else 0
