@@ -1,1 +1,1 @@
-"""agents: the ego learners of SPEC §2 (PPO, PBRS, RND, VBRS, BSRS; PPO or A2C actor)."""
+"""agents: the ego learners of docs/model.md §2 (PPO, PBRS, RND, VBRS, BSRS; PPO or A2C actor)."""

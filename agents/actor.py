@@ -1,4 +1,4 @@
-"""The swappable actor update (SPEC §2.5, §2.6): PPO's clipped surrogate, or A2C.
+"""The swappable actor update (docs/model.md §2.5, §2.6): PPO's clipped surrogate, or A2C.
 
 Both take the same arguments, ``(actor, optimizer, obs, actions, logprobs, advantages,
 hp, generator)`` on flat [B, ...] tensors, and return the same statistics, so a method

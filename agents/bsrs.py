@@ -1,4 +1,4 @@
-"""BSRS, bootstrapped reward shaping (SPEC §2.5): PBRS with the agent's own critic as Phi.
+"""BSRS, bootstrapped reward shaping (docs/model.md §2.5): PBRS with the agent's own critic as Phi.
 
     r'_t = r_t + eta_b (gamma (1 - d_t) V(s_{t+1}) - V(s_t)),   eta_b = 0.5,
 

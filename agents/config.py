@@ -18,7 +18,7 @@ ACTORS = ("ppo", "a2c")
 
 @dataclass(frozen=True)
 class TrainConfig(TomlConfig):
-    """Hyperparameters every method shares (SPEC §2, §2.6 and §4)."""
+    """Hyperparameters every method shares (docs/model.md §2, §2.6 and §4)."""
 
     gamma: float = param(0.99, "discount factor", low=0.0, high=1.0)
     gae_lambda: float = param(0.95, "GAE lambda", low=0.0, high=1.0)
@@ -40,7 +40,7 @@ class TrainConfig(TomlConfig):
     eval_every: int = param(50, "evaluate each time the finished training episodes cross a multiple of this",
                             low=1)
     eval_episodes: int = param(50, "episodes per evaluation (one per evaluation arena)", low=1)
-    eval_deterministic: bool = param(False, "evaluate the ego's sampled actions (false, SPEC §4) or its mean "
+    eval_deterministic: bool = param(False, "evaluate the ego's sampled actions (false, docs/model.md §4) or its mean "
                                      "action (true: the greedy policy, never the study's primary figure)")
     eval_seed: int = param(1_000_000_000, "base seed of the evaluation arenas and opponents", low=0)
     torch_threads: int = param(1, "torch.set_num_threads for a run (1: fastest and deterministic here)",

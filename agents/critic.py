@@ -1,10 +1,10 @@
-"""Critic training on the masked TD target of SPEC §2.4, shared by every method.
+"""Critic training on the masked TD target of docs/model.md §2.4, shared by every method.
 
 Every critic (PPO's, PBRS's, RND's, BSRS's, and both of VBRS's) minimises the mean
 squared TD error (y_t - V(s_t))^2 with y_t = r_t + gamma (1 - d_t) V(s_{t+1}): the
 bootstrap V(s_{t+1}) is computed by the critic itself, detached (semi-gradient TD),
 afresh for each minibatch, over ``epochs`` passes of ``minibatch`` steps. So the
-methods differ only in the reward that a critic is fitted to (SPEC §2 preamble).
+methods differ only in the reward that a critic is fitted to (docs/model.md §2 preamble).
 """
 
 from __future__ import annotations
@@ -41,5 +41,5 @@ def td_update(critic: Critic, optimizer: torch.optim.Optimizer, obs: torch.Tenso
 @torch.no_grad()
 def td_loss(v: torch.Tensor, v_next: torch.Tensor, rewards: torch.Tensor, terminated: torch.Tensor,
             gamma: float) -> float:
-    """The batch TD loss mean((y_t - V(s_t))^2) from given values (L_k of SPEC §2.4 after an update)."""
+    """The batch TD loss mean((y_t - V(s_t))^2) from given values (L_k of docs/model.md §2.4 after an update)."""
     return float((td_target(rewards, v_next, terminated, gamma) - v).square().mean())

@@ -1,4 +1,4 @@
-"""Masked TD targets and GAE (SPEC §2.4).
+"""Masked TD targets and GAE (docs/model.md §2.4).
 
 With d_t = 1 when the episode terminated at step t (0 on time-limit truncation and
 mid-episode), the TD error is

@@ -1,7 +1,7 @@
 """What every ego learner has: an actor, the critic that feeds it, their optimisers.
 
-All methods share one actor update (SPEC §2.6, swappable, §2.5) and differ only in the
-reward that the actor's critic is fitted to (SPEC §2). :meth:`Learner.policy_step`
+All methods share one actor update (docs/model.md §2.6, swappable, §2.5) and differ only in the
+reward that the actor's critic is fitted to (docs/model.md §2). :meth:`Learner.policy_step`
 is that shared end of every method's update, applied to the method's reward:
 
 1. V(s_t), V(s_{t+1}) from the critic *before* its update (detached);

@@ -1,9 +1,9 @@
-"""Networks of SPEC §2: a 5 x 128 ReLU MLP, the Gaussian actor and the critic.
+"""Networks of docs/model.md §2: a 5 x 128 ReLU MLP, the Gaussian actor and the critic.
 
 Initialisation follows CleanRL's PPO: orthogonal weights (gain sqrt 2 on hidden
 layers), zero biases, and a small output layer (gain 0.01 for the actor, 1 for a
 critic). The actor's mean and log-std both come from one output layer on one trunk
-(state-dependent, SPEC §2); the log-std is clamped to [log_std_min, log_std_max]
+(state-dependent, docs/model.md §2); the log-std is clamped to [log_std_min, log_std_max]
 = [-5, 0.5]. Actions are sampled raw and unclipped; the environment clips (§1.1).
 """
 
@@ -48,7 +48,7 @@ class Critic(nn.Module):
 
 
 class Actor(nn.Module):
-    """Gaussian policy N(mu(s), exp(log_std(s))^2) over raw, unclipped actions (SPEC §2)."""
+    """Gaussian policy N(mu(s), exp(log_std(s))^2) over raw, unclipped actions (docs/model.md §2)."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden_units: int = 128, hidden_layers: int = 5,
                  log_std_min: float = -5.0, log_std_max: float = 0.5):

@@ -1,4 +1,4 @@
-"""Minibatching and one clipped optimiser step, shared by every update (SPEC §2.6)."""
+"""Minibatching and one clipped optimiser step, shared by every update (docs/model.md §2.6)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""PBRS + PPO (SPEC §2.2): potential-based shaping with a hand-made potential.
+"""PBRS + PPO (docs/model.md §2.2): potential-based shaping with a hand-made potential.
 
     r'_t = r_t + gamma (1 - d_t) Phi(s_{t+1}) - Phi(s_t),
     Phi(s) = -(w_theta theta_self / pi + w_d d / D),
@@ -6,8 +6,8 @@
 with Phi(s_T) = 0 at a terminal state (d_t = 1; a truncated step keeps Phi of its final
 observation), theta_self the ego's attack angle, d the distance to the opponent and D
 the arena's diagonal (20 sqrt 2 m for [-10, 10]^2). theta_self and d are read from the
-own-frame observation (SPEC §1.6: own p / 10 at 0:2, own h at 4:6, opponent p / 10 at
-6:8). The critic is fitted to r' and feeds GAE (agents/learner.py).
+own-frame observation through the layout of duel2d.layout (docs/model.md §1.6: positions are
+observed / 10). The critic is fitted to r' and feeds GAE (agents/learner.py).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import torch
 from agents.config import TrainConfig
 from agents.learner import Learner
 from agents.rollout import Rollout
+from duel2d import OPP_POSITION, OWN_HEADING, OWN_POSITION
 from duel2d.config import TomlConfig, param
 from duel2d.physics import DuelConfig
 
@@ -33,10 +34,10 @@ class PBRSConfig(TomlConfig):
 
 
 def attack_angle_and_distance(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """theta_self in [0, pi] and d from own-frame observations [..., 28] (SPEC §1.3, §1.6)."""
-    delta = (obs[..., 6:8] - obs[..., 0:2]) * 10.0
+    """theta_self in [0, pi] and d from own-frame observations [..., 28] (docs/model.md §1.3, §1.6)."""
+    delta = (obs[..., OPP_POSITION] - obs[..., OWN_POSITION]) * 10.0  # positions are observed / 10
     distance = delta.norm(dim=-1)
-    cos = (obs[..., 4:6] * delta).sum(-1) / distance.clamp_min(1e-12)
+    cos = (obs[..., OWN_HEADING] * delta).sum(-1) / distance.clamp_min(1e-12)
     cos = torch.where(distance > 0, cos.clamp(-1.0, 1.0), torch.ones_like(cos))
     return torch.arccos(cos), distance
 

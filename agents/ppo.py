@@ -1,4 +1,4 @@
-"""PPO, the baseline of SPEC §2.1: the preset reward r, one critic V, GAE.
+"""PPO, the baseline of docs/model.md §2.1: the preset reward r, one critic V, GAE.
 
 The critic is fitted to r with the masked TD target and feeds GAE (agents/learner.py);
 the actor is PPO's clipped surrogate or A2C (agents/actor.py). PPO has no constants

@@ -1,4 +1,4 @@
-"""RND + PPO (SPEC §2.3): random network distillation as an exploration bonus.
+"""RND + PPO (docs/model.md §2.3): random network distillation as an exploration bonus.
 
 A fixed random target network f and a trained predictor f_hat (each 3 x 128 ReLU, output
 64) read the observation normalised by a running mean and std (clipped to +-5). For each

@@ -1,4 +1,4 @@
-"""Rollout buffer over :class:`duel2d.DuelVectorEnv` (SPEC §2, §2.6: 16 arenas x 256 steps).
+"""Rollout buffer over :class:`duel2d.DuelVectorEnv` (docs/model.md §2, §2.6: 16 arenas x 256 steps).
 
 The learner sits in seat ``a`` (index 0), the frozen opponent in seat ``b`` (index 1).
 For every step t and arena i the buffer keeps the observation s_t, the raw unclipped
@@ -7,7 +7,7 @@ and the true next observation s_{t+1}: the env's ``final_observation``, the obse
 step reached before any auto-reset (on an episode's last step it is not the next episode's
 first observation, which the env already returns in its place). Critics
 can therefore evaluate V(s_{t+1}) in one batch, and a time-limit truncation bootstraps
-from V(final observation) (SPEC §2.4).
+from V(final observation) (docs/model.md §2.4).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ class Rollout:
     obs: torch.Tensor          # (T, N, obs_dim) float32, s_t
     actions: torch.Tensor      # (T, N, act_dim) raw actions
     logprobs: torch.Tensor     # (T, N) log pi_old(a_t | s_t)
-    rewards: torch.Tensor      # (T, N) preset reward r_t (SPEC §1.5)
+    rewards: torch.Tensor      # (T, N) preset reward r_t (docs/model.md §1.5)
     terminated: torch.Tensor   # (T, N) 1.0 where the episode terminated at t (d_t = 1)
     truncated: torch.Tensor    # (T, N) 1.0 where it hit the time limit at t
     next_obs: torch.Tensor     # (T, N, obs_dim) s_{t+1} (the final observation on episode ends)

@@ -1,4 +1,4 @@
-"""Ego training: one learner in seat a against a frozen opponent in seat b (SPEC §2, §4).
+"""Ego training: one learner in seat a against a frozen opponent in seat b (docs/model.md §2, §4).
 
 An iteration collects 16 x 256 steps on a DuelVectorEnv, runs the evaluations that the
 rollout's finished episodes call for, then updates the learner. ``train_ego`` writes,
@@ -107,9 +107,9 @@ def shaping_beta(learner) -> float:
 
 def evaluate(actor: torch.nn.Module, make_opponent: Callable[[int], Policy], index: int, hp: TrainConfig,
              duel_config: DuelConfig | None = None, seat: str = "a") -> dict[str, float]:
-    """Evaluation ``index`` (SPEC §4): one episode in each of ``eval_episodes`` seeded arenas.
+    """Evaluation ``index`` (docs/model.md §4): one episode in each of ``eval_episodes`` seeded arenas.
 
-    Rates and ``j_hat`` are the learner's, in its ``seat``; rewards are zero-sum (SPEC §1.5),
+    Rates and ``j_hat`` are the learner's, in its ``seat``; rewards are zero-sum (docs/model.md §1.5),
     so seat b's return is minus seat a's.
     """
     n = hp.eval_episodes

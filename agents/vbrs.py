@@ -1,4 +1,4 @@
-"""VBRS, value-based reward shaping (SPEC §2.4), dynamic and fixed beta.
+"""VBRS, value-based reward shaping (docs/model.md §2.4), dynamic and fixed beta.
 
 Iteration k, on the rollout just collected:
 

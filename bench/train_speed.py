@@ -2,7 +2,7 @@
 
 Run: ``python bench/train_speed.py`` (single-threaded torch; about five minutes).
 
-All runs train against the stationary opponent with the networks and rollout of SPEC §2.6
+All runs train against the stationary opponent with the networks and rollout of docs/model.md §2.6
 (5 x 128 ReLU actor and critic, 16 arenas x 256 steps, minibatch 1024, 10 epochs).
 
 - ``ours ppo`` / ``ours vbrs``: ``agents.train.Trainer.iterate`` (rollout + update, no

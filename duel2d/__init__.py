@@ -1,4 +1,4 @@
-"""duel2d: a PettingZoo environment for two-agent 2D duels (SPEC §1).
+"""duel2d: a PettingZoo environment for two-agent 2D duels (docs/model.md §1).
 
 ``duel2d.duel_v0`` is the env module (``parallel_env``, ``env``, ``raw_env``);
 ``DuelVectorEnv`` steps many arenas at once for training; ``EgoEnv`` is the

@@ -1,4 +1,4 @@
-"""Typed, validated configs read from TOML (SPEC preamble).
+"""Typed, validated configs read from TOML (docs/model.md, preamble).
 
 Every config of the project is a frozen dataclass whose fields mirror one TOML
 file key for key. A field declares its allowed values with :func:`param`; a

@@ -58,7 +58,7 @@ any other key is a ValueError (except ``"options"``, the probe PettingZoo's API 
 ``frame_skip_v0``) shift later unseeded spawns. ``render()`` ignores any positional
 argument (RLlib passes the render mode).
 
-Every constant and formula is fixed by ``shared/SPEC.md`` §1.
+Every constant and formula is fixed by ``docs/model.md`` §1.
 """
 
 from __future__ import annotations
@@ -300,7 +300,7 @@ class DuelEnv(ParallelEnv):
 
     @staticmethod
     def _infos(geometry: tuple, terminal: float, shaping: float, outcome_a: int, outcome_b: int) -> dict[str, dict]:
-        """Each seat's info: its view of the geometry, its reward split (SPEC §1.4) and its Outcome code.
+        """Each seat's info: its view of the geometry, its reward split (docs/model.md §1.4) and its Outcome code.
 
         The same keys on every step, reset's infos included, each holding a number."""
         _, _, distance, theta_a, theta_b, can_a, can_b, clear = geometry
@@ -357,7 +357,7 @@ class DuelEnv(ParallelEnv):
 
 def _accelerate(v: list[float], ux: float, uy: float, a_max: float, dt: float, v_max: float) -> list[float]:
     """Semi-implicit Euler's velocity half, in place: ``v += clip(u, -a_max, a_max) dt``, then
-    the speed clamp ``|v| <= v_max`` (SPEC §1.1)."""
+    the speed clamp ``|v| <= v_max`` (docs/model.md §1.1)."""
     ax = a_max if ux > a_max else (-a_max if ux < -a_max else ux)
     ay = a_max if uy > a_max else (-a_max if uy < -a_max else uy)
     vx, vy = v[0] + ax * dt, v[1] + ay * dt
@@ -369,7 +369,7 @@ def _accelerate(v: list[float], ux: float, uy: float, a_max: float, dt: float, v
 
 
 def _update_heading(h: list[float], v: list[float], eps: float) -> None:
-    """``h = v / |v|`` while ``|v| > heading_eps``, else the last heading (SPEC §1.3)."""
+    """``h = v / |v|`` while ``|v| > heading_eps``, else the last heading (docs/model.md §1.3)."""
     speed = math.hypot(v[0], v[1])
     if speed > eps:
         h[0], h[1] = v[0] / speed, v[1] / speed

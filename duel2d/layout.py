@@ -1,4 +1,4 @@
-"""The layout of duel_v0's observations, actions and state (SPEC §1.6), defined once.
+"""The layout of duel_v0's observations, actions and state (docs/model.md §1.6), defined once.
 
 Every module that builds or reads an observation uses these names instead of literal
 indices. An own-frame observation (``OBS_DIM`` = 28 float32 entries) is::

@@ -1,6 +1,6 @@
 """The arena's constants and physics, shared by the parallel env and the vector env.
 
-Everything here follows ``shared/SPEC.md`` §1. The motion of one step is, per agent:
+Everything here follows ``docs/model.md`` §1. The motion of one step is, per agent:
 
 1. ``a = clip(u, -a_max, a_max)``; ``v' = v + a dt``, clamped to ``|v'| <= v_max`` (§1.1);
 2. ``p' = p + v' dt``, integrated by pymunk's ``Space.step(dt)``, which also finds the contacts;
@@ -31,7 +31,7 @@ Box = tuple[float, float, float, float]
 
 @dataclass(frozen=True)
 class DuelConfig(TomlConfig):
-    """Every constant of SPEC §1, mirrored one to one by ``configs/duel2d.toml``."""
+    """Every constant of docs/model.md §1, mirrored one to one by ``configs/duel2d.toml``."""
 
     arena: tuple[float, float] = param((-10.0, 10.0), "the square arena: x and y in [low, high], m")
     obstacles: tuple[Box, ...] = param(((-5.0, -1.0, -2.0, 4.0), (1.0, 5.0, -4.0, 2.0)),
@@ -104,7 +104,7 @@ AGENT_COLLISION_TYPE = 1
 AGENT_CATEGORY = 0b001
 WALL_CATEGORY = 0b010
 OBSTACLE_CATEGORY = 0b100
-# Agents share a group, so pymunk never makes contacts between them (SPEC §1: they pass through).
+# Agents share a group, so pymunk never makes contacts between them (docs/model.md §1: they pass through).
 AGENT_FILTER = pymunk.ShapeFilter(group=1, categories=AGENT_CATEGORY, mask=WALL_CATEGORY | OBSTACLE_CATEGORY)
 LINE_OF_SIGHT_FILTER = pymunk.ShapeFilter(mask=OBSTACLE_CATEGORY)
 ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFields.BODY_B_ID
@@ -158,7 +158,7 @@ def body_order(space: pymunk.Space, bodies: list[pymunk.Body]) -> tuple[int, np.
 
 
 class Contacts:
-    """Reads the contacts of the last ``Space.step`` and applies SPEC §1.2 to them."""
+    """Reads the contacts of the last ``Space.step`` and applies docs/model.md §1.2 to them."""
 
     def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body], eta: float):
         self.space = space
@@ -209,7 +209,7 @@ class Contacts:
         ``positions[i]`` and ``velocities[i]`` are agent i's mutable (x, y) pairs (lists or
         numpy rows). Contacts are a handful per step, so a loop over them beats array calls.
         Each contact moves the agent out along its normal to touching distance and reflects
-        its velocity if it moves into the surface: ``v <- eta (v - 2 (v . n) n)`` (SPEC §1.2).
+        its velocity if it moves into the surface: ``v <- eta (v - 2 (v . n) n)`` (docs/model.md §1.2).
         An agent in a corner of the arena touches two walls, and both contacts apply in turn.
         """
         eta = self.eta
@@ -234,7 +234,7 @@ def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict) -> N
 # --- rewards and observations ----------------------------------------------------------
 
 def shaping_reward(cos_self, cos_opp, distance, config: DuelConfig, exp=math.exp):
-    """Per-step preset shaping ``k_ang r_ang + k_dist w(d) r_ang`` (SPEC §1.5).
+    """Per-step preset shaping ``k_ang r_ang + k_dist w(d) r_ang`` (docs/model.md §1.5).
 
     ``r_ang = (cos theta_self - cos theta_opp) / 2`` and
     ``w(d) = exp(-(d - d_safe)^2 / (2 sigma^2))``. Works on floats (``exp=math.exp``)
@@ -249,7 +249,7 @@ def encoding(config: DuelConfig, sign: float) -> np.ndarray:
     """The environment encoding ``e`` in a frame rotated by 0 (sign +1) or 180 degrees (sign -1).
 
     Each obstacle's (xmin, xmax, ymin, ymax) / 10, boxes sorted by (xmin, ymin), then the
-    arena's corners / 10 counter-clockwise from the one of smallest x and y (SPEC §1.6).
+    arena's corners / 10 counter-clockwise from the one of smallest x and y (docs/model.md §1.6).
     The observation layout (``duel2d.layout``) has room for exactly ``NUM_OBSTACLES`` boxes.
     """
     if len(config.obstacles) != NUM_OBSTACLES:
@@ -266,7 +266,7 @@ def encoding(config: DuelConfig, sign: float) -> np.ndarray:
 
 
 def draw_spawns(rng: np.random.Generator, config: DuelConfig) -> tuple[list[float], list[float]]:
-    """Start positions of seats a and b, uniform in their spawn boxes (SPEC §1), drawn in that order."""
+    """Start positions of seats a and b, uniform in their spawn boxes (docs/model.md §1), drawn in that order."""
     spawns = []
     for xmin, xmax, ymin, ymax in (config.spawn_a, config.spawn_b):
         spawns.append(rng.uniform((xmin, ymin), (xmax, ymax)).tolist())
@@ -290,6 +290,6 @@ def state_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 def initial_heading(x: float, y: float) -> tuple[float, float]:
-    """Unit vector from (x, y) toward the arena centre, the origin (SPEC §1.3); +x at the centre itself."""
+    """Unit vector from (x, y) toward the arena centre, the origin (docs/model.md §1.3); +x at the centre itself."""
     norm = math.hypot(x, y)
     return (-x / norm, -y / norm) if norm > 0.0 else (1.0, 0.0)

@@ -1,4 +1,4 @@
-"""Scripted policies: the league's partners (SPEC §3) and simple baselines.
+"""Scripted policies: the league's partners (docs/model.md §3) and simple baselines.
 
 Every policy maps a batch of own-frame observations (m, OBS_DIM) to own-frame actions (m, ACT_DIM),
 laid out as :mod:`duel2d.layout` says.

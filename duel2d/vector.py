@@ -2,7 +2,7 @@
 
 All arenas share one pymunk space (their agents never touch each other, see
 :func:`duel2d.physics.build_space`), so one ``Space.step`` moves every agent, and the
-motion, rewards and observations of SPEC §1 are computed for all arenas in one go.
+motion, rewards and observations of docs/model.md §1 are computed for all arenas in one go.
 
 Arena ``i`` of ``DuelVectorEnv(n, seed=s)`` plays exactly the episodes of a
 ``duel_v0.parallel_env()`` reset once with ``seed=s + i`` and then reset without a seed
@@ -160,7 +160,7 @@ class DuelVectorEnv:
         self.positions.reshape(-1, 2)[self._agents] = native[self._rows]
 
     def _geometry(self):
-        """cos of both attack angles, distance and who can fire (SPEC §1.3, §1.4), per arena."""
+        """cos of both attack angles, distance and who can fire (docs/model.md §1.3, §1.4), per arena."""
         cfg = self.config
         delta = self.positions[:, 1] - self.positions[:, 0]
         distance = np.hypot(delta[:, 0], delta[:, 1])

@@ -1,4 +1,4 @@
-"""league: the opponent curriculum of SPEC §3, the snapshot tournament and the command line."""
+"""league: the opponent curriculum of docs/model.md §3, the snapshot tournament and the command line."""
 
 from league.policy import load_policy
 

@@ -1,6 +1,6 @@
-"""The opponent curriculum of SPEC §3: how the frozen opponent B of every ego experiment is made.
+"""The opponent curriculum of docs/model.md §3: how the frozen opponent B of every ego experiment is made.
 
-B is a PPO learner (SPEC §2.1) in seat ``b``; its partner C sits in seat ``a``:
+B is a PPO learner (docs/model.md §2.1) in seat ``b``; its partner C sits in seat ``a``:
 
 1. stage 1: C stays still (``duel2d.scripted.Still``), ``stage1_episodes`` episodes;
 2. stage 2: C flies straight lines at a constant speed in [0.5, 1] v_max, reflecting
@@ -9,7 +9,7 @@ B is a PPO learner (SPEC §2.1) in seat ``b``; its partner C sits in seat ``a``:
    policy at the start of k (sampling its Gaussian) and B trains ``selfplay_episodes``
    episodes against it; ``snapshot_kk.pt`` keeps B after iteration k.
 
-Beyond SPEC §3 (off by default): with ``selfplay_past_share`` = s > 0, a share s of the
+Beyond docs/model.md §3 (off by default): with ``selfplay_past_share`` = s > 0, a share s of the
 self-play arenas is played instead by an earlier partner, each such arena keeping one for
 the whole iteration, drawn uniformly from the still and bouncing partners and every earlier
 frozen B (B after stage 2 and the snapshots before the current copy): fictitious-play-style
@@ -51,15 +51,15 @@ from league.policy import save_policy
 
 @dataclass(frozen=True)
 class CurriculumConfig(TomlConfig):
-    """The ``[curriculum]`` table of ``configs/league.toml`` (SPEC §3)."""
+    """The ``[curriculum]`` table of ``configs/league.toml`` (docs/model.md §3)."""
 
-    # SPEC §3's budgets are 3,000 and 3,000; configs/league.toml says why these are not.
+    # docs/model.md §3's budgets are 3,000 and 3,000; configs/league.toml says why these are not.
     stage1_episodes: int = param(1000, "stage 1: episodes against the still partner", low=1)
     stage2_episodes: int = param(15000, "stage 2: episodes against the bouncing partner", low=1)
     iterations: int = param(15, "stage 3: self-play iterations, one snapshot each", low=1)
     selfplay_episodes: int = param(1000, "stage 3: episodes per self-play iteration", low=1)
     selfplay_past_share: float = param(0.0, "stage 3: share of arenas whose partner is an earlier one "
-                                       "(scripted or an earlier B) instead of the latest copy; 0 = SPEC §3",
+                                       "(scripted or an earlier B) instead of the latest copy; 0 = docs/model.md §3",
                                        low=0.0, high=1.0)
 
 

@@ -1,4 +1,4 @@
-"""Round-robin tournament of the league's snapshots and scripted partners (SPEC §3).
+"""Round-robin tournament of the league's snapshots and scripted partners (docs/model.md §3).
 
 Every pair plays ``episodes`` seeded episodes in each seating (i in seat a and j in b, then
 the reverse). ``payoff[i, j]`` is i's win rate against j over both seatings; ratings are

@@ -1,4 +1,4 @@
-"""``duel2d-league report STUDY``: Tables 2 and 3 and the figures of SPEC §4, from a sweep's runs.
+"""``duel2d-league report STUDY``: Tables 2 and 3 and the figures of docs/model.md §4, from a sweep's runs.
 
 A study directory holds ``study.toml`` (written by ``duel2d-league sweep``) and, for each
 method (group) and seed, ``<group>/seedNN/eval.csv``; the report needs only those CSV files
@@ -147,7 +147,7 @@ def load_study(root: str | Path) -> Study:
                 method, beta = None, None
             if method == "vbrs":
                 beta_max[group] = float(vbrs["beta_max"])
-    for group in runs:  # without study.toml and config.toml: the name says it (SPEC's 0.01 for vbrs)
+    for group in runs:  # without study.toml and config.toml: the name says it (docs/model.md's 0.01 for vbrs)
         try:
             method, beta = parse_group(group)
         except SweepError:
@@ -400,7 +400,7 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     out.append(f"Study `{study.root}`" + (f": {', '.join(grid)}" if grid else " (no study.toml: grid inferred "
                                                                               "from the run directories)") + ".")
     out.append(f"Written by `duel2d-league report` from each run's `eval.csv`. Final win rate of a run: the mean "
-               f"of its last {last} evaluation points (SPEC §4); seeds are paired by seed number.")
+               f"of its last {last} evaluation points (docs/model.md §4); seeds are paired by seed number.")
     out += ["", "## Coverage", "",
             "| method | finished seeds | seeds | unfinished (left out) | missing seeds |",
             "| --- | --- | --- | --- | --- |"]
@@ -478,7 +478,7 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("study", metavar="STUDY", help="the study directory (the --out of duel2d-league sweep)")
     parser.add_argument("--last", type=int, default=stats.FINAL_POINTS,
                         help=f"evaluation points averaged into a run's final win rate (default "
-                             f"{stats.FINAL_POINTS}, SPEC §4)")
+                             f"{stats.FINAL_POINTS}, docs/model.md §4)")
     parser.set_defaults(handler=run_report_command)
     return parser
 

@@ -1,4 +1,4 @@
-"""The statistics of the study report (SPEC §4): final win rates, t-intervals, paired tests.
+"""The statistics of the study report (docs/model.md §4): final win rates, t-intervals, paired tests.
 
 Everything but Cohen's d_z comes from numpy and scipy.stats:
 

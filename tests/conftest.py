@@ -1,6 +1,6 @@
 """Shared helpers for the duel2d environment tests.
 
-Every constant the tests use by hand comes from shared/SPEC.md §1:
+Every constant the tests use by hand comes from docs/model.md §1:
 arena [-10, 10]^2, O1 = [-5, -1] x [-2, 4], O2 = [1, 5] x [-4, 2], radius 0.2 m,
 dt 0.1 s, a_max 2, v_max 2, eta 0.8, d_max 3, phi_max 30 deg, heading_eps 1e-3,
 d_safe 3.5, sigma 1, k_ang 0.02, k_dist 0.03, terminal +-10.
@@ -15,7 +15,7 @@ import numpy as np
 import duel2d  # noqa: F401  (registers duel2d/duel-v0 and duel2d/Ego-v0)
 from duel2d import duel_v0
 
-# SPEC §1 constants, written out by hand (not read from the code under test).
+# docs/model.md §1 constants, written out by hand (not read from the code under test).
 HALF = 10.0
 RADIUS = 0.2
 DT = 0.1
@@ -66,7 +66,7 @@ def unit(x, y):
 
 
 def expected_shaping(cos_self, cos_opp, d):
-    """SPEC §1.5 by hand: k_ang r_ang + k_dist w(d) r_ang."""
+    """docs/model.md §1.5 by hand: k_ang r_ang + k_dist w(d) r_ang."""
     r_ang = (cos_self - cos_opp) / 2.0
     w = math.exp(-((d - D_SAFE) ** 2) / (2.0 * SIGMA ** 2))
     return K_ANG * r_ang + K_DIST * w * r_ang

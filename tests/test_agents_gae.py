@@ -1,4 +1,4 @@
-"""GAE with the masked bootstrap of SPEC §2.4, against a 5-step trajectory computed by hand.
+"""GAE with the masked bootstrap of docs/model.md §2.4, against a 5-step trajectory computed by hand.
 
 gamma = 0.9 and lambda = 0.8 (so gamma lambda = 0.72) keep the arithmetic short.
 Rewards r = (1, 0, 2, 0, 3), V(s_t) = (0.5, 1.0, 1.5, 2.0, 2.5) and

@@ -1,4 +1,4 @@
-"""The networks and the rollout buffer of SPEC §2: Gaussian actor, raw actions, final observations."""
+"""The networks and the rollout buffer of docs/model.md §2: Gaussian actor, raw actions, final observations."""
 
 from __future__ import annotations
 

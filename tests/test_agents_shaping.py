@@ -1,6 +1,6 @@
-"""The methods' rewards and VBRS's coefficient against hand computation (SPEC §2.2-§2.5).
+"""The methods' rewards and VBRS's coefficient against hand computation (docs/model.md §2.2-§2.5).
 
-Constants written out here by hand from SPEC: VBRS rho = 0.05, L_0 = 1, beta_max = 0.01,
+Constants written out here by hand from docs/model.md: VBRS rho = 0.05, L_0 = 1, beta_max = 0.01,
 tau = 0.1, dbeta = 0.0005, beta_0 = 0; PBRS w_theta = w_d = 0.5, D = 20 sqrt 2;
 BSRS eta_b = 0.5; RND c_int = 0.1.
 """

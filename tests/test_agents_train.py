@@ -136,7 +136,7 @@ def test_evaluation_is_fixed_per_index_and_never_feeds_learning(tiny, tmp_path):
     assert evaluate(actor, factory, 2, hp) == evaluate(actor, factory, 2, hp)
     greedy = hp.replace(eval_deterministic=True)
     assert evaluate(actor, factory, 5, greedy) == evaluate(actor, factory, 5, greedy)
-    assert not hp.eval_deterministic  # SPEC §4: the policy is evaluated as it is, sampling its actions
+    assert not hp.eval_deterministic  # docs/model.md §4: the policy is evaluated as it is, sampling its actions
     assert evaluate(actor, factory, 5, hp)["j_hat"] != evaluate(actor, factory, 5, greedy)["j_hat"]
     # Training is the same whether evaluations run every 4 episodes or never.
     rare = tmp_path / "rare.toml"

@@ -1,4 +1,4 @@
-"""DuelConfig and configs/duel2d.toml (SPEC preamble and §1): defaults, validation, round trips."""
+"""DuelConfig and configs/duel2d.toml (docs/model.md, preamble and §1): defaults, validation, round trips."""
 
 from __future__ import annotations
 

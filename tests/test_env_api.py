@@ -1,5 +1,5 @@
 """The PettingZoo / Gymnasium API of duel_v0: PettingZoo's own test suite, registries, the Ego
-view, seeding, pickling and the refusal of bad input (SPEC §1, §1.1, §1.6)."""
+view, seeding, pickling and the refusal of bad input (docs/model.md §1, §1.1, §1.6)."""
 
 from __future__ import annotations
 
@@ -244,7 +244,7 @@ def test_pickled_env_with_renderer_drops_it_and_still_renders():
     np.testing.assert_array_equal(clone.render(), frame)
 
 
-# --- state() (SPEC §1.6) -----------------------------------------------------------------
+# --- state() (docs/model.md §1.6) -----------------------------------------------------------------
 
 def test_state_is_world_frame():
     env, *_ = place({"a": (-8.0, -6.0), "b": (6.0, 8.0)}, velocities={"a": (0.4, 0.0), "b": (0.0, -1.0)},
@@ -455,7 +455,7 @@ def test_reset_refuses_options_that_are_no_dict(options):
         duel_v0.parallel_env().reset(seed=0, options=options)
 
 
-# --- infos: the same numeric keys on every step (SPEC §1.4) ----------------------------------
+# --- infos: the same numeric keys on every step (docs/model.md §1.4) ----------------------------------
 
 INFO_KEYS = {"theta_self", "theta_opp", "distance", "line_of_sight", "can_fire", "reward_terminal",
              "reward_shaping", "outcome"}
@@ -537,7 +537,7 @@ def test_np_random_exists_before_the_first_reset():
     assert isinstance(duel_v0.parallel_env().np_random, np.random.Generator)
 
 
-# --- the observation layout (SPEC §1.6), defined once in duel2d.layout ------------------------
+# --- the observation layout (docs/model.md §1.6), defined once in duel2d.layout ------------------------
 
 def test_layout_constants_by_hand():
     assert (duel2d.OBS_DIM, duel2d.ACT_DIM, duel2d.STATE_DIM, duel2d.NUM_OBSTACLES) == (28, 2, 28, 2)

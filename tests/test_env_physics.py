@@ -1,8 +1,8 @@
-"""Physics, geometry, outcomes and rewards of duel_v0 against hand-computed cases (SPEC §1.1-§1.5).
+"""Physics, geometry, outcomes and rewards of duel_v0 against hand-computed cases (docs/model.md §1.1-§1.5).
 
 States are placed with ``reset(options=...)`` in the world frame and read back from the
 private lists ``env._p``, ``env._v``, ``env._h`` (index 0 = seat a, 1 = seat b) or from infos.
-Expected values are computed here from the SPEC formulas, never copied from a run.
+Expected values are computed here from the formulas of docs/model.md, never copied from a run.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ TOL = 1e-9
 
 
 def reflect(v, n):
-    """SPEC §1.2 by hand: eta (v - 2 (v . n) n)."""
+    """docs/model.md §1.2 by hand: eta (v - 2 (v . n) n)."""
     v, n = np.asarray(v, float), np.asarray(n, float)
     return ETA * (v - 2.0 * (v @ n) * n)
 
 
-# --- motion (SPEC §1.1) ----------------------------------------------------------------
+# --- motion (docs/model.md §1.1) ----------------------------------------------------------------
 
 def test_free_flight_is_semi_implicit_euler_over_several_steps():
     pa, pb = (-8.0, -8.0), (8.0, 8.0)
@@ -103,7 +103,7 @@ def test_reset_without_options_spawns_in_the_spawn_boxes_at_rest_facing_the_cent
         np.testing.assert_allclose(env._h[1], unit(-bx, -by), atol=TOL)
 
 
-# --- contacts (SPEC §1.2) --------------------------------------------------------------
+# --- contacts (docs/model.md §1.2) --------------------------------------------------------------
 
 # (name, start p0, start v0, inward normal n, the wall's coordinate along n's axis)
 WALL_CASES = [
@@ -253,7 +253,7 @@ def test_no_tunnelling_at_v_max(start, thrust, target):
     assert closest == pytest.approx(RADIUS, abs=0.05), f"the agent never reached the {target}"
 
 
-# --- heading and attack angles (SPEC §1.3) ---------------------------------------------
+# --- heading and attack angles (docs/model.md §1.3) ---------------------------------------------
 
 def test_initial_heading_points_to_the_centre():
     env, *_ = place({"a": (-8.0, -6.0), "b": (6.0, 8.0)})
@@ -275,7 +275,7 @@ def test_heading_is_kept_when_a_bounce_leaves_the_agent_slower_than_heading_eps(
     # a creeps into the right wall at 1.2e-3 m/s (> heading_eps) from 5e-5 m short of touching:
     # p' = 9.79995 + 1.2e-4 = 9.80007 (7e-5 m into the wall) -> pushed back to 9.8, and
     # v = eta (-1.2e-3, 0) = (-9.6e-4, 0). After the step |v| = 9.6e-4 <= 1e-3, so h keeps
-    # its last value (0, 1) (SPEC §1.3); it must not take the pre-contact direction (1, 0).
+    # its last value (0, 1) (docs/model.md §1.3); it must not take the pre-contact direction (1, 0).
     env, *_ = place({"a": (9.8 - 5e-5, 0.0), "b": FAR["sw"]}, velocities={"a": (1.2e-3, 0.0)},
                     headings={"a": (0.0, 1.0)})
     act(env)
@@ -321,7 +321,7 @@ def test_attack_angle_is_pi_when_facing_away():
     assert infos["b"]["theta_self"] == pytest.approx(math.pi / 2, abs=1e-9)
 
 
-# --- line of sight and firing (SPEC §1.4) -----------------------------------------------
+# --- line of sight and firing (docs/model.md §1.4) -----------------------------------------------
 
 def test_line_of_sight_blocked_by_an_obstacle():
     # The segment (-6, 1) -> (0, 1) crosses O1 = [-5, -1] x [-2, 4].
@@ -422,7 +422,7 @@ def test_firing_is_checked_after_the_motion():
 
 
 def test_outcome_follows_who_fired_even_with_zero_win_reward():
-    # win_reward = 0 is allowed (range [0, inf)); a alone can fire, so a wins (SPEC §1.4):
+    # win_reward = 0 is allowed (range [0, inf)); a alone can fire, so a wins (docs/model.md §1.4):
     # the outcome is decided by who can fire, not by the sign of the terminal reward.
     env, (_, rewards, term, _, infos) = _duel((-8.0, -8.0), (0.0, 1.0), (-8.0, -6.0), (0.0, 1.0), win_reward=0.0)
     assert infos["a"]["can_fire"] is True and infos["b"]["can_fire"] is False and term["a"]
@@ -460,7 +460,7 @@ def test_step_after_the_end_raises():
         act(env)
 
 
-# --- rewards (SPEC §1.5) ---------------------------------------------------------------
+# --- rewards (docs/model.md §1.5) ---------------------------------------------------------------
 
 @pytest.mark.parametrize("pa,ha,pb,hb", [
     ((-8.0, -8.0), unit(1.0, 1.0), (-8.0, -3.0), (0.6, -0.8)),   # d = 5

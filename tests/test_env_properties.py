@@ -1,5 +1,5 @@
 """Property tests of duel_v0 over random starts and action sequences (hypothesis), and the
-own-frame symmetry of SPEC §1.6."""
+own-frame symmetry of docs/model.md §1.6."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ action_plan = st.lists(st.tuples(raw_action, raw_action, st.integers(1, 40)), mi
 
 
 def fits(p) -> bool:
-    """SPEC §1: inside the arena and clear of both obstacles, written by hand."""
+    """docs/model.md §1: inside the arena and clear of both obstacles, written by hand."""
     return (abs(p[0]) <= HALF - RADIUS and abs(p[1]) <= HALF - RADIUS
             and all(box_distance(p, box) >= RADIUS for box in OBSTACLES))
 
@@ -103,7 +103,7 @@ def test_invariants_under_long_random_play(seed):
         assert_invariants(env, observations)
 
 
-# --- own-frame symmetry (SPEC §1.6) ---------------------------------------------------------
+# --- own-frame symmetry (docs/model.md §1.6) ---------------------------------------------------------
 
 def mirror(start):
     """The 180-degree mirror: every vector negated and the seats swapped."""

@@ -1,4 +1,4 @@
-"""The opponent curriculum (SPEC §3): scripted partners, a tiny whole run, resume, bad input."""
+"""The opponent curriculum (docs/model.md §3): scripted partners, a tiny whole run, resume, bad input."""
 
 import csv
 import math
@@ -120,7 +120,7 @@ def test_selfplay_partner_is_the_latest_copy_by_default_and_a_pool_beside_it_on_
     latest, earlier = Actor(28, 2, 16, 2), [Actor(28, 2, 16, 2) for _ in range(2)]
     obs = torch.randn(8, 28)
     spec = selfplay_partner(latest, earlier, 0.0, 16, seed=0, duel_config=CFG)
-    assert isinstance(spec, ActorPolicy) and spec.actor is not latest  # a frozen copy (SPEC §3)
+    assert isinstance(spec, ActorPolicy) and spec.actor is not latest  # a frozen copy (docs/model.md §3)
     assert torch.equal(spec.actor(obs)[0], latest(obs)[0])
     mix = selfplay_partner(latest, earlier, 0.25, 16, seed=0, duel_config=CFG)
     assert list(mix.assignment[:12]) == [0] * 12 and sorted(mix.assignment[12:]) == [1, 2, 3, 4]

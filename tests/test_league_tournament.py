@@ -1,4 +1,4 @@
-"""The round-robin tournament and its Elo fit (SPEC §3)."""
+"""The round-robin tournament and its Elo fit (docs/model.md §3)."""
 
 import csv
 import math
