@@ -290,6 +290,8 @@ class RunDir:
             if self.train_path.exists():
                 self.read_train()
             planned = self._planned(found, episodes, eval_every)
+        except FileNotFoundError as err:
+            return RunStatus("damaged", note=f"{self.path / Path(err.filename).name} is missing")
         except (OSError, DamagedFileError) as err:
             return RunStatus("damaged", note=str(err))
         done = found.size > 0 and (planned is None or found.size == planned.size)

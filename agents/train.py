@@ -84,9 +84,8 @@ def opponent_factory(spec: str, duel_config: DuelConfig | None = None,
     path = Path(spec)
     if load_file is None:
         raise TrainError(f"opponent {spec!r}: not a scripted opponent ({', '.join(SCRIPTED)})")
-    if not path.is_file():
-        what = "no such file" if not path.exists() else "not a file"
-        raise TrainError(f"opponent {spec!r}: {what} (scripted opponents: {', '.join(SCRIPTED)})")
+    if not path.exists():
+        raise TrainError(f"opponent {spec!r}: no such file (scripted opponents: {', '.join(SCRIPTED)})")
 
     def load(seed: int) -> Policy:
         try:

@@ -120,7 +120,8 @@ def load_study(root: str | Path) -> Study:
             meta = tomllib.loads(study_file.read_text())
         except (OSError, tomllib.TOMLDecodeError) as err:
             raise StudyError(f"{study_file}: not readable ({err})") from None
-    csvs = sorted(p for p in root.glob(f"*/seed*/{EVAL_FILE}") if SEED_DIR.match(p.parent.name))
+    csvs = sorted(p / EVAL_FILE for p in root.glob("*/seed*") if SEED_DIR.match(p.name)
+                  and ((p / EVAL_FILE).exists() or RunDir(p).config_path.exists()))
     if not meta and not csvs:
         raise StudyError(f"{root} is not a study: it has neither {STUDY_FILE} nor any <method>/seedNN/eval.csv "
                          f"(run duel2d-league sweep --out {root} first)")
