@@ -136,7 +136,7 @@ def _heatmap(result: TournamentResult, path: Path) -> None:
     ax.set_ylabel("player (row), Elo in brackets, strongest first")
     ax.set_title("Win rate of row against column, both seatings")
     figure.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
-    figure.savefig(path, dpi=120)
+    figure.savefig(path, dpi=120, bbox_inches="tight")
 
 
 def snapshot_paths(league_dir: str | Path) -> list[Path]:
