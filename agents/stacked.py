@@ -1,0 +1,296 @@
+"""Stacked networks for cohort training: R independent runs of one network as one computation.
+
+A :class:`StackedMLP` holds R copies of ``agents.networks.mlp`` with every parameter stacked
+along a leading run axis: layer weights (R, out, in) (nn.Linear's layout, one matrix per run)
+and biases (R, 1, out). Its forward takes x (R, B, in) and computes each layer as one batched
+matmul with the bias fused in (``torch.baddbmm``), ReLU in place. :class:`StackedActor` and
+:class:`StackedCritic` wrap it as agents.networks' ``Actor`` and ``Critic`` do, and export run r
+as one of those (``export(r)``), so a cohort run can be saved as today's opponent files.
+
+Training helpers mirror agents/optim.py per run: :func:`adam` (torch's fused Adam, eps 1e-5;
+Adam is elementwise, so one Adam over stacked tensors is R Adams), :func:`clip_grad_norm_`
+(``nn.utils.clip_grad_norm_`` computed per run over all of that run's parameters, never across
+runs), :func:`masked_step` (an Adam step that leaves inactive runs, e.g. a failed one,
+untouched) and :func:`clipped_step`.
+
+``precision="bf16"`` runs the matmuls in bfloat16: weights and input are cast per forward,
+activations stay bf16 between layers (ReLU on their int16 view, :class:`_ReLU16`), the output
+is cast back to fp32. Master weights, gradients, Adam state and losses stay fp32: the casts
+``torch.autocast("cpu", torch.bfloat16)`` would insert around baddbmm, made explicit so that
+the precision is the stack's, not the caller's context.
+
+Run independence (tests/test_agents_stacked.py): single-threaded (``torch.set_num_threads(1)``,
+as runs train here), run r's outputs, gradients, clipped gradients and Adam updates are bitwise
+the same in a stack of any size R, in fp32 and bf16, because every op computes run r from run
+r's slices alone and two CPU kernels are kept off their R-dependent paths (with several
+threads MKL splits a batch of 1 and a batch of 3 differently, and the gradients differ):
+
+- output widths are padded with zero rows to a multiple of :data:`ALIGN` (16) floats. MKL's
+  batched sgemm (R >= 2) computes a 1-wide output (a gemv) differently from the single sgemm
+  used when R = 1; and torch's fused CPU Adam rounds a tensor's scalar tail (numel mod 16)
+  differently from its vector body. With every run's block a multiple of 16 floats no tensor
+  has a tail. Padded rows get exactly zero gradient, so they stay zero and do not change
+  any norm's value (its rounding can differ from the unpadded sum's).
+- per-run batch sizes should be multiples of 32 where elementwise transcendental ops follow
+  (``exp`` in the actor's log-probability): torch's vectorised loops send the last
+  (numel mod 32) elements of a contiguous tensor through scalar code, which rounds some
+  results differently, and with B a multiple of 32 those elements are never a run's own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+import torch
+from torch import nn
+
+from agents.networks import LOG_SQRT_2PI, Actor, Critic, mlp
+
+ALIGN = 16  # floats per AVX-512 vector: fused Adam's vector width
+PRECISIONS = ("fp32", "bf16")
+
+
+def _padded(n: int) -> int:
+    return -(-n // ALIGN) * ALIGN
+
+
+def seeded(seeds: Sequence[int], build: Callable[[], Any]) -> list[Any]:
+    """``build()`` once per seed under ``torch.manual_seed(seed)``, as today's single run builds
+    its networks (agents/train.py seeds, then makes the learner); the global RNG is saved and
+    restored around it (``torch.random.fork_rng``), so this makes no net global draws."""
+    out = []
+    for seed in seeds:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            out.append(build())
+    return out
+
+
+class _ReLU16(torch.autograd.Function):
+    """In-place ReLU of a bf16 tensor on its int16 view (a bf16 is negative iff its bits are, as
+    int16): the values of ``relu_`` (negative NaNs become 0), about 3x faster, since torch's bf16
+    elementwise kernels convert to fp32 and back."""
+
+    @staticmethod
+    def forward(ctx, h: torch.Tensor) -> torch.Tensor:
+        h.view(torch.int16).clamp_min_(0)
+        ctx.mark_dirty(h)
+        ctx.save_for_backward(h)
+        return h
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        (out,) = ctx.saved_tensors
+        return torch.ops.aten.threshold_backward(grad.view(torch.int16), out.view(torch.int16), 0).view(torch.bfloat16)
+
+
+_relu16 = _ReLU16.apply
+
+
+class StackedMLP(nn.Module):
+    """R independent ``mlp(in_dim, out_dim, hidden_units, hidden_layers)``: x (R, B, in) -> (R, B, out).
+
+    ``weights[i]`` is (R, out_i, in_i) and ``biases[i]`` (R, 1, out_i), with out_i padded to a
+    multiple of 16 by zero rows (only the output layer's, for 128 hidden units). Built zero;
+    initialise with :meth:`from_seeds` or :meth:`from_modules`.
+    """
+
+    def __init__(self, runs: int, in_dim: int, out_dim: int, hidden_units: int = 128, hidden_layers: int = 5,
+                 precision: str = "fp32"):
+        super().__init__()
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision {precision!r}: one of {PRECISIONS}")
+        self.runs, self.in_dim, self.out_dim = runs, in_dim, out_dim
+        self.hidden_units, self.hidden_layers, self.precision = hidden_units, hidden_layers, precision
+        widths = [in_dim] + [_padded(hidden_units)] * hidden_layers + [_padded(out_dim)]
+        self.weights = nn.ParameterList(nn.Parameter(torch.zeros(runs, o, i)) for i, o in zip(widths, widths[1:]))
+        self.biases = nn.ParameterList(nn.Parameter(torch.zeros(runs, 1, o)) for o in widths[1:])
+
+    @classmethod
+    def from_modules(cls, nets: Sequence[nn.Sequential], precision: str = "fp32") -> StackedMLP:
+        """Stack R networks of ``agents.networks.mlp``'s layout (run r = ``nets[r]``, exactly)."""
+        linears = [m for m in nets[0] if isinstance(m, nn.Linear)]
+        stacked = cls(len(nets), linears[0].in_features, linears[-1].out_features, linears[0].out_features,
+                      len(linears) - 1, precision)
+        for r, net in enumerate(nets):
+            stacked.load_run(r, net.state_dict())
+        return stacked
+
+    @classmethod
+    def from_seeds(cls, seeds: Sequence[int], in_dim: int, out_dim: int, hidden_units: int = 128,
+                   hidden_layers: int = 5, out_gain: float = 1.0, precision: str = "fp32") -> StackedMLP:
+        """Run r initialised exactly as ``mlp(...)`` under ``torch.manual_seed(seeds[r])``; no net global RNG draws."""
+        nets = seeded(seeds, lambda: mlp(in_dim, out_dim, hidden_units, hidden_layers, out_gain))
+        return cls.from_modules(nets, precision)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(R, B, in) -> (R, B, out), fp32; hidden layers ReLU."""
+        bf16 = self.precision == "bf16"
+        h = x.to(torch.bfloat16) if bf16 else x
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            if bf16:
+                w, b = w.to(torch.bfloat16), b.to(torch.bfloat16)
+            h = torch.baddbmm(b, h, w.transpose(1, 2))
+            if i < last:
+                h = _relu16(h) if bf16 else h.relu_()
+        return h[..., :self.out_dim].float()
+
+    def run_state_dict(self, r: int) -> dict[str, torch.Tensor]:
+        """Run r's weights as the state_dict of ``agents.networks.mlp``'s Sequential (copies)."""
+        state = {}
+        for i, (w, b, (n_in, n_out)) in enumerate(zip(self.weights, self.biases, self._sizes())):
+            state[f"{2 * i}.weight"] = w[r, :n_out, :n_in].detach().clone()
+            state[f"{2 * i}.bias"] = b[r, 0, :n_out].detach().clone()
+        return state
+
+    def _sizes(self) -> list[tuple[int, int]]:
+        """(in, out) of each layer, unpadded."""
+        widths = [self.in_dim] + [self.hidden_units] * self.hidden_layers + [self.out_dim]
+        return list(zip(widths, widths[1:]))
+
+    @torch.no_grad()
+    def load_run(self, r: int, state_dict: dict[str, torch.Tensor]) -> None:
+        """Set run r from an ``agents.networks.mlp`` state_dict (the inverse of :meth:`run_state_dict`)."""
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            weight, bias = state_dict[f"{2 * i}.weight"], state_dict[f"{2 * i}.bias"]
+            w[r].zero_()[:weight.shape[0], :weight.shape[1]] = weight
+            b[r].zero_()[0, :bias.shape[0]] = bias
+
+    def export(self, r: int) -> nn.Sequential:
+        """Run r as a plain ``agents.networks.mlp`` (built without net global RNG draws)."""
+        net = seeded([0], lambda: mlp(self.in_dim, self.out_dim, self.hidden_units, self.hidden_layers))[0]
+        net.load_state_dict(self.run_state_dict(r))
+        return net
+
+
+class StackedCritic(nn.Module):
+    """R critics V(s): obs (R, B, obs_dim) -> (R, B)."""
+
+    def __init__(self, net: StackedMLP):
+        super().__init__()
+        self.net = net
+
+    @classmethod
+    def from_critics(cls, critics: Sequence[Critic], precision: str = "fp32") -> StackedCritic:
+        return cls(StackedMLP.from_modules([c.net for c in critics], precision))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs).squeeze(-1)
+
+    def export(self, r: int) -> Critic:
+        """Run r as an ``agents.networks.Critic``."""
+        n = self.net
+        critic = seeded([0], lambda: Critic(n.in_dim, n.hidden_units, n.hidden_layers))[0]
+        critic.net.load_state_dict(n.run_state_dict(r))
+        return critic
+
+
+class StackedActor(nn.Module):
+    """R Gaussian actors as ``agents.networks.Actor``: obs (R, B, obs_dim) -> mean, log-std (R, B, act_dim)."""
+
+    def __init__(self, net: StackedMLP, act_dim: int, log_std_min: float = -5.0, log_std_max: float = 0.5):
+        super().__init__()
+        self.net, self.act_dim = net, act_dim
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+
+    @classmethod
+    def from_actors(cls, actors: Sequence[Actor], precision: str = "fp32") -> StackedActor:
+        a = actors[0]
+        return cls(StackedMLP.from_modules([x.net for x in actors], precision), a.act_dim, a.log_std_min,
+                   a.log_std_max)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, log_std = self.net(obs).split(self.act_dim, dim=-1)
+        return mean, log_std.clamp(self.log_std_min, self.log_std_max)
+
+    def sample(self, obs: torch.Tensor, generators: Sequence[torch.Generator]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Raw actions and log-probabilities (R, B, act_dim), (R, B); run r's noise from ``generators[r]``
+        (the draws ``Actor.sample`` makes for one run)."""
+        mean, log_std = self(obs)
+        noise = torch.stack([torch.randn(mean.shape[1:], generator=g) for g in generators])
+        action = mean + log_std.exp() * noise
+        logprob = (-0.5 * noise.square() - log_std - LOG_SQRT_2PI).sum(-1)
+        return action, logprob
+
+    def log_prob_entropy(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """log pi(a|s) and the entropy at s, each (R, B), as ``Actor.log_prob_entropy``."""
+        mean, log_std = self(obs)
+        z = (actions - mean) * torch.exp(-log_std)
+        logprob = (-0.5 * z.square() - log_std - LOG_SQRT_2PI).sum(-1)
+        entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(-1)
+        return logprob, entropy
+
+    def export(self, r: int) -> Actor:
+        """Run r as an ``agents.networks.Actor`` (``league.policy.save_policy`` takes it)."""
+        n = self.net
+        actor = seeded([0], lambda: Actor(n.in_dim, self.act_dim, n.hidden_units, n.hidden_layers,
+                                          self.log_std_min, self.log_std_max))[0]
+        actor.net.load_state_dict(n.run_state_dict(r))
+        return actor
+
+
+# --- per-run optimisation ----------------------------------------------------------------
+
+def adam(module: nn.Module, lr: float) -> torch.optim.Adam:
+    """Adam as ``agents.optim.adam`` (eps 1e-5, fused CPU kernel) over stacked parameters: R Adams in one."""
+    return torch.optim.Adam(module.parameters(), lr=lr, eps=1e-5, fused=True)
+
+
+@torch.no_grad()
+def clip_grad_norm_(parameters: Iterable[torch.Tensor], max_norm: float) -> torch.Tensor:
+    """``nn.utils.clip_grad_norm_`` per run: run r's gradients (row r of every stacked tensor) are
+    scaled by min(1, max_norm / (||g_r|| + 1e-6)), ||g_r|| over all of run r's parameters.
+    Returns the per-run norms before clipping, (R,)."""
+    grads = [p.grad for p in parameters if p.grad is not None]
+    runs = grads[0].shape[0]
+    norms = torch.stack([torch.linalg.vector_norm(g.reshape(runs, -1), dim=1) for g in grads])
+    total = torch.linalg.vector_norm(norms, dim=0)
+    coef = (max_norm / (total + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(coef.view(runs, *[1] * (g.dim() - 1)))
+    return total
+
+
+@torch.no_grad()
+def masked_step(optimizer: torch.optim.Optimizer, active: torch.Tensor | None = None) -> None:
+    """``optimizer.step()`` for the runs where ``active`` (bool, (R,)) is true; the others' parameters
+    and Adam moments are left bitwise unchanged (Adam is elementwise, so active runs step exactly
+    as without the mask). Adam's step count is one per tensor, so it advances for every run:
+    meant for dropping a run, not for pausing one that resumes later."""
+    if active is None or bool(active.all()):
+        optimizer.step()
+        return
+    frozen = (~active).nonzero().squeeze(1)
+    saved = []
+    for group in optimizer.param_groups:
+        for p in group["params"]:
+            state = optimizer.state.get(p, {})
+            moments = {k: v[frozen].clone() for k, v in state.items() if torch.is_tensor(v) and v.shape == p.shape}
+            saved.append((p, p[frozen].clone(), moments))
+    optimizer.step()
+    for p, value, moments in saved:
+        p[frozen] = value
+        state = optimizer.state[p]
+        for k in ("exp_avg", "exp_avg_sq", "max_exp_avg_sq"):
+            if k in state:
+                state[k][frozen] = moments[k] if k in moments else 0.0
+
+
+def clipped_step(optimizer: torch.optim.Optimizer, module: nn.Module, loss: torch.Tensor, max_grad_norm: float,
+                 active: torch.Tensor | None = None) -> torch.Tensor:
+    """``agents.optim.clipped_step`` per run for per-run losses (R,): backpropagate their sum (so
+    run r's gradient is its own loss's), clip per run, step the active runs. Returns the norms (R,)."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.sum().backward()
+    norms = clip_grad_norm_(module.parameters(), max_grad_norm)
+    masked_step(optimizer, active)
+    return norms
+
+
+
+
+__all__ = ["ALIGN", "StackedMLP", "StackedActor", "StackedCritic", "seeded", "adam", "clip_grad_norm_",
+           "masked_step", "clipped_step"]
+

@@ -1,0 +1,301 @@
+"""agents/stacked.py: R runs of one network as one computation (the cohort's foundation).
+
+(a) run r starts exactly where today's single run starts; (b) the fp32 stack computes what R
+separate modules do (to the tolerance measured below); (c) run r's numbers are bitwise the same
+in a stack of 1 and a stack of 3, fp32 and bf16; (d) clipping and masking stay within a run;
+(e) bf16 is close to fp32. The networks are those of docs/model.md §2 (5 x 128 ReLU), minibatch 1024.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from agents import optim, stacked
+from agents.config import TrainConfig
+from agents.gae import td_target
+from agents.methods import make_learner
+from agents.networks import Actor, Critic, mlp
+from agents.stacked import ALIGN, StackedActor, StackedCritic, StackedMLP
+from agents.vbrs import VBRSConfig
+from duel2d.physics import DuelConfig
+
+OBS, ACT, B = 28, 2, 1024
+GAMMA, CLIP, ENT, MAX_NORM = 0.99, 0.2, 0.005, 0.5
+
+# (b): largest deviation of the fp32 stack from separate nn modules, relative to the tensor's
+# largest magnitude, measured at most 1.5e-6 (the actor's forward is bitwise equal; the
+# critic's 1-wide output layer, padded to 16 here, is a gemv in nn.Linear and rounds
+# differently, and the padded output layers' gradients are summed in another order).
+RTOL_FP32 = 1e-5
+# Adam's first step moves an element by lr g / (|g| + eps): a gradient error dg moves it by up to
+# lr dg / eps, so the 1e-9-sized absolute errors of near-zero gradient elements show as
+# ~1e-4 lr (measured at most 2e-4 lr over four seed sets). Later steps compound such
+# differences as training does any perturbation: trajectories of the stack and of separate
+# modules drift apart, which is why (c) asks bitwise identity across cohort sizes instead.
+STEP_TOL = 2e-3  # in units of the learning rate
+# (e): bf16 keeps 8 significant bits, unit roundoff u = 2^-9. Each of the 6 layers rounds its
+# input, its weights and its output once: a relative error of at most about 3 u per layer, at
+# most 18 u = 3.5% through the network to first order (ReLU and the orthogonal, norm-preserving
+# initial weights do not amplify it). Measured: 0.5-0.7% (norm of the error over the norm of
+# the fp32 output, critic and actor mean, three seed sets).
+RTOL_BF16 = 18 * 2.0 ** -9
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Runs train single-threaded (TrainConfig.torch_threads = 1); run independence is a claim about that."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def minibatch(seed: int) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {"obs": torch.randn(B, OBS, generator=g), "next_obs": torch.randn(B, OBS, generator=g),
+            "rewards": torch.randn(B, generator=g), "terminated": (torch.rand(B, generator=g) < 0.05).float(),
+            "actions": torch.randn(B, ACT, generator=g), "logprobs": torch.randn(B, generator=g) - 2.0,
+            "advantages": torch.randn(B, generator=g)}
+
+
+def stack_data(seeds) -> dict[str, torch.Tensor]:
+    data = [minibatch(s) for s in seeds]
+    return {k: torch.stack([d[k] for d in data]) for k in data[0]}
+
+
+def critic_loss(critic, d):
+    with torch.no_grad():
+        target = td_target(d["rewards"], critic(d["next_obs"]), d["terminated"], GAMMA)
+    return (critic(d["obs"]) - target).square().mean(-1)
+
+
+def actor_loss(actor, d):
+    newlogp, entropy = actor.log_prob_entropy(d["obs"], d["actions"])
+    ratio = (newlogp - d["logprobs"]).exp()
+    adv = d["advantages"]
+    adv = (adv - adv.mean(-1, keepdim=True)) / (adv.std(-1, keepdim=True) + 1e-8)
+    return torch.max(-adv * ratio, -adv * ratio.clamp(1 - CLIP, 1 + CLIP)).mean(-1) - ENT * entropy.mean(-1)
+
+
+def stacked_pair(seeds, precision="fp32"):
+    nets = stacked.seeded(seeds, lambda: (Actor(OBS, ACT), Critic(OBS)))
+    return (StackedActor.from_actors([n[0] for n in nets], precision),
+            StackedCritic.from_critics([n[1] for n in nets], precision))
+
+
+def train(seeds, precision, steps=2, scale=None, active=None):
+    """Steps of the stacked actor and critic on their runs' minibatches; every intermediate, per run."""
+    actor, critic = stacked_pair(seeds, precision)
+    d = stack_data(seeds)
+    trace = []
+    for module, loss_fn, lr in ((critic, critic_loss, 1e-3), (actor, actor_loss, 3e-4)):
+        opt = stacked.adam(module, lr)
+        for _ in range(steps):
+            loss = loss_fn(module, d)
+            if scale is not None:
+                loss = loss * scale
+            opt.zero_grad(set_to_none=True)
+            loss.sum().backward()
+            grads = [p.grad.clone() for p in module.parameters()]
+            norms = stacked.clip_grad_norm_(module.parameters(), MAX_NORM)
+            clipped = [p.grad.clone() for p in module.parameters()]
+            stacked.masked_step(opt, active)
+            trace.append({"loss": loss.detach(), "norms": norms, "grads": grads, "clipped": clipped,
+                          "params": [p.detach().clone() for p in module.parameters()],
+                          "moments": [opt.state[p][k].clone() for p in module.parameters()
+                                      for k in ("exp_avg", "exp_avg_sq")]})
+        with torch.no_grad():
+            trace.append({"out": list(module(d["obs"])) if module is actor else [module(d["obs"])]})
+    return trace
+
+
+def run_slices(trace, r):
+    """Every tensor of a trace, row r (run r)."""
+    return [t[r] for entry in trace for v in entry.values() for t in (v if isinstance(v, list) else [v])]
+
+
+# --- (a) initialisation and export ---------------------------------------------------------
+
+def test_init_is_mlp_under_each_seed_and_draws_nothing_globally():
+    seeds = [3, 7, 11]
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    net = StackedMLP.from_seeds(seeds, OBS, 2 * ACT, out_gain=0.01)
+    assert torch.equal(torch.get_rng_state(), before)
+    for r, seed in enumerate(seeds):
+        torch.manual_seed(seed)
+        expected = mlp(OBS, 2 * ACT, out_gain=0.01).state_dict()
+        got = net.run_state_dict(r)
+        assert got.keys() == expected.keys()
+        assert all(torch.equal(got[k], expected[k]) for k in expected)
+    for w, b in zip(net.weights, net.biases):  # padding: every run's block a multiple of 16 floats
+        assert w[0].numel() % ALIGN == 0 and b[0].numel() % ALIGN == 0
+    assert not net.weights[-1][:, 2 * ACT:].any() and not net.biases[-1][..., 2 * ACT:].any()
+
+
+def test_seeded_networks_are_those_of_todays_run():
+    """agents/train.py seeds torch, then makes the learner: VBRS's actor, V_x, V_m in that order."""
+    seeds = [0, 5]
+    nets = stacked.seeded(seeds, lambda: (Actor(OBS, ACT), Critic(OBS), Critic(OBS)))
+    actor = StackedActor.from_actors([n[0] for n in nets])
+    critic, main = (StackedCritic.from_critics([n[i] for n in nets]) for i in (1, 2))
+    for r, seed in enumerate(seeds):
+        torch.manual_seed(seed)
+        learner = make_learner("vbrs", TrainConfig(), VBRSConfig(), torch.Generator())
+        for ours, theirs in ((actor.export(r), learner.actor), (critic.export(r), learner.critic),
+                             (main.export(r), learner.main)):
+            assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values()))
+
+
+def test_exported_run_is_an_actor_and_an_opponent_file(tmp_path):
+    from league.policy import load_policy, save_policy
+
+    actor, critic = stacked_pair([4, 9])
+    obs = torch.randn(2, 64, OBS)
+    mean, log_std = actor(obs)
+    exported = actor.export(1)
+    assert isinstance(exported, Actor) and isinstance(critic.export(1), Critic)
+    with torch.no_grad():
+        assert torch.equal(exported(obs[1])[0], mean[1]) and torch.equal(exported(obs[1])[1], log_std[1])
+        assert close(critic(obs)[1], critic.export(1)(obs[1]))
+    path = save_policy(tmp_path / "opponent.pt", exported, DuelConfig(), kind="opponent", stage=1, iteration=0,
+                       episodes=0)
+    policy = load_policy(path, deterministic=True)
+    assert torch.equal(torch.as_tensor(policy(obs[1].numpy())), exported(obs[1])[0])
+    back = StackedMLP(2, OBS, 2 * ACT)
+    back.load_run(1, exported.net.state_dict())
+    assert all(torch.equal(a, b) for a, b in zip(back.run_state_dict(1).values(), actor.net.run_state_dict(1).values()))
+
+
+def test_sample_draws_each_runs_noise_from_its_own_generator():
+    actor, _ = stacked_pair([4, 9])
+    obs = torch.randn(2, 64, OBS)
+    gens = [torch.Generator().manual_seed(s) for s in (10, 20)]
+    with torch.no_grad():
+        action, logprob = actor.sample(obs, gens)
+        for r, seed in enumerate((10, 20)):
+            solo_action, solo_logprob = actor.export(r).sample(obs[r], torch.Generator().manual_seed(seed))
+            assert torch.equal(action[r], solo_action) and torch.equal(logprob[r], solo_logprob)
+    assert not torch.equal(gens[1].get_state(), torch.Generator().manual_seed(20).get_state())  # it drew
+
+
+# --- (b) against separate modules ------------------------------------------------------------
+
+def test_fp32_stack_trains_as_separate_modules():
+    """Forward, gradients and one clipped Adam step (agents.optim: fused, eps 1e-5) per run."""
+    seeds = [1, 2, 3]
+    nets = stacked.seeded(seeds, lambda: (Actor(OBS, ACT), Critic(OBS)))
+    actor, critic = stacked_pair(seeds)
+    d = stack_data(seeds)
+    with torch.no_grad():
+        for r, (solo_actor, solo_critic) in enumerate(nets):
+            assert torch.equal(solo_actor(d["obs"][r])[0], actor(d["obs"])[0][r])  # measured bitwise
+            assert close(critic(d["obs"])[r], solo_critic(d["obs"][r]))
+    for module, solos, loss_fn, lr in ((critic, [n[1] for n in nets], critic_loss, 1e-3),
+                                       (actor, [n[0] for n in nets], actor_loss, 3e-4)):
+        opt = stacked.adam(module, lr)
+        loss = loss_fn(module, d)
+        loss.sum().backward()
+        stacked.clip_grad_norm_(module.parameters(), MAX_NORM)
+        for r, solo in enumerate(solos):
+            solo_opt = optim.adam(solo, lr)
+            solo_loss = loss_fn(solo, {k: v[r] for k, v in d.items()})
+            assert close(loss[r], solo_loss)
+            solo_loss.backward()
+            torch.nn.utils.clip_grad_norm_(solo.parameters(), MAX_NORM)
+            assert_close(module, r, [p.grad for p in solo.parameters()], grads=True)
+            solo_opt.step()
+        opt.step()
+        for r, solo in enumerate(solos):
+            assert_close(module, r, list(solo.parameters()), atol=STEP_TOL * lr)
+
+
+def close(got: torch.Tensor, expected: torch.Tensor, rtol: float = RTOL_FP32, atol: float | None = None) -> bool:
+    """Within ``atol``, by default ``rtol`` of the expected tensor's scale (its largest magnitude)."""
+    atol = rtol * expected.abs().max() if atol is None else atol
+    return bool((got - expected).abs().max() <= atol)
+
+
+def assert_close(module, r, expected, grads=False, atol=None):
+    """Run r of a stack against a plain module's tensors (weight, bias per layer)."""
+    net = module.net
+    got = [p.grad if grads else p for pair in zip(net.weights, net.biases) for p in pair]
+    for g, e in zip(got, expected):
+        g = g[r, :e.shape[0], :e.shape[1]] if e.dim() == 2 else g[r, 0, :e.shape[0]]
+        assert close(g.detach(), e.detach(), atol=atol)
+
+
+# --- (c) bitwise the same in a stack of 1 and of 3 --------------------------------------------
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_run_is_bitwise_the_same_alone_and_in_a_cohort(precision):
+    alone = train([7], precision)
+    cohort = train([3, 7, 11], precision)   # run 7 in the middle, other runs on other data
+    last = train([11, 3, 7], precision)     # and last (it owns the end of every tensor)
+    for other, r in ((cohort, 1), (last, 2)):
+        pairs = list(zip(run_slices(alone, 0), run_slices(other, r)))
+        assert len(pairs) > 100
+        assert all(torch.equal(a, b) for a, b in pairs)
+
+
+def test_relu16_is_relu():
+    h = torch.randn(3, 64, 128).bfloat16().requires_grad_()
+    g = torch.randn(3, 64, 128).bfloat16()
+    out = stacked._relu16(h * 1)
+    out.backward(g)
+    expected = h.detach().relu()
+    assert torch.equal(out, expected)
+    assert torch.equal(h.grad, torch.ops.aten.threshold_backward(g, expected, 0))
+
+
+# --- (d) clipping and masking stay within a run ---------------------------------------------
+
+def test_a_huge_gradient_in_run_0_leaves_run_1_alone():
+    calm = train([1, 2], "fp32")
+    wild = train([1, 2], "fp32", scale=torch.tensor([1e6, 1.0]))
+    assert all(torch.equal(a, b) for a, b in zip(run_slices(calm, 1), run_slices(wild, 1)))
+    assert not all(torch.equal(a, b) for a, b in zip(run_slices(calm, 0), run_slices(wild, 0)))
+    # run 0 was clipped to MAX_NORM, as torch's clip_grad_norm_ would have
+    norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g[0]) for g in wild[0]["clipped"]]))
+    assert wild[0]["norms"][0] > 1e3 and torch.isclose(norm, torch.tensor(MAX_NORM), rtol=1e-5)
+
+
+def test_clip_grad_norm_per_run_is_torchs_on_each_run():
+    net = StackedMLP.from_seeds([1, 2], OBS, 1)
+    net(torch.randn(2, B, OBS)).square().mul(torch.tensor([100.0, 0.01]).view(2, 1, 1)).sum().backward()
+    per_run = [[p.grad[r].clone() for p in net.parameters()] for r in range(2)]
+    norms = stacked.clip_grad_norm_(net.parameters(), MAX_NORM)
+    for r, grads in enumerate(per_run):
+        params = [torch.nn.Parameter(torch.zeros_like(g)) for g in grads]
+        for p, g in zip(params, grads):
+            p.grad = g.clone()
+        expected = torch.nn.utils.clip_grad_norm_(params, MAX_NORM)
+        assert torch.isclose(norms[r], expected, rtol=1e-6)
+        scale = min(1.0, MAX_NORM / (expected.item() + 1e-6))
+        assert all(torch.allclose(p.grad[r], g * scale, rtol=1e-6, atol=0) for p, g in zip(net.parameters(), grads))
+
+
+def test_a_masked_run_stays_put_and_the_others_step_as_unmasked():
+    free = train([1, 2, 3], "fp32")
+    masked = train([1, 2, 3], "fp32", active=torch.tensor([True, False, True]))
+    for r in (0, 2):
+        assert all(torch.equal(a, b) for a, b in zip(run_slices(free, r), run_slices(masked, r)))
+    actor, critic = stacked_pair([1, 2, 3])
+    start = [p[1] for p in list(critic.parameters()) + list(actor.parameters())]
+    end = [t[1] for entry in (masked[1], masked[4]) for t in entry["params"]]
+    assert all(torch.equal(a, b) for a, b in zip(start, end))
+    assert not any(m[1].any() for entry in (masked[1], masked[4]) for m in entry["moments"])
+
+
+# --- (e) bf16 against fp32 -------------------------------------------------------------------
+
+def test_bf16_forward_is_close_to_fp32():
+    seeds = [1, 2, 3]
+    obs = stack_data(seeds)["obs"]
+    fp32, bf16 = stacked_pair(seeds, "fp32"), stacked_pair(seeds, "bf16")
+    for a, b in ((fp32[1](obs), bf16[1](obs)), (fp32[0](obs)[0], bf16[0](obs)[0])):
+        assert b.dtype == torch.float32
+        rel = torch.linalg.vector_norm(a - b) / torch.linalg.vector_norm(a)
+        assert rel < RTOL_BF16, rel
+    assert all(p.dtype == torch.float32 for p in bf16[0].parameters())
