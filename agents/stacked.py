@@ -31,10 +31,10 @@ threads MKL splits a batch of 1 and a batch of 3 differently, and the gradients 
   differently from its vector body. With every run's block a multiple of 16 floats no tensor
   has a tail. Padded rows get exactly zero gradient, so they stay zero and do not change
   any norm's value (its rounding can differ from the unpadded sum's).
-- per-run batch sizes should be multiples of 32 where elementwise transcendental ops follow
-  (``exp`` in the actor's log-probability): torch's vectorised loops send the last
-  (numel mod 32) elements of a contiguous tensor through scalar code, which rounds some
-  results differently, and with B a multiple of 32 those elements are never a run's own.
+- losses built on the outputs keep this as long as their elementwise ops round alike in
+  torch's vector body and scalar tail: those used here do (``exp`` included, checked with
+  B = 1000 too), but e.g. ``sigmoid`` does not, and then per-run batch sizes should be
+  multiples of 32 so that a tensor's tail (numel mod 32) is never one run's own.
 """
 
 from __future__ import annotations
@@ -69,8 +69,8 @@ def seeded(seeds: Sequence[int], build: Callable[[], Any]) -> list[Any]:
 
 class _ReLU16(torch.autograd.Function):
     """In-place ReLU of a bf16 tensor on its int16 view (a bf16 is negative iff its bits are, as
-    int16): the values of ``relu_`` (negative NaNs become 0), about 3x faster, since torch's bf16
-    elementwise kernels convert to fp32 and back."""
+    int16): the values of ``relu_`` (negative NaNs become 0), forward and backward 2-3x faster
+    (measured), since torch's bf16 elementwise kernels convert to fp32 and back."""
 
     @staticmethod
     def forward(ctx, h: torch.Tensor) -> torch.Tensor:
@@ -82,7 +82,8 @@ class _ReLU16(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
         (out,) = ctx.saved_tensors
-        return torch.ops.aten.threshold_backward(grad.view(torch.int16), out.view(torch.int16), 0).view(torch.bfloat16)
+        grad = torch.ops.aten.threshold_backward(grad.view(torch.int16), out.view(torch.int16), 0)
+        return grad.view(torch.bfloat16)
 
 
 _relu16 = _ReLU16.apply
@@ -287,8 +288,6 @@ def clipped_step(optimizer: torch.optim.Optimizer, module: nn.Module, loss: torc
     norms = clip_grad_norm_(module.parameters(), max_grad_norm)
     masked_step(optimizer, active)
     return norms
-
-
 
 
 __all__ = ["ALIGN", "StackedMLP", "StackedActor", "StackedCritic", "seeded", "adam", "clip_grad_norm_",

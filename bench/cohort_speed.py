@@ -22,9 +22,6 @@ ReLU networks. ``samples/s`` = R x 1024 / step time.
   (``+`` the int16-view ReLU); beside them ``fp32 activations`` (each layer's output cast back
   to fp32, bias and ReLU in fp32) and ``as chunks of c`` (R / c stacks of c runs each, stepped
   in turn, so that a stack's activations stay in the 2 MiB L2).
-- ``nn fp32, glibc malloc thresholds``: the baseline again with glibc's default 128 KiB mmap
-  and trim thresholds held fixed; everything else runs with freed memory kept (see
-  :func:`keep_freed_memory`; without it a bf16 stack of 10 page-faults ~45 MB per step).
 - ``--compile``: ``torch.compile`` of each stacked network (falls back to a note if it fails),
   and whether a compiled stack keeps run r bitwise the same at R = 1 and R = 3.
 - ``--profile``: the share of a ``stacked bf16`` step's time by kind of op.
@@ -42,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import ctypes
 import statistics
 import time
 from collections.abc import Callable
@@ -247,18 +243,6 @@ def compiled_bitwise() -> str:
 
 # --- timing ------------------------------------------------------------------------------
 
-M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
-
-
-def keep_freed_memory(keep: bool = True) -> None:
-    """glibc malloc: with ``keep``, serve every tensor from the heap and never give freed memory
-    back (no mmap, no trim), so a step's tensors reuse pages instead of faulting in fresh ones;
-    without, glibc's initial thresholds (128 KiB) held fixed."""
-    libc = ctypes.CDLL("libc.so.6")
-    libc.mallopt(M_TRIM_THRESHOLD, (1 << 30) if keep else (128 << 10))
-    libc.mallopt(M_MMAP_THRESHOLD, (32 << 20) if keep else (128 << 10))
-
-
 def samples_per_second(step: Callable[[], None], runs: int, steps: int) -> float:
     """Samples per second of this process's CPU time (single-threaded: the time it computed,
     not the time other jobs on the machine held its core)."""
@@ -299,7 +283,6 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="print where a stacked bf16 step spends its time")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    keep_freed_memory()
     R = args.runs
     variants: dict[str, tuple[int, Callable[[], None]]] = {
         "nn fp32 (baseline)": (1, nn_step(False)),
@@ -322,9 +305,9 @@ def main() -> None:
         try:
             torch._dynamo.config.recompile_limit = 64  # one compilation per network instance and shape
             start = time.perf_counter()
-            for precision in ("fp32", "bf16"):
-                # torch's relu_, not the int16 view: inductor fuses a plain ReLU, and handles the view slowly
-                step = stacked_step(R, precision, mlp_class=variant(int16_relu=False), wrap=compiled)
+            # bf16 with torch's relu_, not the int16 view: inductor fuses a plain ReLU, and handles the view slowly
+            for precision, mlp_class in (("fp32", StackedMLP), ("bf16", variant(int16_relu=False))):
+                step = stacked_step(R, precision, mlp_class=mlp_class, wrap=compiled)
                 step()  # compiles forward and backward of the three networks
                 variants[f"compiled stacked {precision} R={R}"] = (R, step)
             notes.append(f"torch.compile: {time.perf_counter() - start:.0f} s to compile; a compiled stack is "
@@ -335,9 +318,8 @@ def main() -> None:
         step()  # warm-up (allocations, oneDNN primitive caches)
 
     rates: dict[str, list[float]] = {name: [] for name in variants}
-    rates["nn fp32, glibc malloc thresholds"] = []
-    fp32_gemm, bf16_gemm, base = [], [], []
     baseline = variants["nn fp32 (baseline)"][1]
+    fp32_gemm, bf16_gemm, base = [], [], []
     for _ in range(args.rounds):
         fp32_gemm.append(gemm_gflops(torch.float32))
         bf16_gemm.append(gemm_gflops(torch.bfloat16))
@@ -345,10 +327,6 @@ def main() -> None:
         for name, (runs, step) in variants.items():
             if name != "nn fp32 (baseline)":
                 rates[name].append(samples_per_second(step, runs, args.steps))
-        keep_freed_memory(False)
-        rates["nn fp32, glibc malloc thresholds"].append(samples_per_second(baseline, 1, args.steps))
-        keep_freed_memory(True)
-        baseline()
         base.append((first + samples_per_second(baseline, 1, args.steps)) / 2)
     rates["nn fp32 (baseline)"] = base
     fp32_rate, bf16_rate = statistics.median(fp32_gemm), statistics.median(bf16_gemm)
