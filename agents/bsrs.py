@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import torch
 
 from agents.critic import values
-from agents.learner import Learner
+from agents.learner import Learner, Stats
 from agents.rollout import Rollout
 from duel2d.config import TomlConfig, param
 
@@ -35,10 +35,10 @@ def bsrs_reward(rewards: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, te
 
 
 class BSRS(Learner):
-    def update(self, batch: Rollout) -> dict[str, float]:
+    def update(self, batch: Rollout) -> Stats:
         # The potential is the critic before its update, detached (also GAE's baseline).
         v, v_next = values(self.critic, batch)
         shaped = bsrs_reward(batch.rewards, v, v_next, batch.terminated, self.hp.gamma, self.cfg.eta_b)
         stats = self.policy_step(batch, shaped, critic_values=(v, v_next))
-        stats["shaping_mean"] = float((shaped - batch.rewards).mean())
+        stats["shaping_mean"] = (shaped - batch.rewards).flatten(1).mean(dim=1)
         return stats

@@ -43,6 +43,9 @@ class TrainConfig(TomlConfig):
     eval_deterministic: bool = param(False, "evaluate the ego's sampled actions (false, docs/model.md §4) or its mean "
                                      "action (true: the greedy policy, never the study's primary figure)")
     eval_seed: int = param(1_000_000_000, "base seed of the evaluation arenas and opponents", low=0)
+    precision: str = param("fp32", "the networks' matmuls: fp32, or bf16 (autocast-style: bf16 matmuls and "
+                           "activations, fp32 weights, optimiser state, losses and statistics)",
+                           choices=("fp32", "bf16"))
     torch_threads: int = param(1, "torch.set_num_threads for a run (1: fastest and deterministic here)",
                                low=1)
 

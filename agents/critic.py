@@ -5,41 +5,45 @@ squared TD error (y_t - V(s_t))^2 with y_t = r_t + gamma (1 - d_t) V(s_{t+1}): t
 bootstrap V(s_{t+1}) is computed by the critic itself, detached (semi-gradient TD),
 afresh for each minibatch, over ``epochs`` passes of ``minibatch`` steps. So the
 methods differ only in the reward that a critic is fitted to (docs/model.md §2 preamble).
+A critic is a cohort's stack of critics (agents/stacked.py): every tensor has a leading
+run axis, and each run's loss, gradient clip and minibatches are its own.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 
 from agents.config import TrainConfig
 from agents.gae import td_target
-from agents.networks import Critic
-from agents.optim import clipped_step, minibatches
+from agents.optim import gather, minibatches
 from agents.rollout import Rollout
+from agents.stacked import StackedCritic, clipped_step
 
 
 @torch.no_grad()
-def values(critic: Critic, batch: Rollout) -> tuple[torch.Tensor, torch.Tensor]:
-    """V(s_t) and V(s_{t+1}) over the rollout, each [T, N], detached."""
-    return critic(batch.obs), critic(batch.next_obs)
+def values(critic: StackedCritic, batch: Rollout) -> tuple[torch.Tensor, torch.Tensor]:
+    """V(s_t) and V(s_{t+1}) over the rollout, each [R, T, N], detached."""
+    return batch.unflat(critic(batch.flat(batch.obs))), batch.unflat(critic(batch.flat(batch.next_obs)))
 
 
-def td_update(critic: Critic, optimizer: torch.optim.Optimizer, obs: torch.Tensor, rewards: torch.Tensor,
+def td_update(critic: StackedCritic, optimizer: torch.optim.Optimizer, obs: torch.Tensor, rewards: torch.Tensor,
               next_obs: torch.Tensor, terminated: torch.Tensor, hp: TrainConfig,
-              generator: torch.Generator) -> float:
-    """Fit ``critic`` to the masked TD target on flat [B, ...] data; returns the mean minibatch loss."""
+              generators: Sequence[torch.Generator], active: torch.Tensor) -> torch.Tensor:
+    """Fit each run's critic to the masked TD target on flat [R, B, ...] data; the mean minibatch loss (R,)."""
     losses = []
-    for idx in minibatches(len(obs), hp.minibatch, hp.epochs, generator):
+    for idx in minibatches(obs.shape[1], hp.minibatch, hp.epochs, generators):
         with torch.no_grad():
-            target = td_target(rewards[idx], critic(next_obs[idx]), terminated[idx], hp.gamma)
-        loss = (critic(obs[idx]) - target).square().mean()
-        clipped_step(optimizer, critic, loss, hp.max_grad_norm)
+            target = td_target(gather(rewards, idx), critic(gather(next_obs, idx)), gather(terminated, idx), hp.gamma)
+        loss = (critic(gather(obs, idx)) - target).square().mean(dim=1)
+        clipped_step(optimizer, critic, loss, hp.max_grad_norm, active)
         losses.append(loss.detach())
-    return float(torch.stack(losses).mean())
+    return torch.stack(losses).mean(dim=0)
 
 
 @torch.no_grad()
 def td_loss(v: torch.Tensor, v_next: torch.Tensor, rewards: torch.Tensor, terminated: torch.Tensor,
-            gamma: float) -> float:
-    """The batch TD loss mean((y_t - V(s_t))^2) from given values (L_k of docs/model.md §2.4 after an update)."""
-    return float((td_target(rewards, v_next, terminated, gamma) - v).square().mean())
+            gamma: float) -> torch.Tensor:
+    """Per run, the batch TD loss mean((y_t - V(s_t))^2) from given values [R, T, N] (L_k of docs/model.md §2.4)."""
+    return (td_target(rewards, v_next, terminated, gamma) - v).square().flatten(1).mean(dim=1)

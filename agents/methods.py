@@ -14,6 +14,7 @@ table (:class:`RunSpec`) and the table of its own method.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,12 +53,12 @@ METHODS: dict[str, Method] = {
 TABLES: dict[str, type[TomlConfig]] = {m.table: m.config for m in METHODS.values() if m.table is not None}
 
 
-def make_learner(method: str, hp: TrainConfig, cfg: TomlConfig | None, generator: torch.Generator,
-                 duel_config: DuelConfig | None = None) -> Learner:
-    """A fresh learner; its networks are initialised from torch's global RNG."""
+def make_learner(method: str, hp: TrainConfig, cfg: TomlConfig | None, seeds: Sequence[int],
+                 generators: Sequence[torch.Generator], duel_config: DuelConfig | None = None) -> Learner:
+    """A fresh learner of a cohort of runs; run r's networks are initialised under ``torch.manual_seed(seeds[r])``."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
-    return METHODS[method].learner(hp, cfg, generator, duel_config or DuelConfig())
+    return METHODS[method].learner(hp, cfg, seeds, generators, duel_config or DuelConfig())
 
 
 @dataclass(frozen=True)

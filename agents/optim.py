@@ -1,28 +1,26 @@
-"""Minibatching and one clipped optimiser step, shared by every update (docs/model.md §2.6)."""
+"""Minibatches for a cohort of runs (docs/model.md §2.6), each from its own generator.
+
+Every tensor an update reads is stacked on a leading run axis, (R, B, ...). Run r's
+minibatch indices come from ``generators[r]`` alone, drawn exactly as one run draws them,
+so a run minibatches the same way whatever cohort it trains in. The optimisers and the
+per-run gradient clipping are in agents/stacked.py.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import torch
-from torch import nn
 
 
-def minibatches(size: int, minibatch: int, epochs: int, generator: torch.Generator) -> Iterator[torch.Tensor]:
-    """Index tensors: ``epochs`` random permutations of ``range(size)``, each cut into minibatches."""
+def minibatches(size: int, minibatch: int, epochs: int, generators: Sequence[torch.Generator]
+                ) -> Iterator[torch.Tensor]:
+    """Index tensors (R, m): per run, ``epochs`` random permutations of ``range(size)`` cut into minibatches."""
     for _ in range(epochs):
-        yield from torch.randperm(size, generator=generator).split(minibatch)
+        permutations = torch.stack([torch.randperm(size, generator=g) for g in generators])
+        yield from permutations.split(minibatch, dim=1)
 
 
-def adam(module: nn.Module, lr: float) -> torch.optim.Adam:
-    """Adam as every network here uses it: eps 1e-5 (as CleanRL's PPO), the fused CPU kernel (4x faster)."""
-    return torch.optim.Adam(module.parameters(), lr=lr, eps=1e-5, fused=True)
-
-
-def clipped_step(optimizer: torch.optim.Optimizer, module: nn.Module, loss: torch.Tensor,
-                 max_grad_norm: float) -> None:
-    """Backpropagate ``loss``, clip the module's gradient norm, step."""
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    nn.utils.clip_grad_norm_(module.parameters(), max_grad_norm)
-    optimizer.step()
+def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Rows ``idx`` (R, m) of each run's (R, B, ...) data: (R, m, ...)."""
+    return x[torch.arange(x.shape[0]).unsqueeze(1), idx]

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 
 from agents.config import TrainConfig
-from agents.learner import Learner
+from agents.learner import Learner, Stats
 from agents.rollout import Rollout
 from duel2d import OPP_POSITION, OWN_HEADING, OWN_POSITION
 from duel2d.config import TomlConfig, param
@@ -56,15 +56,15 @@ def pbrs_reward(rewards: torch.Tensor, obs: torch.Tensor, next_obs: torch.Tensor
 
 
 class PBRS(Learner):
-    def __init__(self, hp: TrainConfig, cfg: PBRSConfig, generator: torch.Generator, duel_config: DuelConfig):
-        super().__init__(hp, cfg, generator, duel_config)
+    def __init__(self, hp: TrainConfig, cfg: PBRSConfig, seeds, generators, duel_config: DuelConfig):
+        super().__init__(hp, cfg, seeds, generators, duel_config)
         low, high = duel_config.arena
         self.diagonal = (high - low) * math.sqrt(2.0)
 
-    def update(self, batch: Rollout) -> dict[str, float]:
+    def update(self, batch: Rollout) -> Stats:
         # Shape r with the fixed potential, then V on r', GAE, actor update.
         shaped = pbrs_reward(batch.rewards, batch.obs, batch.next_obs, batch.terminated, self.hp.gamma,
                              self.cfg, self.diagonal)
         stats = self.policy_step(batch, shaped)
-        stats["shaping_mean"] = float((shaped - batch.rewards).mean())
+        stats["shaping_mean"] = (shaped - batch.rewards).flatten(1).mean(dim=1)
         return stats

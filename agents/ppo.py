@@ -7,11 +7,11 @@ beyond the shared ones (``configs/ego.toml``'s top level), so it has no table.
 
 from __future__ import annotations
 
-from agents.learner import Learner
+from agents.learner import Learner, Stats
 from agents.rollout import Rollout
 
 
 class PPO(Learner):
-    def update(self, batch: Rollout) -> dict[str, float]:
+    def update(self, batch: Rollout) -> Stats:
         # The reward is the preset r itself: V on r, GAE over delta_t, actor update.
         return self.policy_step(batch, batch.rewards)

@@ -21,12 +21,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+from torch import nn
 
 from agents.config import TrainConfig
-from agents.learner import Learner
+from agents.learner import Learner, Stats
 from agents.networks import mlp
-from agents.optim import adam, clipped_step, minibatches
+from agents.optim import gather, minibatches
 from agents.rollout import Rollout
+from agents.stacked import adam, clipped_step
 from duel2d import OBS_DIM
 from duel2d.config import TomlConfig, param
 from duel2d.physics import DuelConfig
@@ -45,87 +47,95 @@ class RNDConfig(TomlConfig):
 
 
 class RunningMeanStd:
-    """Running mean and variance over batches (Chan et al.'s parallel update), float64."""
+    """Running mean and variance over batches (Chan et al.'s parallel update), float64, one per run:
+    ``mean`` and ``var`` are (R, *shape); every run sees batches of the same size, so one count."""
 
-    def __init__(self, shape: tuple[int, ...] = ()):
-        self.mean = torch.zeros(shape, dtype=torch.float64)
-        self.var = torch.ones(shape, dtype=torch.float64)
+    def __init__(self, runs: int, shape: tuple[int, ...] = ()):
+        self.mean = torch.zeros((runs, *shape), dtype=torch.float64)
+        self.var = torch.ones((runs, *shape), dtype=torch.float64)
         self.count = 1e-4
 
     def update(self, x: torch.Tensor) -> None:
+        """Fold in a batch per run, x (R, B, *shape)."""
         x = x.double()
-        batch_mean, batch_var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        batch_mean, batch_var, n = x.mean(1), x.var(1, unbiased=False), x.shape[1]
         total = self.count + n
         delta = batch_mean - self.mean
         self.mean = self.mean + delta * n / total
         self.var = (self.var * self.count + batch_var * n + delta.square() * self.count * n / total) / total
         self.count = total
 
-    def state_dict(self) -> dict[str, Any]:
-        return {"mean": self.mean, "var": self.var, "count": self.count}
+    def run_state(self, r: int) -> dict[str, Any]:
+        return {"mean": self.mean[r].clone(), "var": self.var[r].clone(), "count": self.count}
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.mean, self.var, self.count = state["mean"], state["var"], state["count"]
+    def load_run_state(self, r: int, state: dict[str, Any]) -> None:
+        self.mean[r], self.var[r], self.count = state["mean"], state["var"], state["count"]
 
 
 class RND(Learner):
-    def __init__(self, hp: TrainConfig, cfg: RNDConfig, generator: torch.Generator, duel_config: DuelConfig):
-        super().__init__(hp, cfg, generator, duel_config)
-        self.target = mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers).requires_grad_(False)
-        self.predictor = mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers)
+    def __init__(self, hp: TrainConfig, cfg: RNDConfig, seeds, generators, duel_config: DuelConfig):
+        super().__init__(hp, cfg, seeds, generators, duel_config)
+        self.target.requires_grad_(False)
         self.predictor_opt = adam(self.predictor, hp.critic_lr)
-        self.obs_rms = RunningMeanStd((OBS_DIM,))
-        self.return_rms = RunningMeanStd()
-        self.int_return = torch.zeros(hp.num_envs, dtype=torch.float64)
+        self.obs_rms = RunningMeanStd(self.runs, (OBS_DIM,))
+        self.return_rms = RunningMeanStd(self.runs)
+        self.int_return = torch.zeros((self.runs, hp.num_envs), dtype=torch.float64)
+
+    def networks(self) -> dict[str, nn.Module]:
+        cfg = self.cfg
+        return {**super().networks(), "target": mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers),
+                "predictor": mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers)}
 
     def normalise(self, obs: torch.Tensor) -> torch.Tensor:
-        x = (obs - self.obs_rms.mean) / torch.sqrt(self.obs_rms.var + 1e-8)
+        """Observations [R, B, obs_dim] normalised by each run's statistics, clipped."""
+        x = (obs - self.obs_rms.mean.unsqueeze(1)) / torch.sqrt(self.obs_rms.var.unsqueeze(1) + 1e-8)
         return x.clamp(-self.cfg.obs_clip, self.cfg.obs_clip).float()
 
     def prediction_error(self, x: torch.Tensor) -> torch.Tensor:
-        """e = ||f(x) - f_hat(x)||^2 over the output, for normalised observations x [..., obs_dim]."""
+        """e = ||f(x) - f_hat(x)||^2 over the output, for normalised observations x [R, B, obs_dim]."""
         return (self.target(x) - self.predictor(x)).square().sum(-1)
 
-    def fit_predictor(self, x: torch.Tensor) -> float:
-        """Train f_hat toward f on normalised observations x [B, obs_dim]; the mean minibatch loss."""
+    def fit_predictor(self, x: torch.Tensor) -> torch.Tensor:
+        """Train f_hat toward f on normalised observations x [R, B, obs_dim]; the mean minibatch loss (R,)."""
         losses = []
-        for idx in minibatches(len(x), self.hp.minibatch, self.hp.epochs, self.generator):
-            loss = (self.target(x[idx]) - self.predictor(x[idx])).square().mean()
-            clipped_step(self.predictor_opt, self.predictor, loss, self.hp.max_grad_norm)
+        for idx in minibatches(x.shape[1], self.hp.minibatch, self.hp.epochs, self.generators):
+            xb = gather(x, idx)
+            loss = (self.target(xb) - self.predictor(xb)).square().flatten(1).mean(dim=1)
+            clipped_step(self.predictor_opt, self.predictor, loss, self.hp.max_grad_norm, self.active)
             losses.append(loss.detach())
-        return float(torch.stack(losses).mean())
+        return torch.stack(losses).mean(dim=0)
 
-    def update(self, batch: Rollout) -> dict[str, float]:
+    def update(self, batch: Rollout) -> Stats:
         # 1. Observation statistics, then the normalised s_{t+1}.
-        self.obs_rms.update(batch.flat(batch.next_obs))
-        x = self.normalise(batch.next_obs)
+        next_obs = batch.flat(batch.next_obs)
+        self.obs_rms.update(next_obs)
+        x = self.normalise(next_obs)
         # 2. Intrinsic reward: prediction error over the running std of intrinsic returns.
         with torch.no_grad():
-            error = self.prediction_error(x)
+            error = batch.unflat(self.prediction_error(x))
         returns = torch.empty_like(error, dtype=torch.float64)
-        for t in range(error.shape[0]):
-            self.int_return = self.cfg.gamma_int * self.int_return + error[t]
-            returns[t] = self.int_return
-        self.return_rms.update(returns.reshape(-1))
-        r_int = (error / torch.sqrt(self.return_rms.var + 1e-8)).float()
+        for t in range(error.shape[1]):
+            self.int_return = self.cfg.gamma_int * self.int_return + error[:, t]
+            returns[:, t] = self.int_return
+        self.return_rms.update(returns.flatten(1))
+        r_int = (error / torch.sqrt(self.return_rms.var.view(-1, 1, 1) + 1e-8)).float()
         reward = batch.rewards + self.cfg.c_int * r_int
         # 3. The predictor learns this rollout's states.
-        rnd_loss = self.fit_predictor(batch.flat(x))
+        rnd_loss = self.fit_predictor(x)
         # 4. V on r', GAE, actor update.
         stats = self.policy_step(batch, reward)
-        stats.update(rnd_loss=rnd_loss, intrinsic_mean=float(r_int.mean()))
+        stats.update(rnd_loss=rnd_loss, intrinsic_mean=r_int.flatten(1).mean(dim=1))
         return stats
 
     def components(self) -> dict[str, Any]:
         return {**super().components(), "target": self.target, "predictor": self.predictor,
                 "predictor_opt": self.predictor_opt}
 
-    def extra_state(self) -> dict[str, Any]:
-        return {**super().extra_state(), "obs_rms": self.obs_rms.state_dict(),
-                "return_rms": self.return_rms.state_dict(), "int_return": self.int_return}
+    def extra_run_state(self, r: int) -> dict[str, Any]:
+        return {"obs_rms": self.obs_rms.run_state(r), "return_rms": self.return_rms.run_state(r),
+                "int_return": self.int_return[r].clone()}
 
-    def load_extra_state(self, state: dict[str, Any]) -> None:
-        super().load_extra_state(state)
-        self.obs_rms.load_state_dict(state["obs_rms"])
-        self.return_rms.load_state_dict(state["return_rms"])
-        self.int_return = state["int_return"]
+    def load_extra_run_state(self, r: int, state: dict[str, Any]) -> None:
+        self.obs_rms.load_run_state(r, state["obs_rms"])
+        self.return_rms.load_run_state(r, state["return_rms"])
+        self.int_return[r] = state["int_return"]

@@ -246,8 +246,12 @@ def clip_grad_norm_(parameters: Iterable[torch.Tensor], max_norm: float) -> torc
     Returns the per-run norms before clipping, (R,)."""
     grads = [p.grad for p in parameters if p.grad is not None]
     runs = grads[0].shape[0]
-    norms = torch.stack([torch.linalg.vector_norm(g.reshape(runs, -1), dim=1) for g in grads])
-    total = torch.linalg.vector_norm(norms, dim=0)
+    # Sum the squares parameter by parameter (elementwise over runs): a reduction across a stacked
+    # (parameters, runs) tensor would add in an order that depends on R.
+    total_sq = torch.zeros(runs)
+    for g in grads:
+        total_sq = total_sq + torch.linalg.vector_norm(g.reshape(runs, -1), dim=1).square()
+    total = total_sq.sqrt()
     coef = (max_norm / (total + 1e-6)).clamp(max=1.0)
     for g in grads:
         g.mul_(coef.view(runs, *[1] * (g.dim() - 1)))

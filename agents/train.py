@@ -1,8 +1,10 @@
-"""Ego training: one learner in seat a against a frozen opponent in seat b (docs/model.md §2, §4).
+"""Ego training: learners in seat a against a frozen opponent in seat b (docs/model.md §2, §4).
 
-An iteration collects 16 x 256 steps on a DuelVectorEnv, runs the evaluations that the
-rollout's finished episodes call for, then updates the learner. ``train_ego`` writes,
-into ``out``:
+A cohort trains the runs of one method and config (seeds) as one computation
+(:class:`Cohort`, agents/learner.py); ``train-ego`` is a cohort of one. An iteration
+collects 16 x 256 steps of each run on its own DuelVectorEnv, runs the evaluations that
+each run's finished episodes call for, then updates every run that is not over. Each run
+writes, into its ``out``, exactly what it would write trained alone:
 
 - ``config.toml``: the resolved config (shared keys, ``[run]``, the method's table);
 - ``eval.csv``: one row per evaluation point. An evaluation runs each time the count of
@@ -23,10 +25,11 @@ into ``out``:
   critic's explained variance, beta, the main critic's TD loss and its EMA, ...);
 - ``checkpoint.pt``: written atomically (tmp file + os.replace) after every iteration;
   its content is checksummed and checked on load (agents/rundir.py);
-  it holds the learner (networks, optimisers, method state), the torch generator, the
-  torch and numpy global RNG states, the env and opponent states, the counters and how
-  many CSV rows were written. Rerunning the same command resumes from it and gives
-  the same files as an uninterrupted run; a different config is refused.
+  it holds the run's learner state (networks, optimisers, method state, in single-run
+  layouts), its torch generator, its arenas and opponent, its counters and how many CSV
+  rows were written. Rerunning the same command resumes from it, in any cohort, and
+  gives the same files as an uninterrupted run; a different config is refused;
+- ``error.txt``: why a run failed (a non-finite loss); the others of its cohort go on.
 
 The run holds the directory's lock (``.run.lock``) while it writes: a second writer of the
 same ``out`` is refused. Runs use ``torch.set_num_threads(torch_threads)`` (1 by default): for 128-unit layers one
@@ -37,7 +40,10 @@ from __future__ import annotations
 
 import math
 import time
+import traceback
 import tomllib
+from contextlib import ExitStack
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -46,17 +52,17 @@ import torch
 
 from agents.config import TrainConfig, differing_keys
 from agents.methods import RunSpec, make_learner, resolved_toml
-from agents.networks import ActorPolicy
+from agents.networks import Actor, ActorPolicy
 from agents.progress import Progress
 from agents.rollout import Policy, RolloutCollector
 from agents.rundir import CsvLog, RunDir, RunDirError, atomic_write, load_checkpoint, save_checkpoint, writable_dir
-from duel2d import DuelVectorEnv
+from duel2d import ACT_DIM, OBS_DIM, DuelVectorEnv
 from duel2d.config import TomlConfig
 from duel2d.match import play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: one run's state of a cohort (1: the single-run trainer's)
 OpponentLoader = Callable[[Path, int], Policy]  # (opponent file, sampling seed) -> policy
 
 
@@ -97,11 +103,6 @@ def opponent_factory(spec: str, duel_config: DuelConfig | None = None,
     return load
 
 
-def shaping_beta(learner) -> float:
-    """The ``beta`` column of eval.csv and train.csv: VBRS's coefficient, 0 for a method without one."""
-    return float(getattr(learner, "beta", 0.0))
-
-
 # --- evaluation ------------------------------------------------------------------------
 
 def evaluate(actor: torch.nn.Module, make_opponent: Callable[[int], Policy], index: int, hp: TrainConfig,
@@ -124,82 +125,126 @@ def evaluate(actor: torch.nn.Module, make_opponent: Callable[[int], Policy], ind
     return {"win_rate": wins, "loss_rate": losses, "draw_rate": result.draw_rate, "j_hat": j_hat}
 
 
-# --- the trainer -----------------------------------------------------------------------
+# --- the cohort ------------------------------------------------------------------------
 
-class Trainer:
-    """The learner, its training arenas and opponent, and the counters of one run."""
+@dataclass
+class Counters:
+    """Where one run stands."""
 
-    def __init__(self, run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None,
+    iteration: int = 0
+    episodes: int = 0
+    env_steps: int = 0
+    next_eval: int = 0      # the episode count of the next evaluation, whose index is next_eval // eval_every
+
+
+LOSSES = ("pg_loss", "critic_loss", "main_critic_loss", "rnd_loss")  # a run whose loss is not finite has failed
+
+
+class Cohort:
+    """R runs of one method and config trained as one computation: the learner (stacked
+    networks), each run's arenas, opponent, generator and counters.
+
+    Run r draws only from its own generator (actions, minibatches) and arenas, and its
+    networks compute its rows alone, so its numbers are those it gets trained alone. All
+    runs must stand at the same iteration (Adam's step count is shared).
+    """
+
+    def __init__(self, runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None,
                  make_opponent: Callable[[int], Policy] | None = None, duel_config: DuelConfig | None = None):
-        self.run, self.hp, self.duel_config = run, hp, duel_config
-        self.make_opponent = make_opponent or opponent_factory(run.opponent, duel_config)
-        torch.manual_seed(run.seed)  # network initialisation
-        self.generator = torch.Generator().manual_seed(derive_seed(run.seed, 2))  # actions, minibatches
-        self.learner = make_learner(run.method, hp, method_cfg, self.generator, duel_config)
-        env = DuelVectorEnv(hp.num_envs, duel_config, seed=run.seed * hp.num_envs)
-        self.collector = RolloutCollector(env, self.make_opponent(derive_seed(run.seed, 1)), hp.num_steps,
-                                          seat="ab".index(run.seat))
-        self.iteration = 0
-        self.episodes = 0
-        self.env_steps = 0
-        self.next_eval = 0      # the episode count of the next evaluation, whose index is next_eval // eval_every
+        if len({(run.method, run.seat) for run in runs}) != 1:
+            raise ValueError("a cohort trains runs of one method in one seat")
+        self.runs, self.hp, self.duel_config = runs, hp, duel_config
+        self.make_opponent = make_opponent or opponent_factory(runs[0].opponent, duel_config)
+        self.generators = [torch.Generator().manual_seed(derive_seed(run.seed, 2)) for run in runs]
+        self.learner = make_learner(runs[0].method, hp, method_cfg, [run.seed for run in runs], self.generators,
+                                    duel_config)
+        envs = [DuelVectorEnv(hp.num_envs, duel_config, seed=run.seed * hp.num_envs) for run in runs]
+        opponents = [self.make_opponent(derive_seed(run.seed, 1)) for run in runs]
+        self.collector = RolloutCollector(envs, opponents, hp.num_steps, seat="ab".index(runs[0].seat))
+        self.counters = [Counters() for _ in runs]
+        self.errors: list[str | None] = [None] * len(runs)
 
-    @property
-    def finished(self) -> bool:
-        return self.episodes >= self.run.episodes
+    def finished(self, r: int) -> bool:
+        return self.counters[r].episodes >= self.runs[r].episodes
 
-    def iterate(self) -> tuple[dict[str, float] | None, list[dict[str, float]]]:
-        """Collect a rollout, evaluate where it crossed a multiple of ``eval_every``, update.
+    def active(self) -> np.ndarray:
+        """(R,) bool: the runs still training (not finished, not failed)."""
+        return np.array([not self.finished(r) and self.errors[r] is None for r in range(len(self.runs))])
 
-        Returns the update's statistics (None for the last rollout, after which the run
-        is over and no update is made) and the evaluation rows (without ``wall_s``).
+    def actor(self, r: int) -> Actor:
+        """Run r's actor as a plain network (for evaluation and opponent files)."""
+        return self.learner.actor.export(r)
+
+    def iterate(self) -> list[tuple[dict[str, float] | None, list[dict[str, float]]]]:
+        """Collect a rollout of every active run, evaluate where each crossed a multiple of
+        ``eval_every``, then update the runs that are not over.
+
+        Returns, per run, the update's statistics (None where no update was made: the run's
+        last rollout, or a run no longer active) and its evaluation rows (without ``wall_s``).
         """
         hp = self.hp
-        batch = self.collector.collect(self.learner.actor, self.generator)
-        cumulative = self.episodes + np.cumsum(batch.episodes_per_step)
-        evals = []
-        while self.next_eval <= min(cumulative[-1], self.run.episodes):
-            if self.next_eval <= self.episodes:  # reached before this rollout (episode 0)
-                steps = self.env_steps
-            else:
-                steps = self.env_steps + (int(np.searchsorted(cumulative, self.next_eval)) + 1) * hp.num_envs
-            row = {"episode": self.next_eval, "env_steps": steps}
-            index = self.next_eval // hp.eval_every
-            row.update(evaluate(self.learner.actor, self.make_opponent, index, hp, self.duel_config, self.run.seat))
-            row["beta"] = shaping_beta(self.learner)
-            evals.append(row)
-            self.next_eval += hp.eval_every
-        self.episodes = int(cumulative[-1])
-        self.env_steps += batch.num_steps
-        if self.finished:
-            return None, evals
+        active = self.active()
+        batch = self.collector.collect(self.learner.actor, self.generators, active)
+        results: list[tuple[dict[str, float] | None, list[dict[str, float]]]] = [(None, []) for _ in self.runs]
+        for r in np.flatnonzero(active):
+            results[r] = (None, self._evaluations(r, batch))
+        updating = self.active()
+        if not updating.any():
+            return results
+        self.learner.active = torch.from_numpy(updating)
         stats = self.learner.update(batch)
-        self.iteration += 1
-        row = {"iteration": self.iteration, "episodes": self.episodes, "env_steps": self.env_steps,
-               "beta": shaping_beta(self.learner), **stats}
-        outcomes = batch.outcomes
-        row["train_win_rate"] = float(np.mean(outcomes == 1)) if len(outcomes) else math.nan
-        row["episode_length"] = float(np.mean(batch.lengths)) if len(batch.lengths) else math.nan
-        return row, evals
+        beta = getattr(self.learner, "beta", torch.zeros(len(self.runs)))
+        for r in np.flatnonzero(updating):
+            counters = self.counters[r]
+            counters.iteration += 1
+            row = {"iteration": counters.iteration, "episodes": counters.episodes, "env_steps": counters.env_steps,
+                   "beta": float(beta[r]), **{k: float(v[r]) for k, v in stats.items()}}
+            outcomes, lengths = batch.outcomes[r], batch.lengths[r]
+            row["train_win_rate"] = float(np.mean(outcomes == 1)) if len(outcomes) else math.nan
+            row["episode_length"] = float(np.mean(lengths)) if len(lengths) else math.nan
+            bad = [k for k in LOSSES if k in row and not math.isfinite(row[k])]
+            if bad:
+                self.errors[r] = f"non-finite {', '.join(bad)} at iteration {counters.iteration}"
+                row = None
+            results[r] = (row, results[r][1])
+        return results
 
-    def state_dict(self) -> dict[str, Any]:
-        return {"learner": self.learner.state_dict(), "generator": self.generator.get_state(),
-                "torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(),
-                "collector": self.collector.state_dict(),
-                "counters": {"iteration": self.iteration, "episodes": self.episodes, "env_steps": self.env_steps,
-                             "next_eval": self.next_eval}}
+    def _evaluations(self, r: int, batch) -> list[dict[str, float]]:
+        """Run r's evaluation points that its rollout reached, and its counters moved past the rollout."""
+        hp, run, counters = self.hp, self.runs[r], self.counters[r]
+        cumulative = counters.episodes + np.cumsum(batch.episodes_per_step[r])
+        rows, actor = [], None
+        beta = float(getattr(self.learner, "beta", torch.zeros(len(self.runs)))[r])
+        while counters.next_eval <= min(cumulative[-1], run.episodes):
+            if counters.next_eval <= counters.episodes:  # reached before this rollout (episode 0)
+                steps = counters.env_steps
+            else:
+                steps = counters.env_steps + (int(np.searchsorted(cumulative, counters.next_eval)) + 1) * hp.num_envs
+            if actor is None:
+                actor = self.actor(r)
+            row = {"episode": counters.next_eval, "env_steps": steps}
+            row.update(evaluate(actor, self.make_opponent, counters.next_eval // hp.eval_every, hp, self.duel_config,
+                                run.seat))
+            row["beta"] = beta
+            rows.append(row)
+            counters.next_eval += hp.eval_every
+        counters.episodes = int(cumulative[-1])
+        counters.env_steps += batch.num_steps
+        return rows
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.learner.load_state_dict(state["learner"])
-        self.generator.set_state(state["generator"])
-        torch.set_rng_state(state["torch_rng"])
-        np.random.set_state(state["numpy_rng"])
-        self.collector.load_state_dict(state["collector"])
-        for name, value in state["counters"].items():
-            setattr(self, name, value)
+    def run_state(self, r: int) -> dict[str, Any]:
+        """Everything run r needs to go on exactly, in any cohort."""
+        return {"learner": self.learner.run_state(r), "generator": self.generators[r].get_state(),
+                "collector": self.collector.run_state(r), "counters": asdict(self.counters[r])}
+
+    def load_run_state(self, r: int, state: dict[str, Any]) -> None:
+        self.learner.load_run_state(r, state["learner"])
+        self.generators[r].set_state(state["generator"])
+        self.collector.load_run_state(r, state["collector"])
+        self.counters[r] = Counters(**state["counters"])
 
 
-# --- the run ---------------------------------------------------------------------------
+# --- the runs' files ---------------------------------------------------------------------
 
 def tensorboard_writer(logdir: str | None):
     """A SummaryWriter for ``logdir``, or None; TrainError when tensorboard is not installed."""
@@ -224,76 +269,191 @@ def check_resumable(run_dir: RunDir, config_text: str) -> bool:
     return run_dir.checkpoint_path.exists()
 
 
-def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path, *,
-              quiet: bool = False, tensorboard: str | None = None,
-              make_opponent: Callable[[int], Policy] | None = None,
-              on_iteration: Callable[[Trainer], None] | None = None, duel_config: DuelConfig | None = None,
-              init_learner: dict[str, Any] | None = None, label: str | None = None) -> Trainer:
-    """Train (or resume) one run into ``out``; see the module docstring for the files.
+@dataclass
+class TrainedRun:
+    """What a run ended with: its status, counters, actor and learner state (a warm start's input)."""
 
-    ``on_iteration(trainer)`` is called after each iteration's checkpoint (tests use it to
-    stop a run part-way, as a kill would). ``init_learner`` (a learner ``state_dict``)
-    warm-starts a fresh run, as the league's stages do; a resumed run ignores it.
-    ``label`` names the run on the progress bar.
+    run: RunSpec
+    out: Path
+    status: str                  # "done" or "failed"
+    counters: Counters
+    learner_state: dict[str, Any] | None
+    actor: Actor | None
+    error: str | None = None
+
+    @property
+    def episodes(self) -> int:
+        return self.counters.episodes
+
+    @property
+    def env_steps(self) -> int:
+        return self.counters.env_steps
+
+
+class RunFiles:
+    """One run's directory while a cohort trains it: its CSV logs, checkpoint and wall time."""
+
+    def __init__(self, run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path):
+        self.run, self.dir = run, RunDir(out)
+        self.config_text = resolved_toml(run, hp, method_cfg)
+        self.eval_log, self.train_log = CsvLog(self.dir.eval_path), CsvLog(self.dir.train_path)
+        self.wall_before, self.last_win = 0.0, math.nan
+        self.state: dict[str, Any] | None = None   # the checkpoint's run state, when resuming
+        self.done = False
+
+    def open(self) -> None:
+        """Resume from the checkpoint (CSV rows cut to those it knows), or start the files anew."""
+        if check_resumable(self.dir, self.config_text):
+            saved = load_checkpoint(self.dir.checkpoint_path, weights_only=False)
+            if not isinstance(saved, dict) or saved.get("version") != CHECKPOINT_VERSION:
+                raise TrainError(f"{self.dir.checkpoint_path} is not a checkpoint of this version; delete "
+                                 f"{self.dir.path} to start over")
+            self.eval_log.keep(saved["eval_rows"])
+            self.train_log.keep(saved["train_rows"])
+            self.state, self.done = saved["run"], saved["done"]
+            self.wall_before, self.last_win = saved["wall_s"], saved["last_win_rate"]
+        else:
+            for log in (self.eval_log, self.train_log):
+                log.keep(0)
+            atomic_write(self.dir.config_path, self.config_text.encode())
+
+    def record(self, train_row: dict | None, eval_rows: list[dict], wall: float, state: dict[str, Any],
+               done: bool) -> None:
+        """Append the iteration's rows, then checkpoint (rows first: a kill between the two redoes
+        the iteration, which gives the same rows)."""
+        for row in eval_rows:
+            row["wall_s"] = self.wall_before + wall
+            self.eval_log.append(row)
+            self.last_win = row["win_rate"]
+        if train_row is not None:
+            train_row["wall_s"] = self.wall_before + wall
+            self.train_log.append(train_row)
+        self.state, self.done = state, done
+        save_checkpoint(self.dir.checkpoint_path, {
+            "version": CHECKPOINT_VERSION, "config": self.config_text, "run": state,
+            "eval_rows": self.eval_log.rows, "train_rows": self.train_log.rows, "wall_s": self.wall_before + wall,
+            "last_win_rate": self.last_win, "done": done})
+
+    def result(self, hp: TrainConfig, error: str | None = None) -> TrainedRun:
+        """The run as its last recorded state left it (a run that failed before any: no actor)."""
+        status = "failed" if error else "done"
+        if self.state is None:
+            return TrainedRun(self.run, self.dir.path, status, Counters(), None, None, error)
+        actor = Actor(OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
+        actor.load_state_dict(self.state["learner"]["components"]["actor"])
+        return TrainedRun(self.run, self.dir.path, status, Counters(**self.state["counters"]), self.state["learner"],
+                          actor, error)
+
+
+def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None, outs: list[str | Path], *,
+                 quiet: bool = False, make_opponent: Callable[[int], Policy] | None = None,
+                 on_iteration: Callable[[Cohort], None] | None = None, duel_config: DuelConfig | None = None,
+                 init_learner: dict[str, Any] | None = None, label: str | None = None,
+                 tensorboard: str | None = None, strict: bool = False) -> list[TrainedRun]:
+    """Train (or resume) runs of one method and config together, run i into ``outs[i]`` (the files
+    of the module docstring, exactly as each would get them alone).
+
+    A run that fails (a non-finite loss) stops alone: its ``error.txt`` says why and the
+    others go on. A run that cannot start (its directory busy, damaged or holding another
+    config) is refused alone, or, with ``strict``, raises before anything trains. Runs resumed at different iterations (a kill between two runs' checkpoints)
+    first catch up, the ones behind alone, so that the cohort steps together.
+    ``on_iteration(cohort)`` is called after each iteration's checkpoints (tests use it to
+    stop part-way, as a kill would); ``init_learner`` (one run's learner state) warm-starts
+    fresh runs, as the league's stages do.
     """
     writer = tensorboard_writer(tensorboard)
     try:
-        run_dir = RunDir(writable_dir(out))
+        dirs = [writable_dir(out) for out in outs]
     except RunDirError as err:
         raise TrainError(str(err)) from None
-    with run_dir.lock():
-        out = run_dir.path
-        config_text = resolved_toml(run, hp, method_cfg)
-        resume = check_resumable(run_dir, config_text)
-        torch.set_num_threads(hp.torch_threads)
-        trainer = Trainer(run, hp, method_cfg, make_opponent, duel_config)
-        eval_log, train_log = CsvLog(run_dir.eval_path), CsvLog(run_dir.train_path)
-        wall_before, last_win = 0.0, math.nan
-        if resume:
-            state = load_checkpoint(run_dir.checkpoint_path, weights_only=False)
-            if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
-                raise TrainError(f"{run_dir.checkpoint_path} is not a checkpoint of this version; delete {out} to "
-                                 f"start over")
-            trainer.load_state_dict(state["trainer"])
-            eval_log.keep(state["eval_rows"])
-            train_log.keep(state["train_rows"])
-            wall_before, last_win = state["wall_s"], state["last_win_rate"]
-            if state["done"]:
-                return trainer
-        else:
-            if init_learner is not None:
-                trainer.learner.load_state_dict(init_learner)
-            for log in (eval_log, train_log):
-                log.keep(0)
-            atomic_write(run_dir.config_path, config_text.encode())
-        progress = Progress(run.episodes, label or f"{run.method} vs {run.opponent} s{run.seed}", quiet)
-        start = time.perf_counter()
+    torch.set_num_threads(hp.torch_threads)
+    files = [RunFiles(run, hp, method_cfg, out) for run, out in zip(runs, dirs)]
+    errors: dict[int, str] = {}   # why a run stopped: refused at the start, or failed while training
+    reports: dict[int, str] = {}  # error.txt of a refused run: the refusal's traceback
+    with ExitStack() as locks:
+        for i, f in enumerate(files):
+            try:  # a run that cannot start (busy, damaged, of another config) is refused alone
+                locks.enter_context(f.dir.lock())
+                f.open()
+            except (TrainError, RunDirError) as err:
+                if strict:
+                    raise
+                errors[i] = f"{type(err).__name__}: {err}"
+                reports[i] = "".join(traceback.format_exception(err))
+        progress = Progress(sum(run.episodes for run in runs),
+                            label or f"{runs[0].method} vs {runs[0].opponent} "
+                                     + ",".join(f"s{run.seed}" for run in runs), quiet)
         try:
             while True:
-                train_row, eval_rows = trainer.iterate()
-                wall = wall_before + time.perf_counter() - start
-                for row in eval_rows:
-                    row["wall_s"] = wall
-                    eval_log.append(row)
-                    last_win = row["win_rate"]
-                if train_row is not None:
-                    train_row["wall_s"] = wall
-                    train_log.append(train_row)
-                if writer is not None:
-                    _write_scalars(writer, train_row, eval_rows, trainer.env_steps)
-                save_checkpoint(run_dir.checkpoint_path, {
-                    "version": CHECKPOINT_VERSION, "config": config_text, "trainer": trainer.state_dict(),
-                    "eval_rows": eval_log.rows, "train_rows": train_log.rows, "wall_s": wall,
-                    "last_win_rate": last_win, "done": trainer.finished})
-                progress.show(trainer.episodes, trainer.env_steps, last_win, shaping_beta(trainer.learner))
-                if on_iteration is not None:
-                    on_iteration(trainer)
-                if trainer.finished:
-                    return trainer
+                pending = [i for i, f in enumerate(files) if not f.done and i not in errors]
+                if not pending:
+                    break
+                behind = min(files[i].state["counters"]["iteration"] if files[i].state else 0 for i in pending)
+                group = [i for i in pending if (files[i].state["counters"]["iteration"] if files[i].state else 0)
+                         == behind]
+                catching_up = len(group) < len(pending)
+                errors.update(_train_group([files[i] for i in group], group, hp, method_cfg, make_opponent,
+                                           duel_config, init_learner, progress, writer, on_iteration,
+                                           one_iteration=catching_up))
         finally:
             progress.close()
             if writer is not None:
                 writer.close()
+    for i, error in errors.items():
+        files[i].dir.error_path.write_text(reports.get(i, error + "\n"))
+    return [f.result(hp, errors.get(i)) for i, f in enumerate(files)]
+
+
+def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, method_cfg, make_opponent,
+                 duel_config, init_learner, progress: Progress, writer, on_iteration, one_iteration: bool
+                 ) -> dict[int, str]:
+    """Train runs standing at one iteration as one cohort, to their ends (or one iteration); errors by index."""
+    cohort = Cohort([f.run for f in files], hp, method_cfg, make_opponent, duel_config)
+    for r, f in enumerate(files):
+        if f.state is not None:
+            cohort.load_run_state(r, f.state)
+        elif init_learner is not None:
+            cohort.learner.load_run_state(r, init_learner)
+    start = time.perf_counter()
+    errors: dict[int, str] = {}
+    while cohort.active().any():
+        was_active = cohort.active()
+        results = cohort.iterate()
+        wall = time.perf_counter() - start
+        for r, (f, (train_row, eval_rows)) in enumerate(zip(files, results)):
+            if cohort.errors[r] is not None:  # its state is not recorded: the checkpoint keeps the last sound one
+                errors.setdefault(indices[r], f"{f.run.method} seed {f.run.seed}: {cohort.errors[r]}")
+                continue
+            if not was_active[r]:
+                continue
+            f.record(train_row, eval_rows, wall, cohort.run_state(r), cohort.finished(r))
+            if writer is not None:
+                _write_scalars(writer, train_row, eval_rows, cohort.counters[r].env_steps)
+        betas = getattr(cohort.learner, "beta", torch.zeros(len(files)))
+        progress.show(sum(c.episodes for c in cohort.counters), sum(c.env_steps for c in cohort.counters),
+                      float(np.nanmean([f.last_win for f in files])) if any(np.isfinite(f.last_win) for f in files)
+                      else math.nan, float(betas.mean()))
+        if on_iteration is not None:
+            on_iteration(cohort)
+        if one_iteration:
+            break
+    for f in files:
+        f.wall_before += time.perf_counter() - start
+    return errors
+
+
+def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path, *,
+              quiet: bool = False, tensorboard: str | None = None,
+              make_opponent: Callable[[int], Policy] | None = None,
+              on_iteration: Callable[[Cohort], None] | None = None, duel_config: DuelConfig | None = None,
+              init_learner: dict[str, Any] | None = None, label: str | None = None) -> TrainedRun:
+    """Train (or resume) one run into ``out``: a cohort of one; see the module docstring for the files."""
+    trained = train_cohort([run], hp, method_cfg, [out], quiet=quiet, make_opponent=make_opponent,
+                           on_iteration=on_iteration, duel_config=duel_config, init_learner=init_learner,
+                           label=label, tensorboard=tensorboard, strict=True)[0]
+    if trained.error:
+        raise TrainError(f"{out}: {trained.error}")
+    return trained
 
 
 def _write_scalars(writer, train_row: dict | None, eval_rows: list[dict], env_steps: int) -> None:

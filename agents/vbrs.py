@@ -30,13 +30,16 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
+from torch import nn
 
 from agents.config import TrainConfig
 from agents.critic import td_loss, td_update, values
 from agents.gae import explained_variance, gae
-from agents.learner import Learner
-from agents.optim import adam
+from agents.learner import Learner, Stats
+from agents.networks import Critic
 from agents.rollout import Rollout
+from agents.stacked import adam
+from duel2d import OBS_DIM
 from duel2d.config import TomlConfig, param
 from duel2d.physics import DuelConfig
 
@@ -77,8 +80,8 @@ def beta_step(state: BetaSchedule, loss: float, cfg: VBRSConfig, fixed: bool = F
 
 
 def shaped_reward(rewards: torch.Tensor, main_next_values: torch.Tensor, terminated: torch.Tensor,
-                  beta: float) -> torch.Tensor:
-    """r~_t = r_t + beta (1 - d_t) V_m(s_{t+1})."""
+                  beta: float | torch.Tensor) -> torch.Tensor:
+    """r~_t = r_t + beta (1 - d_t) V_m(s_{t+1}) (a cohort's beta: one per run, broadcast over [R, T, N])."""
     return rewards + beta * (1.0 - terminated) * main_next_values
 
 
@@ -87,46 +90,51 @@ class VBRS(Learner):
 
     fixed = False  # VBRSFixed holds beta at beta_max
 
-    def __init__(self, hp: TrainConfig, cfg: VBRSConfig, generator: torch.Generator, duel_config: DuelConfig):
-        super().__init__(hp, cfg, generator, duel_config)
-        self.main = self.new_critic()
+    def __init__(self, hp: TrainConfig, cfg: VBRSConfig, seeds, generators, duel_config: DuelConfig):
+        super().__init__(hp, cfg, seeds, generators, duel_config)
         self.main_opt = adam(self.main, hp.critic_lr)
-        self.schedule = BetaSchedule(beta=cfg.beta0)
+        self.schedules = [BetaSchedule(beta=cfg.beta0) for _ in seeds]
+
+    def networks(self) -> dict[str, nn.Module]:
+        return {**super().networks(), "main": Critic(OBS_DIM, self.hp.hidden_units, self.hp.hidden_layers)}
 
     @property
-    def beta(self) -> float:
-        return self.schedule.beta
+    def beta(self) -> torch.Tensor:
+        """beta_k of each run, (R,)."""
+        return torch.tensor([schedule.beta for schedule in self.schedules], dtype=torch.float64)
 
-    def update(self, batch: Rollout) -> dict[str, float]:
+    def update(self, batch: Rollout) -> Stats:
         hp, flat = self.hp, batch.flat
         # 1. Main critic V_m on the preset reward r (masked TD target).
         v_m, v_m_next = values(self.main, batch)
         main_ev = explained_variance(v_m, v_m + gae(batch.rewards, v_m, v_m_next, batch.terminated, batch.dones,
                                                     hp.gamma, hp.gae_lambda))
         main_loss = td_update(self.main, self.main_opt, flat(batch.obs), flat(batch.rewards),
-                              flat(batch.next_obs), flat(batch.terminated), hp, self.generator)
-        # 2. L_k after the update; 3. the beta schedule.
+                              flat(batch.next_obs), flat(batch.terminated), hp, self.generators, self.active)
+        # 2. L_k after the update; 3. each run's beta schedule.
         v_m, v_m_next = values(self.main, batch)
         loss_k = td_loss(v_m, v_m_next, batch.rewards, batch.terminated, hp.gamma)
-        self.schedule = beta_step(self.schedule, loss_k, self.cfg, self.fixed)
+        self.schedules = [beta_step(schedule, float(loss), self.cfg, self.fixed) if active else schedule
+                          for schedule, loss, active in zip(self.schedules, loss_k, self.active)]
         # 4. Shaped reward with the updated V_m, detached, 0 at terminal s'.
-        shaped = shaped_reward(batch.rewards, v_m_next, batch.terminated, self.schedule.beta)
+        beta = self.beta.float().view(-1, 1, 1)
+        shaped = shaped_reward(batch.rewards, v_m_next, batch.terminated, beta)
         # 5. V_x on r~ feeds GAE over delta~, then the actor update.
         stats = self.policy_step(batch, shaped)
-        stats.update(main_critic_loss=main_loss, main_td_loss=loss_k, main_td_loss_ema=self.schedule.lbar,
-                     main_ev=main_ev, confidence=self.schedule.confidence, beta_target=self.schedule.target,
-                     shaping_mean=float((shaped - batch.rewards).mean()))
+        column = lambda name: torch.tensor([getattr(s, name) for s in self.schedules])  # noqa: E731
+        stats.update(main_critic_loss=main_loss, main_td_loss=loss_k, main_td_loss_ema=column("lbar"),
+                     main_ev=main_ev, confidence=column("confidence"), beta_target=column("target"),
+                     shaping_mean=(shaped - batch.rewards).flatten(1).mean(dim=1))
         return stats
 
     def components(self) -> dict[str, Any]:
         return {**super().components(), "main": self.main, "main_opt": self.main_opt}
 
-    def extra_state(self) -> dict[str, Any]:
-        return {**super().extra_state(), "schedule": asdict(self.schedule)}
+    def extra_run_state(self, r: int) -> dict[str, Any]:
+        return {"schedule": asdict(self.schedules[r])}
 
-    def load_extra_state(self, state: dict[str, Any]) -> None:
-        super().load_extra_state(state)
-        self.schedule = BetaSchedule(**state["schedule"])
+    def load_extra_run_state(self, r: int, state: dict[str, Any]) -> None:
+        self.schedules[r] = BetaSchedule(**state["schedule"])
 
 
 class VBRSFixed(VBRS):

@@ -1,30 +1,32 @@
-"""Training speed: this project's ppo against Stable-Baselines3 PPO, vbrs against ppo, FLOP/s.
+"""Training speed of cohorts: env steps/s per core, the update's share of the GEMM rate, SB3, the study's wall time.
 
-Run: ``python bench/train_speed.py`` (single-threaded torch; about five minutes).
+Run: ``python bench/train_speed.py`` (single-threaded torch, one core; about ten minutes).
 
-All runs train against the stationary opponent with the networks and rollout of docs/model.md §2.6
-(5 x 128 ReLU actor and critic, 16 arenas x 256 steps, minibatch 1024, 10 epochs).
+Every cohort trains against the stationary opponent with the networks and rollout of
+docs/model.md §2.6 (5 x 128 ReLU, 16 arenas x 256 steps per run, minibatch 1024, 10 epochs),
+evaluation off. The baseline is a cohort of one in fp32: what ``train-ego`` runs, so ten
+runs of it on one core take ten times as long as one. Rounds interleave the measured loops
+so that machine noise hits all of them alike; figures are medians over rounds.
 
-- ``ours ppo`` / ``ours vbrs``: ``agents.train.Trainer.iterate`` (rollout + update, no
-  evaluation), after one warm-up iteration.
-- ``sb3 ppo``: SB3's PPO on ``duel2d.EgoEnv`` in a ``DummyVecEnv`` of 16, ``MlpPolicy`` with
-  ``net_arch = dict(pi=[128] * 5, vf=[128] * 5)`` and ReLU (its log-std is state-independent,
-  its critic is fitted to GAE returns, so it does somewhat less work per minibatch than ours,
-  whose critic bootstraps a fresh masked TD target every minibatch), after one warm-up
-  ``learn``.
-- ``update FLOP/s``: the matmul FLOPs of one update (forward + backward, counted
-  analytically from the layer shapes and checked against torch's FlopCounterMode) over the
-  update's time, as a fraction of a 2048 x 2048 fp32 matmul timed in the same process.
-- ``projection``: a short vbrs run with its evaluations (``train_ego``), from which the
-  wall time of a 20,000-episode run is projected (see ``project``).
+- ``env steps/s``: iterations (rollout + update) of every run of the cohort, per second.
+- ``update``: the matmul FLOPs of one update (forward + backward, unpadded layer shapes)
+  over its time, as a fraction of a 2048 x 2048 bf16 GEMM timed in the same process.
+- ``sb3 ppo``: SB3's PPO on ``duel2d.EgoEnv`` in a ``DummyVecEnv`` of 16, the same network
+  sizes and batch.
+- ``projection``: the paper preset (80 runs x 20,000 episodes, in cohorts of 10, two at a
+  time on two cores) from the measured per-step costs, the episode lengths of a short cohort
+  against an opponent file (``--opponent``, default the published league's) and the measured
+  cost of an evaluation.
 
-Rounds interleave the measured loops so that machine noise hits all of them alike; figures
-are medians over rounds. Goals (issue 3): ours >= 1.5x SB3, vbrs <= 1.4x ppo, FLOP/s >= 0.5.
+Goals (issue "Cohort training"): a cohort of 10 vbrs >= 5x (at least 2.5x) the baseline's
+env steps/s; the update >= 30% of the bf16 GEMM rate; vbrs / ppo <= 1.3 in a cohort; the
+paper preset <= 3 hours on two cores.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import math
 import statistics
 import tempfile
@@ -36,11 +38,14 @@ from torch import nn
 
 from agents.config import TrainConfig
 from agents.methods import EgoConfig, RunSpec
-from agents.train import Trainer, train_ego
+from agents.train import Cohort, evaluate, opponent_factory, train_cohort
+from duel2d import ACT_DIM, OBS_DIM
+
+PAPER_RUNS, PAPER_EPISODES, COHORT, CORES = 80, 20_000, 10, 2
 
 
-def matmul_gflops(size: int = 2048, repeats: int = 7) -> float:
-    a, b = torch.randn(size, size), torch.randn(size, size)
+def gemm_gflops(dtype: torch.dtype, size: int = 2048, repeats: int = 5) -> float:
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
     a @ b
     times = []
     for _ in range(repeats):
@@ -50,77 +55,53 @@ def matmul_gflops(size: int = 2048, repeats: int = 7) -> float:
     return 2 * size ** 3 / statistics.median(times) / 1e9
 
 
-def mlp_flops(net: nn.Module, rows: int, backward: bool) -> int:
-    """Matmul FLOPs of ``rows`` through the Linear layers of ``net``: forward (2 m k n per layer),
-    plus, with ``backward``, the weight gradients (as many) and the input gradients (as many,
-    less the first layer's: observations need none)."""
-    linears = [m for m in net.modules() if isinstance(m, nn.Linear)]
-    forward = sum(2 * rows * m.in_features * m.out_features for m in linears)
-    if not backward:
-        return forward
-    first = 2 * rows * linears[0].in_features * linears[0].out_features
-    return forward + forward + (forward - first)
+def net_flops(hp: TrainConfig, rows: int, out_dim: int, backward: bool) -> int:
+    """Matmul FLOPs of ``rows`` through a ``hidden_layers`` x ``hidden_units`` MLP (unpadded):
+    forward 2 m k n per layer; backward the weight gradients (as many) and the input
+    gradients (as many, less the first layer's: observations need none)."""
+    widths = [OBS_DIM] + [hp.hidden_units] * hp.hidden_layers + [out_dim]
+    layers = [2 * rows * i * o for i, o in zip(widths, widths[1:])]
+    forward = sum(layers)
+    return forward + (forward + forward - layers[0] if backward else 0)
 
 
-def update_flops(method: str, learner, hp: TrainConfig) -> int:
-    """Matmul FLOPs of one ``learner.update`` for ppo and vbrs (agents/learner.py, agents/vbrs.py)."""
+def update_flops(method: str, hp: TrainConfig) -> int:
+    """Matmul FLOPs of one run's update for ppo and vbrs (agents/learner.py, agents/vbrs.py)."""
     n = hp.num_envs * hp.num_steps
     steps = hp.epochs * math.ceil(n / hp.minibatch)
-    mb = hp.minibatch
-    actor = steps * mlp_flops(learner.actor, mb, True)
-    # A TD-fitted critic: fwd+bwd on s and a fresh no-grad V(s') per minibatch, and
-    # V(s), V(s') over the rollout before its update (GAE) and after it (TD loss).
-    critic = steps * (mlp_flops(learner.critic, mb, True) + mlp_flops(learner.critic, mb, False))
-    before_after = 4 * mlp_flops(learner.critic, n, False)
+    actor = steps * net_flops(hp, hp.minibatch, 2 * ACT_DIM, True)
+    # A TD-fitted critic: fwd + bwd on s and a no-grad V(s') per minibatch; V(s), V(s') before its update.
+    critic = steps * (net_flops(hp, hp.minibatch, 1, True) + net_flops(hp, hp.minibatch, 1, False))
+    rollout_values = 2 * net_flops(hp, n, 1, False)
     if method == "ppo":
-        return actor + critic + before_after
-    if method == "vbrs":  # the main critic the same way; V_x only before its update
-        return actor + 2 * critic + before_after + 2 * mlp_flops(learner.critic, n, False)
+        return actor + critic + rollout_values
+    if method == "vbrs":  # V_m likewise, and V_m(s), V_m(s') again after its update
+        return actor + 2 * critic + 3 * rollout_values
     raise ValueError(method)
 
 
-def sb3_update_flops(learner, hp: TrainConfig) -> int:
-    """Matmul FLOPs of one SB3 PPO update of the same shapes: per minibatch, actor and critic
-    fwd + bwd on s (its critic regresses on fixed GAE returns, so no V(s') pass)."""
-    steps = hp.epochs * math.ceil(hp.num_envs * hp.num_steps / hp.minibatch)
-    return steps * (mlp_flops(learner.actor, hp.minibatch, True) + mlp_flops(learner.critic, hp.minibatch, True))
-
-
-def counted_flops(learner, batch) -> int:
-    from torch.utils.flop_counter import FlopCounterMode
-    counter = FlopCounterMode(display=False)
-    with counter:
-        learner.update(batch)
-    return counter.get_total_flops()
-
-
-def make_trainer(method: str, hp: TrainConfig, seed: int = 0) -> Trainer:
+def make_cohort(method: str, hp: TrainConfig, runs: int) -> Cohort:
     config = EgoConfig.from_toml(None)
-    trainer = Trainer(RunSpec(method=method, opponent="stationary", seed=seed, episodes=10 ** 9), hp,
-                      config.method_config(method))
-    trainer.iterate()  # warm-up (it also runs the episode-0 evaluation)
-    return trainer
+    cohort = Cohort([RunSpec(method=method, opponent="stationary", seed=s, episodes=10 ** 9) for s in range(runs)],
+                    hp, config.method_config(method))
+    cohort.iterate()  # warm-up (it also runs the episode-0 evaluations)
+    return cohort
 
 
-def time_ours(trainer: Trainer, iterations: int) -> float:
-    """Env steps per second of ``iterations`` training iterations."""
+def time_cohort(cohort: Cohort, iterations: int) -> tuple[float, float, float]:
+    """Env steps/s of ``iterations`` iterations over all runs, and the median rollout and update seconds."""
+    rollouts, updates = [], []
+    active = cohort.active()
     start = time.perf_counter()
     for _ in range(iterations):
-        trainer.iterate()
-    return iterations * trainer.hp.num_envs * trainer.hp.num_steps / (time.perf_counter() - start)
-
-
-def time_rollout_and_update(trainer: Trainer, repeats: int = 2) -> tuple[float, float]:
-    """Seconds of one rollout and of one update on it (best of ``repeats``)."""
-    rollouts, updates = [], []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        batch = trainer.collector.collect(trainer.learner.actor, trainer.generator)
-        rollouts.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        trainer.learner.update(batch)
-        updates.append(time.perf_counter() - start)
-    return min(rollouts), min(updates)
+        t0 = time.perf_counter()
+        batch = cohort.collector.collect(cohort.learner.actor, cohort.generators, active)
+        t1 = time.perf_counter()
+        cohort.learner.update(batch)
+        rollouts.append(t1 - t0)
+        updates.append(time.perf_counter() - t1)
+    rate = iterations * len(cohort.runs) * cohort.hp.num_envs * cohort.hp.num_steps / (time.perf_counter() - start)
+    return rate, statistics.median(rollouts), statistics.median(updates)
 
 
 def make_sb3(hp: TrainConfig):
@@ -147,51 +128,29 @@ def time_sb3(model, iterations: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def project(episodes: int, target: int = 20_000) -> None:
-    """Time a short vbrs run with evaluations and project a ``target``-episode run from it.
-
-    Wall time = iterations x (seconds per iteration) + evaluations x (seconds per
-    evaluation). Iterations = target x L / 4096 for a mean episode length L: taken from the
-    short run's last quarter (once it wins, episodes are short; a stronger opponent makes them
-    longer) and, as an upper bound, L = 300 (every episode a time-limit draw).
-    """
-    import csv
+def episode_length(opponent: str, episodes: int) -> float:
+    """The mean training episode length of a short two-seed ppo cohort against ``opponent``."""
+    from league.policy import load_opponent
+    hp = EgoConfig.from_toml(None).train.replace(eval_every=10 ** 9)
     with tempfile.TemporaryDirectory() as tmp:
-        hp = EgoConfig.from_toml(None).train
-        start = time.perf_counter()
-        train_ego(RunSpec(method="vbrs", opponent="stationary", seed=0, episodes=episodes), hp,
-                  EgoConfig.from_toml(None).method_config("vbrs"), Path(tmp), quiet=True)
-        wall = time.perf_counter() - start
-        with open(Path(tmp) / "train.csv") as fh:
-            train = list(csv.DictReader(fh))
-        with open(Path(tmp) / "eval.csv") as fh:
-            evals = list(csv.DictReader(fh))
-    iterations = len(train) + 1
-    # Split the wall time into iterations and evaluations by timing evaluations alone.
-    eval_s = time_evaluations(hp, 3)
-    per_iteration = (wall - len(evals) * eval_s) / iterations
-    late = [float(r["episode_length"]) for r in train[-max(len(train) // 4, 1):] if r["episode_length"] != "nan"]
-    length = statistics.mean(late)
-    evaluations = target // hp.eval_every + 1
-    print(f"projection from a {episodes}-episode vbrs run vs stationary: {wall:.1f} s wall, {iterations} "
-          f"iterations ({per_iteration:.2f} s each), {len(evals)} evaluations ({eval_s:.2f} s each), "
-          f"late mean episode length {length:.0f} steps")
-    for label, steps_per_episode in ((f"L = {length:.0f} (late length of this run)", length),
-                                     ("L = 300 (all time-limit draws, upper bound)", 300.0)):
-        total = target * steps_per_episode / (hp.num_envs * hp.num_steps) * per_iteration + evaluations * eval_s
-        print(f"  {target}-episode vbrs run, {label}: {total / 60:.0f} min ({total / 3600:.2f} h)")
+        outs = [Path(tmp) / "s0", Path(tmp) / "s1"]
+        train_cohort([RunSpec(method="ppo", opponent=opponent, seed=s, episodes=episodes) for s in (0, 1)], hp,
+                     None, outs, quiet=True, make_opponent=opponent_factory(opponent, load_file=load_opponent))
+        lengths = []
+        for out in outs:
+            with open(out / "train.csv") as fh:
+                lengths += [float(r["episode_length"]) for r in csv.DictReader(fh) if r["episode_length"] != "nan"]
+    return statistics.mean(lengths)
 
 
-def time_evaluations(hp: TrainConfig, repeats: int) -> float:
-    """Seconds per evaluation of the untrained policy (50 draws of 300 steps: the slowest kind)."""
-    from agents.train import evaluate, opponent_factory
-    trainer = Trainer(RunSpec(method="vbrs", opponent="stationary", seed=0, episodes=10 ** 9), hp,
-                      EgoConfig.from_toml(None).method_config("vbrs"))
-    factory = opponent_factory("stationary")
-    times = []
+def evaluation_seconds(hp: TrainConfig, opponent: str, repeats: int = 3) -> float:
+    from league.policy import load_opponent
+    cohort = Cohort([RunSpec(method="ppo", opponent=opponent, seed=0, episodes=10 ** 9)], hp, None,
+                    opponent_factory(opponent, load_file=load_opponent))
+    factory, actor, times = cohort.make_opponent, cohort.actor(0), []
     for i in range(repeats):
         start = time.perf_counter()
-        evaluate(trainer.learner.actor, factory, i, hp)
+        evaluate(actor, factory, i, hp)
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
@@ -199,54 +158,72 @@ def time_evaluations(hp: TrainConfig, repeats: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--iterations", type=int, default=3, help="training iterations per timing")
-    parser.add_argument("--projection-episodes", type=int, default=300)
+    parser.add_argument("--iterations", type=int, default=2, help="training iterations per timing")
+    parser.add_argument("--opponent", default="results/paper/opponent/opponent.pt",
+                        help="opponent of the projection's episode lengths")
+    parser.add_argument("--length-episodes", type=int, default=400, help="episodes per seed measuring lengths")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    hp = EgoConfig.from_toml(None).train.replace(eval_every=10 ** 9)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread; rollout {hp.num_envs} x {hp.num_steps}, "
-          f"minibatch {hp.minibatch}, {hp.epochs} epochs, {hp.hidden_layers} x {hp.hidden_units} ReLU")
-    ppo, vbrs, sb3 = make_trainer("ppo", hp), make_trainer("vbrs", hp), make_sb3(hp)
-    rates = {"ours ppo": [], "ours vbrs": [], "sb3 ppo": []}
-    updates, rollouts = {"ppo": [], "vbrs": []}, {"ppo": [], "vbrs": []}
-    peak = []
+    base = EgoConfig.from_toml(None).train.replace(eval_every=10 ** 9)
+    bf16 = base.replace(precision="bf16")
+    print(f"torch {torch.__version__}, 1 thread; per run {base.num_envs} x {base.num_steps} steps, minibatch "
+          f"{base.minibatch}, {base.epochs} epochs, {base.hidden_layers} x {base.hidden_units} ReLU")
+    variants = {  # name -> (method, config, runs)
+        "ppo fp32 x1": ("ppo", base, 1), "vbrs fp32 x1": ("vbrs", base, 1),
+        "ppo bf16 x10": ("ppo", bf16, COHORT), "vbrs fp32 x10": ("vbrs", base, COHORT),
+        "vbrs bf16 x10": ("vbrs", bf16, COHORT),
+    }
+    cohorts = {name: make_cohort(method, hp, runs) for name, (method, hp, runs) in variants.items()}
+    sb3 = make_sb3(base)
+    rates = {name: [] for name in [*variants, "sb3 ppo"]}
+    updates = {name: [] for name in variants}
+    rollouts = {name: [] for name in variants}
+    fp32_peak, bf16_peak = [], []
     for _ in range(args.rounds):
-        peak.append(matmul_gflops())
-        rates["ours ppo"].append(time_ours(ppo, args.iterations))
+        fp32_peak.append(gemm_gflops(torch.float32))
+        bf16_peak.append(gemm_gflops(torch.bfloat16))
+        for name, cohort in cohorts.items():
+            rate, rollout_s, update_s = time_cohort(cohort, args.iterations)
+            rates[name].append(rate)
+            rollouts[name].append(rollout_s)
+            updates[name].append(update_s)
         rates["sb3 ppo"].append(time_sb3(sb3, args.iterations))
-        rates["ours vbrs"].append(time_ours(vbrs, args.iterations))
-        for method, trainer in (("ppo", ppo), ("vbrs", vbrs)):
-            rollout_s, update_s = time_rollout_and_update(trainer)
-            rollouts[method].append(rollout_s)
-            updates[method].append(update_s)
-    med = {k: statistics.median(v) for k, v in rates.items()}
-    for name, rate in med.items():
-        print(f"{name:>10}: {rate:8.0f} env steps/s  (per round: {', '.join(f'{r:.0f}' for r in rates[name])})")
-    ratio = statistics.median(a / b for a, b in zip(rates["ours ppo"], rates["sb3 ppo"]))
-    cost = statistics.median(a / b for a, b in zip(rates["ours ppo"], rates["ours vbrs"]))
-    print(f"ours ppo / sb3 ppo: {ratio:.2f}x  (goal >= 1.5)")
-    print(f"vbrs cost / ppo cost (time per env step): {cost:.2f}x  (goal <= 1.4)")
-    peak_gflops = statistics.median(peak)
-    print(f"2048 x 2048 fp32 matmul: {peak_gflops:.1f} GFLOP/s")
-    for method, trainer in (("ppo", ppo), ("vbrs", vbrs)):
-        flops = update_flops(method, trainer.learner, hp)
-        batch = trainer.collector.collect(trainer.learner.actor, trainer.generator)
-        counted = counted_flops(trainer.learner, batch)
-        seconds = statistics.median(updates[method])
-        achieved = flops / seconds / 1e9
-        print(f"{method} update: {flops / 1e9:.1f} GFLOP analytic ({counted / 1e9:.1f} counted by torch) in "
-              f"{seconds:.2f} s = {achieved:.1f} GFLOP/s = {achieved / peak_gflops:.2f} of the matmul "
-              f"(goal >= 0.5); the matmul floor of this update is {flops / 1e9 / peak_gflops:.2f} s")
-    # What the goals ask of the work itself: both updates are matmul-bound, so their FLOP
-    # ratios bound the speed ratios at equal efficiency.
-    rollout_s, update_s = statistics.median(rollouts["ppo"]), statistics.median(updates["ppo"])
-    vbrs_work = update_flops("vbrs", vbrs.learner, hp) / update_flops("ppo", ppo.learner, hp)
-    sb3_work = update_flops("ppo", ppo.learner, hp) / sb3_update_flops(ppo.learner, hp)
-    print(f"work: ours ppo rollout {rollout_s:.2f} s + update {update_s:.2f} s per iteration; update FLOPs "
-          f"vbrs / ppo = {vbrs_work:.2f}, ours ppo / sb3 ppo = {sb3_work:.2f}")
-    print(f"  vbrs / ppo cost if vbrs's update ran at ppo's FLOP/s: "
-          f"{(rollout_s + vbrs_work * update_s) / (rollout_s + update_s):.2f}x")
-    project(args.projection_episodes)
+    fp32_rate, bf16_rate = statistics.median(fp32_peak), statistics.median(bf16_peak)
+    print(f"2048 x 2048 GEMM: fp32 {fp32_rate:.0f} GFLOP/s, bf16 {bf16_rate:.0f} GFLOP/s")
+
+    def ratio(a: str, b: str) -> float:
+        return statistics.median(x / y for x, y in zip(rates[a], rates[b]))
+
+    for name in rates:
+        extra = ""
+        if name in variants:
+            method, _, runs = variants[name]
+            rollout_s, update_s = statistics.median(rollouts[name]), statistics.median(updates[name])
+            gflops = runs * update_flops(method, base) / update_s / 1e9
+            extra = (f" | rollout {rollout_s:.2f} s, update {update_s:.2f} s per iteration = {gflops:.0f} GFLOP/s = "
+                     f"{gflops / bf16_rate:.0%} of bf16 GEMM")
+        print(f"{name:>14}: {statistics.median(rates[name]):7.0f} env steps/s{extra}")
+    print(f"cohort of 10 vbrs bf16 / 10 runs of vbrs fp32 x1: {ratio('vbrs bf16 x10', 'vbrs fp32 x1'):.2f}x "
+          f"(goal >= 5, at least 2.5); fp32 cohort: {ratio('vbrs fp32 x10', 'vbrs fp32 x1'):.2f}x")
+    vbrs_over_ppo = ratio("ppo bf16 x10", "vbrs bf16 x10")
+    print(f"vbrs / ppo time per env step, cohorts of 10 bf16: {vbrs_over_ppo:.2f}x (goal <= 1.3); "
+          f"cohorts of 1 fp32: {ratio('ppo fp32 x1', 'vbrs fp32 x1'):.2f}x")
+    print(f"ours ppo (cohort of 10, bf16) / sb3 ppo, per core: {ratio('ppo bf16 x10', 'sb3 ppo'):.2f}x; "
+          f"ours ppo (cohort of 1, fp32) / sb3 ppo: {ratio('ppo fp32 x1', 'sb3 ppo'):.2f}x")
+
+    length = episode_length(args.opponent, args.length_episodes)
+    eval_s = evaluation_seconds(base, args.opponent)
+    per_step = {m: 1.0 / statistics.median(rates[f"{m} bf16 x10"]) for m in ("ppo", "vbrs")}
+    # vbrs's cost for every run: an upper bound (ppo, pbrs, rnd and bsrs train one critic).
+    for label, steps in ((f"L = {length:.0f} (the first {args.length_episodes} episodes against {args.opponent})",
+                          length), ("L = 300 (every episode a time-limit draw, the upper bound)", 300.0)):
+        train_s = PAPER_RUNS * PAPER_EPISODES * steps * per_step["vbrs"]
+        evals_s = PAPER_RUNS * (PAPER_EPISODES // 50 + 1) * eval_s
+        total = (train_s + evals_s) / CORES
+        print(f"paper preset, {label}: {total / 3600:.1f} h on {CORES} cores of this machine "
+              f"(fp32 GEMM {fp32_rate:.0f} GFLOP/s): training {train_s / CORES / 3600:.1f} h + evaluations "
+              f"{evals_s / CORES / 3600:.1f} h (goal <= 3 h)")
+    print(f"  (an evaluation of the untrained policy against the opponent: {eval_s:.2f} s for 50 episodes)")
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ from agents.config import TrainConfig
 from agents.methods import RunSpec
 from agents.networks import ActorPolicy
 from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
-from agents.train import Trainer, TrainError, derive_seed, train_ego
+from agents.train import TrainedRun, TrainError, derive_seed, train_ego
 from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.match import reset_policy
 from duel2d.physics import DuelConfig
@@ -174,7 +174,7 @@ def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: boo
 
 def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_config: DuelConfig,
                   on_stage) -> Path:
-    previous: Trainer | None = None
+    previous: TrainedRun | None = None
     frozen = []  # B after stage 2 and after each self-play iteration, oldest first
     episodes_so_far = 0
     share = config.curriculum.selfplay_past_share
@@ -189,20 +189,20 @@ def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_
                       episodes=stage.episodes, seat="b")
         trainer = train_ego(run, config.train, None, out / stage.name, quiet=quiet, make_opponent=make_partner,
                             duel_config=duel_config,
-                            init_learner=None if previous is None else previous.learner.state_dict(),
+                            init_learner=None if previous is None else previous.learner_state,
                             label=f"stage {stage.stage}" + (f" iteration {stage.iteration}" if stage.iteration
                                                            else f" vs {stage.partner}"))
         episodes_so_far += stage.episodes
         if stage.stage >= 2:
-            frozen.append(copy.deepcopy(trainer.learner.actor))
+            frozen.append(trainer.actor)
         if stage.stage == 3:
-            save_policy(out / f"snapshot_{stage.iteration:02d}.pt", trainer.learner.actor, duel_config,
+            save_policy(out / f"snapshot_{stage.iteration:02d}.pt", trainer.actor, duel_config,
                         kind="snapshot", stage=3, iteration=stage.iteration, episodes=episodes_so_far)
         previous = trainer
         if on_stage is not None:
             on_stage(stage, trainer)
     opponent = out / "opponent.pt"
-    save_policy(opponent, previous.learner.actor, duel_config, kind="opponent", stage=3,
+    save_policy(opponent, previous.actor, duel_config, kind="opponent", stage=3,
                 iteration=config.curriculum.iterations, episodes=episodes_so_far)
     write_stages_csv(config.curriculum, out)
     plot_stages(out / "stages.csv", out / "stages.png")

@@ -123,12 +123,12 @@ def read_run_actor(run: str | Path) -> dict:
         raise OpponentFileError(f"{run}: its config.toml does not read ({err})") from None
     state = _weights_only(run_dir.checkpoint_path, "train the run again", numpy_arrays=True)
     try:
-        weights = state["trainer"]["learner"]["components"]["actor"]
+        weights = state["run"]["learner"]["components"]["actor"]
     except (KeyError, TypeError):
         raise OpponentFileError(f"{run_dir.checkpoint_path}: not a train-ego checkpoint") from None
     layout = {"obs_dim": OBS_DIM, "act_dim": ACT_DIM, "hidden_units": hp.hidden_units,
               "hidden_layers": hp.hidden_layers, "log_std_min": hp.log_std_min, "log_std_max": hp.log_std_max}
-    episodes = int(state["trainer"]["counters"]["episodes"])
+    episodes = int(state["run"]["counters"]["episodes"])
     return {"kind": "run", "stage": 0, "iteration": 0, "episodes": episodes,
             "env_config": {k: _plain(v) for k, v in DuelConfig().to_dict().items()},
             "network": layout, "state_dict": weights}

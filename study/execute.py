@@ -22,7 +22,7 @@ from typing import Any, Protocol
 from agents.methods import resolved_toml
 from agents.progress import StatusLine
 from agents.rundir import DamagedFileError, RunDir, RunStatus
-from agents.train import opponent_factory, train_ego
+from agents.train import opponent_factory, train_cohort
 from league.policy import load_opponent
 from study.grid import RunTask, SweepError
 
@@ -68,24 +68,41 @@ def _init_worker(sweep_pid: int) -> None:
         threading.Thread(target=_watch_sweep, args=(sweep_pid,), name="watch-sweep", daemon=True).start()
 
 
-def run_one(task: RunTask) -> RunResult:
-    """Train (or resume, or confirm done) one run; never raises for the run's own errors."""
+def run_cohort(tasks: list[RunTask]) -> list[RunResult]:
+    """Train (or resume, or confirm done) the runs of one cohort together (agents.train.train_cohort);
+    never raises for the runs' own errors. Each run's wall time is its share of the cohort's."""
     start = time.perf_counter()
-    out = Path(task.out)
     try:
         import torch
         try:
             torch.set_num_interop_threads(1)
         except RuntimeError:  # already set in this process
             pass
-        trainer = train_ego(task.run, task.hp, task.method_cfg, out, quiet=True,
-                            make_opponent=opponent_factory(task.opponent, load_file=load_opponent))
-        RunDir(out).error_path.unlink(missing_ok=True)
-        return RunResult(task.name, "done", time.perf_counter() - start, int(trainer.episodes))
+        first = tasks[0]
+        trained = train_cohort([t.run for t in tasks], first.hp, first.method_cfg, [t.out for t in tasks], quiet=True,
+                               make_opponent=opponent_factory(first.opponent, load_file=load_opponent))
     except (Exception, SystemExit) as err:
         text = traceback.format_exc()
-        _write_error(out, text)
-        return RunResult(task.name, "failed", time.perf_counter() - start, 0, _one_line(err), text)
+        for task in tasks:
+            _write_error(Path(task.out), text)
+        share = (time.perf_counter() - start) / len(tasks)
+        return [RunResult(t.name, "failed", share, 0, _one_line(err), text) for t in tasks]
+    share = (time.perf_counter() - start) / len(tasks)
+    results = []
+    for task, run in zip(tasks, trained):
+        if run.error is None:
+            RunDir(task.out).error_path.unlink(missing_ok=True)
+        results.append(RunResult(task.name, run.status, share, run.episodes, run.error))
+    return results
+
+
+def cohorts(tasks: list[RunTask], size: int | None) -> list[list[RunTask]]:
+    """The tasks of each group, in cohorts of at most ``size`` runs (None: one cohort per group)."""
+    groups: dict[str, list[RunTask]] = {}
+    for task in tasks:
+        groups.setdefault(task.group, []).append(task)
+    step = size or max(len(g) for g in groups.values())
+    return [g[i:i + step] for g in groups.values() for i in range(0, len(g), step)]
 
 
 def _one_line(err: BaseException) -> str:
@@ -114,10 +131,10 @@ class Backend(Protocol):
     name: str
     slots: int
 
-    def submit(self, task: RunTask) -> Any:
-        """Start ``task``; returns a handle."""
+    def submit(self, cohort: list[RunTask]) -> Any:
+        """Start a cohort's runs (:func:`run_cohort`); returns a handle."""
 
-    def wait(self, handles, timeout: float) -> list[tuple[Any, RunResult | BaseException]]:
+    def wait(self, handles, timeout: float) -> list[tuple[Any, list[RunResult] | BaseException]]:
         """The handles that finished within ``timeout`` seconds, with their results or errors."""
 
     def close(self, cancel: bool = False, handles=()) -> None:
@@ -153,10 +170,10 @@ class LocalBackend:
                                              max_tasks_per_child=1)
         return self._pool
 
-    def submit(self, task: RunTask):
-        return self._executor().submit(run_one, task)
+    def submit(self, cohort: list[RunTask]):
+        return self._executor().submit(run_cohort, cohort)
 
-    def wait(self, handles, timeout: float) -> list[tuple[Any, RunResult | BaseException]]:
+    def wait(self, handles, timeout: float) -> list[tuple[Any, list[RunResult] | BaseException]]:
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
         done, _ = wait(list(handles), timeout=timeout, return_when=FIRST_COMPLETED)
@@ -208,12 +225,12 @@ class RayBackend:
                                  f"use --ray local to start one here") from None
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.slots = max(1, min(workers, cpus) if workers else cpus)
-        self.remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
+        self.remote = ray.remote(num_cpus=1, max_retries=0)(run_cohort)
 
-    def submit(self, task: RunTask):
-        return self.remote.remote(task)
+    def submit(self, cohort: list[RunTask]):
+        return self.remote.remote(cohort)
 
-    def wait(self, handles, timeout: float) -> list[tuple[Any, RunResult | BaseException]]:
+    def wait(self, handles, timeout: float) -> list[tuple[Any, list[RunResult] | BaseException]]:
         refs = list(handles)
         ready, _ = self.ray.wait(refs, num_returns=1, timeout=timeout)
         if ready:
@@ -308,8 +325,9 @@ UNRUNNABLE = ("damaged",)  # run directories the sweep names and leaves as they 
 
 
 def execute(tasks: list[RunTask], backend: "Backend", *, quiet: bool = True,
-            states: dict[str, RunStatus] | None = None) -> SweepOutcome:
-    """Run every task not already done, at most ``backend.slots`` at a time.
+            states: dict[str, RunStatus] | None = None, cohort_size: int | None = None) -> SweepOutcome:
+    """Run every task not already done, in cohorts (one per group, or of ``cohort_size`` runs), at
+    most ``backend.slots`` cohorts at a time.
 
     A damaged run is not run: it is reported as failed, with what is wrong, and its files
     stay as they are. A run of another config goes to its worker, which refuses it into the
@@ -318,7 +336,7 @@ def execute(tasks: list[RunTask], backend: "Backend", *, quiet: bool = True,
     start = time.perf_counter()
     states = states if states is not None else {t.name: run_state(t) for t in tasks}
     skipped = [t.name for t in tasks if states[t.name].kind == "done"]
-    pending = deque(t for t in tasks if states[t.name].kind not in ("done", *UNRUNNABLE))
+    pending = deque(cohorts([t for t in tasks if states[t.name].kind not in ("done", *UNRUNNABLE)], cohort_size))
     progress = SweepProgress(len(tasks), len(skipped), backend.slots, quiet)
     results: dict[str, RunResult] = {}
     for task in tasks:
@@ -328,29 +346,33 @@ def execute(tasks: list[RunTask], backend: "Backend", *, quiet: bool = True,
                                            f"{task.out} to train it again)")
             progress.finished(results[task.name], 0)
             progress.message(f"sweep: NOT RUN {task.name}: {results[task.name].error}")
-    in_flight: dict[Any, RunTask] = {}
+    in_flight: dict[Any, list[RunTask]] = {}
     outcome = SweepOutcome(results, skipped, 0.0)
     try:
         while pending or in_flight:
             while pending and len(in_flight) < backend.slots:
-                task = pending.popleft()
-                in_flight[backend.submit(task)] = task
-            for handle, result in backend.wait(in_flight, 1.0):
-                task = in_flight.pop(handle)
-                if not isinstance(result, RunResult):
-                    text = "".join(traceback.format_exception(result))
-                    _write_error(Path(task.out), f"the worker process of this run died or could not run it "
-                                                 f"({backend.name} backend):\n{text}")
-                    result = RunResult(task.name, "failed", error=f"worker died: {_one_line(result)}",
-                                       traceback=text)
-                results[task.name] = result
-                progress.finished(result, states[task.name].episodes)
-                if result.status == "failed":
-                    progress.message(f"sweep: FAILED {task.name}: {result.error} "
-                                     f"(traceback: {Path(task.out) / 'error.txt'})")
-            remaining = sum(t.run.episodes - states[t.name].episodes for t in pending)
-            remaining += sum(max(t.run.episodes - _last_episode(t.out), 0) for t in in_flight.values())
-            progress.show(len(in_flight), remaining, len(pending) + len(in_flight))
+                cohort = pending.popleft()
+                in_flight[backend.submit(cohort)] = cohort
+            for handle, returned in backend.wait(in_flight, 1.0):
+                cohort = in_flight.pop(handle)
+                if not isinstance(returned, list):
+                    text = "".join(traceback.format_exception(returned))
+                    for task in cohort:
+                        _write_error(Path(task.out), f"the worker process of this run's cohort died or could not "
+                                                     f"run it ({backend.name} backend):\n{text}")
+                    returned = [RunResult(t.name, "failed", error=f"worker died: {_one_line(returned)}",
+                                          traceback=text) for t in cohort]
+                for task, result in zip(cohort, returned):
+                    results[task.name] = result
+                    progress.finished(result, states[task.name].episodes)
+                    if result.status == "failed":
+                        progress.message(f"sweep: FAILED {task.name}: {result.error} "
+                                         f"(traceback: {Path(task.out) / 'error.txt'})")
+            waiting = [t for cohort in pending for t in cohort]
+            running = [t for cohort in in_flight.values() for t in cohort]
+            remaining = sum(t.run.episodes - states[t.name].episodes for t in waiting)
+            remaining += sum(max(t.run.episodes - _last_episode(t.out), 0) for t in running)
+            progress.show(len(running), remaining, len(waiting) + len(running))
     except KeyboardInterrupt:
         outcome.interrupted = True
         progress.close()

@@ -24,8 +24,8 @@ from study.execute import LocalBackend, RayBackend, SweepOutcome, execute, hms, 
 from study.grid import (BETA_PREFIX, PRESETS, STUDY_FILE, Grid, SweepError, make_grid, merge_study, parse_seeds,
                         render_study)
 
-DESCRIPTION = """Run the multi-seed study of docs/model.md §4: one train-ego run per (method, seed), each
-in its own single-threaded process, into OUT/<method>/seedNN/ (the beta_max sweep of docs/model.md
+DESCRIPTION = """Run the multi-seed study of docs/model.md §4: one train-ego run per (method, seed), the seeds of
+a method trained together as one cohort in one single-threaded process, into OUT/<method>/seedNN/ (the beta_max sweep of docs/model.md
 §2.4 as OUT/vbrs-beta<value>/seedNN/; beta_max 0.01 is the plain vbrs run). Rerunning the same
 command skips finished runs and resumes the others. Then: duel2d-league report OUT."""
 
@@ -49,8 +49,11 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--episodes", type=count(1), default=None,
                         help="training episodes of every run (default: the preset's)")
     parser.add_argument("--config", default=None, metavar="TOML", help="hyperparameters (configs/ego.toml)")
+    parser.add_argument("--cohort-size", type=count(1), default=None, metavar="R",
+                        help="runs trained together as one computation (default: all the seeds of a method, one "
+                             "cohort per method)")
     parser.add_argument("--workers", type=count(1), default=None,
-                        help=f"runs at a time (default: the CPU count, {os.cpu_count()}; with --ray: the "
+                        help=f"cohorts at a time (default: the CPU count, {os.cpu_count()}; with --ray: the "
                              f"cluster's CPUs)")
     parser.add_argument("--ray", default=None, metavar="auto|local|ADDRESS",
                         help="run as Ray tasks: on the cluster at ADDRESS (auto: the running one) or on a "
@@ -70,7 +73,7 @@ def check_opponent(spec: str) -> None:
 
 
 def run_sweep(grid: Grid, out: Path, *, workers: int | None = None, ray: str | None = None,
-              quiet: bool = False) -> SweepOutcome:
+              quiet: bool = False, cohort_size: int | None = None) -> SweepOutcome:
     """Run ``grid`` into the study directory ``out``: lock it, merge and write ``study.toml``, then
     execute every run that is not done; SweepError (or RunDirError) for a request that cannot run."""
     check_opponent(grid.opponent)
@@ -89,7 +92,7 @@ def run_sweep(grid: Grid, out: Path, *, workers: int | None = None, ray: str | N
         atomic_write(out / STUDY_FILE, render_study(study).encode())
         if backend is None:
             return SweepOutcome({}, [t.name for t in tasks], 0.0)
-        return _with_sigterm(lambda: execute(tasks, backend, quiet=quiet, states=states))
+        return _with_sigterm(lambda: execute(tasks, backend, quiet=quiet, states=states, cohort_size=cohort_size))
 
 
 def run_sweep_command(args: argparse.Namespace) -> int:
@@ -110,7 +113,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
                 print(f"{task.name}: {task.run.method}, {task.run.episodes} episodes, {detail}")
             print(f"sweep: {len(tasks)} runs ({len(grid.groups)} methods x {len(grid.seeds)} seeds) -> {out}")
             return 0
-        outcome = run_sweep(grid, out, workers=args.workers, ray=args.ray, quiet=args.quiet)
+        outcome = run_sweep(grid, out, workers=args.workers, ray=args.ray, quiet=args.quiet,
+                            cohort_size=args.cohort_size)
     except (SweepError, RunDirError, TrainError) as err:
         print(f"duel2d-league sweep: error: {err}", file=sys.stderr)
         return 2

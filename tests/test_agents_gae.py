@@ -99,7 +99,8 @@ def test_lambda_one_gives_discounted_returns_and_zero_gives_td_errors():
     assert td.tolist() == pytest.approx([D0, D1, D2, D3, 0.5], abs=1e-12)
 
 
-def test_explained_variance():
-    target = torch.tensor([1.0, 2.0, 3.0, 4.0])
-    assert explained_variance(target, target) == 1.0
-    assert explained_variance(torch.full((4,), 2.5), target) == pytest.approx(0.0)
+def test_explained_variance_per_run():
+    target = torch.tensor([[1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0, 4.0], [2.0, 2.0, 2.0, 2.0]])
+    predicted = torch.stack([target[0], torch.full((4,), 2.5), target[2]])
+    ev = explained_variance(predicted, target)
+    assert ev[0] == 1.0 and ev[1] == pytest.approx(0.0) and torch.isnan(ev[2])  # a constant target: undefined

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from torch.distributions import Normal
 
 from agents.networks import Actor, Critic
 from agents.rollout import RolloutCollector
+from agents.stacked import StackedActor
 from duel2d import DuelConfig, DuelVectorEnv
 from duel2d.scripted import make_policy
 
@@ -61,11 +63,15 @@ def test_rollout_stores_final_observations_and_flags():
     # spawn, > 12 m apart, is impossible in 5 steps at 2 m/s).
     config = DuelConfig(max_cycles=5)
     env = DuelVectorEnv(3, config, seed=7)
-    collector = RolloutCollector(env, make_policy("stationary", 0), num_steps=12)
+    collector = RolloutCollector([env], [make_policy("stationary", 0)], num_steps=12)
     torch.manual_seed(0)
     actor = Actor(28, 2)
-    batch = collector.collect(actor, torch.Generator().manual_seed(0))
-    assert batch.obs.shape == (12, 3, 28) and batch.next_obs.shape == (12, 3, 28)
+    stacked = StackedActor.from_actors([actor])
+    cohort = collector.collect(stacked, [torch.Generator().manual_seed(0)], np.ones(1, dtype=bool))
+    assert cohort.obs.shape == (1, 12, 3, 28) and cohort.next_obs.shape == (1, 12, 3, 28)
+    batch = SimpleNamespace(**{k: getattr(cohort, k)[0] for k in ("obs", "actions", "logprobs", "rewards", "terminated",
+                                                               "truncated", "next_obs", "episodes_per_step",
+                                                               "outcomes", "lengths")})
     assert batch.terminated.sum() == 0
     expected_trunc = torch.zeros(12, 3)
     expected_trunc[[4, 9]] = 1.0
@@ -96,13 +102,14 @@ def test_rollout_stores_final_observations_and_flags():
 
 def test_collector_state_round_trip_continues_exactly():
     config = DuelConfig(max_cycles=40)  # episodes end inside the rollouts
-    a = RolloutCollector(DuelVectorEnv(3, config, seed=5), make_policy("bouncing", 1), num_steps=50)
-    actor = Actor(28, 2, hidden_units=16, hidden_layers=1)
-    a.collect(actor, torch.Generator().manual_seed(0))
-    state = a.state_dict()
-    b = RolloutCollector(DuelVectorEnv(3, config, seed=99), make_policy("bouncing", 7), num_steps=50)
-    b.load_state_dict(state)
-    first, second = (c.collect(actor, torch.Generator().manual_seed(1)) for c in (a, b))
+    a = RolloutCollector([DuelVectorEnv(3, config, seed=5)], [make_policy("bouncing", 1)], num_steps=50)
+    actor = StackedActor.from_actors([Actor(28, 2, hidden_units=16, hidden_layers=1)])
+    active = np.ones(1, dtype=bool)
+    a.collect(actor, [torch.Generator().manual_seed(0)], active)
+    state = a.run_state(0)
+    b = RolloutCollector([DuelVectorEnv(3, config, seed=99)], [make_policy("bouncing", 7)], num_steps=50)
+    b.load_run_state(0, state)
+    first, second = (c.collect(actor, [torch.Generator().manual_seed(1)], active) for c in (a, b))
     for name in ("obs", "actions", "rewards", "terminated", "truncated", "next_obs"):
         assert torch.equal(getattr(first, name), getattr(second, name)), name
     assert first.truncated.sum() > 0

@@ -17,7 +17,8 @@ from torch import nn
 
 from agents.bsrs import BSRS, BSRSConfig, bsrs_reward
 from agents.config import TrainConfig
-from agents.optim import adam
+from agents.critic import values
+from agents.stacked import adam
 from agents.pbrs import PBRSConfig, attack_angle_and_distance, pbrs_reward, potential
 from agents.rnd import RND, RNDConfig
 from agents.rollout import Rollout
@@ -37,7 +38,8 @@ def small_hp(**overrides) -> TrainConfig:
 
 
 def make_batch(seed: int = 0, terminated=None, truncated=None) -> Rollout:
-    """A hand-made [5, 2] rollout: random observations, arena 0 terminates at t = 2, arena 1 truncates at 4."""
+    """A hand-made [5, 2] rollout of a cohort of one (leading run axis of 1): random observations,
+    arena 0 terminates at t = 2, arena 1 truncates at 4."""
     g = torch.Generator().manual_seed(seed)
     obs = torch.rand((T, N, 28), generator=g) * 2 - 1
     next_obs = torch.rand((T, N, 28), generator=g) * 2 - 1
@@ -47,20 +49,26 @@ def make_batch(seed: int = 0, terminated=None, truncated=None) -> Rollout:
         term[2, 0] = 1.0
     if truncated is None:
         trunc[4, 1] = 1.0
-    return Rollout(obs=obs, actions=torch.randn((T, N, 2), generator=g), logprobs=torch.full((T, N), -2.0),
-                   rewards=torch.randn((T, N), generator=g), terminated=term, truncated=trunc, next_obs=next_obs,
-                   episodes_per_step=np.zeros(T, dtype=np.int64), outcomes=np.zeros(0), lengths=np.zeros(0))
+    return Rollout(obs=obs[None], actions=torch.randn((1, T, N, 2), generator=g),
+                   logprobs=torch.full((1, T, N), -2.0), rewards=torch.randn((1, T, N), generator=g),
+                   terminated=term[None], truncated=trunc[None], next_obs=next_obs[None],
+                   episodes_per_step=np.zeros((1, T), dtype=np.int64), outcomes=[np.zeros(0)], lengths=[np.zeros(0)])
+
+
+def learner_of(klass, hp, cfg, seed: int = 0):
+    """A cohort of one run of ``klass``, its networks initialised from ``seed``."""
+    return klass(hp, cfg, [seed], [torch.Generator().manual_seed(0)], DuelConfig())
 
 
 class Probe(nn.Module):
-    """A critic with a known value: V(s) = w (s_0 + 2 s_1) with one parameter w = 1."""
+    """A critic of one run with a known value: V(s) = w (s_0 + 2 s_1) with one parameter w = 1."""
 
     def __init__(self):
         super().__init__()
-        self.w = nn.Parameter(torch.ones(()))
+        self.w = nn.Parameter(torch.ones(1))
 
     def forward(self, obs):
-        return self.w * (obs[..., 0] + 2.0 * obs[..., 1])
+        return self.w.view(-1, *[1] * (obs.dim() - 2)) * (obs[..., 0] + 2.0 * obs[..., 1])
 
 
 def probe_value(obs):
@@ -138,7 +146,7 @@ def test_shaped_reward_formula():
 
 def vbrs_with_probes(fixed=False):
     hp = small_hp(critic_lr=0.0)  # the critics never move: their targets are then known exactly
-    learner = (VBRSFixed if fixed else VBRS)(hp, VBRSConfig(), torch.Generator().manual_seed(0), DuelConfig())
+    learner = learner_of(VBRSFixed if fixed else VBRS, hp, VBRSConfig())
     learner.main, learner.critic = Probe(), Probe()
     learner.critic.w.data.fill_(0.5)  # V_x = 0.5 (s_0 + 2 s_1), V_m = s_0 + 2 s_1
     learner.main_opt, learner.critic_opt = adam(learner.main, 0.0), adam(learner.critic, 0.0)
@@ -155,11 +163,11 @@ def test_vbrs_update_targets_shaped_reward_and_advantages_by_hand():
 
     # Main critic: masked TD target on r; L_1 after the (null) update.
     loss_1 = ((r + GAMMA * (1 - term) * vm_next - vm) ** 2).mean().item()
-    assert stats["main_td_loss"] == pytest.approx(loss_1, rel=1e-5)
-    assert stats["main_critic_loss"] == pytest.approx(loss_1, rel=1e-5)  # equal minibatches, unchanged critic
+    assert float(stats["main_td_loss"][0]) == pytest.approx(loss_1, rel=1e-5)
+    assert float(stats["main_critic_loss"][0]) == pytest.approx(loss_1, rel=1e-5)  # equal minibatches, unchanged critic
     beta_1 = 0.0 + min(TAU * BETA_MAX * math.exp(-loss_1 / L0), DBETA)
-    assert learner.beta == pytest.approx(beta_1, rel=1e-9)
-    assert stats["main_td_loss_ema"] == pytest.approx(loss_1, rel=1e-5)
+    assert float(learner.beta[0]) == pytest.approx(beta_1, rel=1e-9)
+    assert float(stats["main_td_loss_ema"][0]) == pytest.approx(loss_1, rel=1e-5)
 
     # Shaped reward r~ = r + beta_1 V_m(s') (0 at terminal s').
     r_tilde = r + beta_1 * (1 - term) * vm_next
@@ -167,7 +175,7 @@ def test_vbrs_update_targets_shaped_reward_and_advantages_by_hand():
 
     # Auxiliary critic: masked TD target on r~.
     aux_loss = ((r_tilde + GAMMA * (1 - term) * vx_next - vx) ** 2).mean().item()
-    assert stats["critic_loss"] == pytest.approx(aux_loss, rel=1e-5)
+    assert float(stats["critic_loss"][0]) == pytest.approx(aux_loss, rel=1e-5)
 
     # Actor advantages: GAE over delta~ from V_x, cut at each trajectory's end.
     delta = r_tilde + GAMMA * (1 - term) * vx_next - vx
@@ -175,9 +183,9 @@ def test_vbrs_update_targets_shaped_reward_and_advantages_by_hand():
     for i in range(N):
         running = 0.0
         for t in reversed(range(T)):
-            running = delta[t, i] + GAMMA * 0.95 * (1 - dones[t, i]) * running
+            running = delta[0, t, i] + GAMMA * 0.95 * (1 - dones[0, t, i]) * running
             adv[t, i] = running
-    assert torch.allclose(learner.last["advantages"], adv, atol=1e-5)
+    assert torch.allclose(learner.last["advantages"][0], adv, atol=1e-5)
 
     # Iteration 2 continues the EMA and the rate-limited beta.
     batch2 = make_batch(seed=1)
@@ -186,31 +194,29 @@ def test_vbrs_update_targets_shaped_reward_and_advantages_by_hand():
     learner.update(batch2)
     lbar_2 = 0.95 * loss_1 + 0.05 * loss_2
     beta_2 = beta_1 + max(min(TAU * (BETA_MAX * math.exp(-lbar_2) - beta_1), DBETA), -DBETA)
-    assert learner.schedule.lbar == pytest.approx(lbar_2, rel=1e-5)
-    assert learner.beta == pytest.approx(beta_2, rel=1e-6)
+    assert learner.schedules[0].lbar == pytest.approx(lbar_2, rel=1e-5)
+    assert float(learner.beta[0]) == pytest.approx(beta_2, rel=1e-6)
 
 
 def test_vbrs_fixed_shapes_with_beta_max_from_the_start():
     learner = vbrs_with_probes(fixed=True)
     batch = make_batch()
     learner.update(batch)
-    assert learner.beta == BETA_MAX
+    assert float(learner.beta[0]) == BETA_MAX
     expected = batch.rewards + BETA_MAX * (1 - batch.terminated) * probe_value(batch.next_obs)
     assert torch.allclose(learner.last["reward"], expected, atol=1e-6)
 
 
 def test_vbrs_shapes_with_the_main_critic_after_its_update():
-    torch.manual_seed(0)
-    learner = VBRS(small_hp(), VBRSConfig(beta_max=0.05, dbeta=1.0, tau=1.0),
-                   torch.Generator().manual_seed(0), DuelConfig())
+    learner = learner_of(VBRS, small_hp(), VBRSConfig(beta_max=0.05, dbeta=1.0, tau=1.0))
     before = copy.deepcopy(learner.main)
     batch = make_batch()
     learner.update(batch)
-    with torch.no_grad():
-        after_next, before_next = learner.main(batch.next_obs), before(batch.next_obs)
+    after_next, before_next = values(learner.main, batch)[1], values(before, batch)[1]
     assert not torch.allclose(after_next, before_next)  # V_m did move
-    expected = batch.rewards + learner.beta * (1 - batch.terminated) * after_next
-    assert learner.beta > 0
+    beta = float(learner.beta[0])
+    expected = batch.rewards + beta * (1 - batch.terminated) * after_next
+    assert beta > 0
     assert torch.allclose(learner.last["reward"], expected, atol=1e-6)
 
 
@@ -269,14 +275,12 @@ def test_bsrs_reward_formula():
 
 
 def test_bsrs_uses_its_critic_before_the_update():
-    torch.manual_seed(1)
-    learner = BSRS(small_hp(), BSRSConfig(), torch.Generator().manual_seed(0), DuelConfig())
+    learner = learner_of(BSRS, small_hp(), BSRSConfig(), seed=1)
     before = copy.deepcopy(learner.critic)
     batch = make_batch()
     learner.update(batch)
-    with torch.no_grad():
-        v, v_next = before(batch.obs), before(batch.next_obs)
-        assert not torch.allclose(learner.critic(batch.obs), v)  # the critic did move
+    v, v_next = values(before, batch)
+    assert not torch.allclose(values(learner.critic, batch)[0], v)  # the critic did move
     expected = batch.rewards + 0.5 * (GAMMA * (1 - batch.terminated) * v_next - v)
     assert torch.allclose(learner.last["reward"], expected, atol=1e-6)
 
@@ -284,18 +288,17 @@ def test_bsrs_uses_its_critic_before_the_update():
 # --- RND ---------------------------------------------------------------------------------
 
 def test_rnd_novelty_falls_on_familiar_states_and_stays_high_on_new_ones():
-    torch.manual_seed(0)
     hp = TrainConfig(num_envs=16, num_steps=64, minibatch=256, epochs=1)
-    learner = RND(hp, RNDConfig(), torch.Generator().manual_seed(0), DuelConfig())
+    learner = learner_of(RND, hp, RNDConfig())
     g = torch.Generator().manual_seed(1)
-    familiar = torch.rand((1024, 28), generator=g) * 0.5          # one corner of observation space
+    familiar = torch.rand((1, 1024, 28), generator=g) * 0.5          # one corner of observation space
     learner.obs_rms.update(familiar)
     x_familiar = learner.normalise(familiar)
     with torch.no_grad():
         start = learner.prediction_error(x_familiar).mean().item()
     for _ in range(60):
         learner.fit_predictor(x_familiar)
-    new = -torch.rand((1024, 28), generator=g) * 0.5                # states never seen
+    new = -torch.rand((1, 1024, 28), generator=g) * 0.5                # states never seen
     with torch.no_grad():
         end = learner.prediction_error(x_familiar).mean().item()
         novel = learner.prediction_error(learner.normalise(new)).mean().item()
@@ -304,9 +307,8 @@ def test_rnd_novelty_falls_on_familiar_states_and_stays_high_on_new_ones():
 
 
 def test_rnd_reward_is_r_plus_scaled_intrinsic():
-    torch.manual_seed(0)
     hp = small_hp(critic_lr=0.0)
-    learner = RND(hp, RNDConfig(), torch.Generator().manual_seed(0), DuelConfig())
+    learner = learner_of(RND, hp, RNDConfig())
     batch = make_batch()
     learner.update(batch)
     # Recompute by hand with the statistics the update left (obs stats from s', one batch).
@@ -314,11 +316,12 @@ def test_rnd_reward_is_r_plus_scaled_intrinsic():
          / torch.sqrt(batch.next_obs.reshape(-1, 28).double().var(0, unbiased=False) * (10 / (10 + 1e-4))
                       + 1e-8)).clamp(-5, 5).float()
     with torch.no_grad():
-        e = (learner.target(x) - learner.predictor(x)).square().sum(-1)
+        flat = batch.flat(x)
+        e = batch.unflat((learner.target(flat) - learner.predictor(flat)).square().sum(-1))
     returns = torch.zeros(T, N, dtype=torch.float64)
     running = torch.zeros(N, dtype=torch.float64)
     for t in range(T):
-        running = 0.99 * running + e[t]
+        running = 0.99 * running + e[0, t]
         returns[t] = running
     std = torch.sqrt(learner.return_rms.var)
     assert learner.return_rms.mean.item() == pytest.approx(returns.mean().item() * 10 / (10 + 1e-4), rel=1e-4)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from agents import optim, stacked
+from agents import stacked
 from agents.config import TrainConfig
 from agents.gae import td_target
 from agents.methods import make_learner
@@ -134,17 +134,15 @@ def test_init_is_mlp_under_each_seed_and_draws_nothing_globally():
     assert not net.weights[-1][:, 2 * ACT:].any() and not net.biases[-1][..., 2 * ACT:].any()
 
 
-def test_seeded_networks_are_those_of_todays_run():
-    """agents/train.py seeds torch, then makes the learner: VBRS's actor, V_x, V_m in that order."""
+def test_seeded_networks_are_those_of_a_single_run():
+    """A run seeded s always built, under torch.manual_seed(s), VBRS's actor, V_x, V_m in that order;
+    a cohort's learner starts each run there."""
     seeds = [0, 5]
-    nets = stacked.seeded(seeds, lambda: (Actor(OBS, ACT), Critic(OBS), Critic(OBS)))
-    actor = StackedActor.from_actors([n[0] for n in nets])
-    critic, main = (StackedCritic.from_critics([n[i] for n in nets]) for i in (1, 2))
+    learner = make_learner("vbrs", TrainConfig(), VBRSConfig(), seeds, [torch.Generator() for _ in seeds])
     for r, seed in enumerate(seeds):
         torch.manual_seed(seed)
-        learner = make_learner("vbrs", TrainConfig(), VBRSConfig(), torch.Generator())
-        for ours, theirs in ((actor.export(r), learner.actor), (critic.export(r), learner.critic),
-                             (main.export(r), learner.main)):
+        single = (Actor(OBS, ACT), Critic(OBS), Critic(OBS))
+        for ours, theirs in zip((learner.actor.export(r), learner.critic.export(r), learner.main.export(r)), single):
             assert all(torch.equal(a, b) for a, b in zip(ours.state_dict().values(), theirs.state_dict().values()))
 
 
@@ -183,7 +181,7 @@ def test_sample_draws_each_runs_noise_from_its_own_generator():
 # --- (b) against separate modules ------------------------------------------------------------
 
 def test_fp32_stack_trains_as_separate_modules():
-    """Forward, gradients and one clipped Adam step (agents.optim: fused, eps 1e-5) per run."""
+    """Forward, gradients and one clipped Adam step (fused, eps 1e-5) per run, against plain modules."""
     seeds = [1, 2, 3]
     nets = stacked.seeded(seeds, lambda: (Actor(OBS, ACT), Critic(OBS)))
     actor, critic = stacked_pair(seeds)
@@ -199,7 +197,7 @@ def test_fp32_stack_trains_as_separate_modules():
         loss.sum().backward()
         stacked.clip_grad_norm_(module.parameters(), MAX_NORM)
         for r, solo in enumerate(solos):
-            solo_opt = optim.adam(solo, lr)
+            solo_opt = torch.optim.Adam(solo.parameters(), lr=lr, eps=1e-5, fused=True)  # a run's own Adam
             solo_loss = loss_fn(solo, {k: v[r] for k, v in d.items()})
             assert close(loss[r], solo_loss)
             solo_loss.backward()

@@ -16,7 +16,8 @@ import torch
 
 from agents.config import TrainConfig
 from agents.methods import EgoConfig, RunSpec
-from agents.train import Progress, Trainer, evaluate, opponent_factory, train_ego
+from agents.progress import Progress
+from agents.train import Cohort, evaluate, opponent_factory, train_ego
 from agents.cli import add_train_ego_parser
 from duel2d.config import ConfigError
 
@@ -64,8 +65,8 @@ class Killed(Exception):
 
 
 def kill_after(iterations: int):
-    def callback(trainer):
-        if trainer.iteration == iterations:
+    def callback(cohort):
+        if cohort.counters[0].iteration == iterations:
             raise Killed
     return callback
 
@@ -131,8 +132,8 @@ def test_same_seed_same_results_other_seed_other_results(tiny, tmp_path):
 def test_evaluation_is_fixed_per_index_and_never_feeds_learning(tiny, tmp_path):
     hp = EgoConfig.from_toml(tiny).train
     torch.manual_seed(0)
-    trainer = Trainer(RunSpec(method="ppo", opponent="random", seed=0, episodes=100), hp, None)
-    actor, factory = trainer.learner.actor, opponent_factory("random")
+    cohort = Cohort([RunSpec(method="ppo", opponent="random", seed=0, episodes=100)], hp, None)
+    actor, factory = cohort.actor(0), opponent_factory("random")
     assert evaluate(actor, factory, 2, hp) == evaluate(actor, factory, 2, hp)
     greedy = hp.replace(eval_deterministic=True)
     assert evaluate(actor, factory, 5, greedy) == evaluate(actor, factory, 5, greedy)

@@ -198,7 +198,9 @@ class FakeBackend:
         self.slots, self.dies, self.submitted, self.most = slots, dies, [], 0
         self.live: set[str] = set()
 
-    def submit(self, task):
+    def submit(self, cohort):
+        assert len(cohort) == 1  # cohort_size=1 below
+        task = cohort[0]
         self.submitted.append(task.name)
         self.live.add(task.name)
         self.most = max(self.most, len(self.live))
@@ -210,9 +212,9 @@ class FakeBackend:
         self.live.discard(name)
         if name in self.dies:
             return [(name, RuntimeError("worker process died"))]
-        return [(name, RunResult(name, "done", 1.0, self.tasks[name].run.episodes))]
+        return [(name, [RunResult(name, "done", 1.0, self.tasks[name].run.episodes)])]
 
-    def close(self, cancel=False):
+    def close(self, cancel=False, handles=()):
         pass
 
 
@@ -222,7 +224,7 @@ def test_scheduler_skips_done_runs_keeps_going_after_a_dead_worker(tmp_path):
     states = {t.name: RunState("new") for t in tasks}
     states["ppo/seed01"] = RunState("done", 20)
     backend = FakeBackend(2, dies={"vbrs/seed00"})
-    outcome = sweep.execute(tasks, backend, quiet=True, states=states)
+    outcome = sweep.execute(tasks, backend, quiet=True, states=states, cohort_size=1)
     assert outcome.skipped == ["ppo/seed01"]
     assert "ppo/seed01" not in backend.submitted and len(backend.submitted) == 5
     assert backend.most <= 2
@@ -255,7 +257,7 @@ def test_killed_sweep_resumes_without_losing_or_repeating_a_run(tmp_path, tiny_c
             assert time.monotonic() < deadline, "timed out waiting for the first run to finish"
             first_done = first_done or bool((checkpoint(first) or {}).get("done"))
             state = checkpoint(second) if first_done else None
-            if state is not None and not state["done"] and state["trainer"]["counters"]["episodes"] > 0:
+            if state is not None and not state["done"] and state["run"]["counters"]["episodes"] > 0:
                 break
             time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)   # the sweep process only: its worker must not outlive it
