@@ -16,6 +16,7 @@ from league.curriculum import add_train_opponent_parser
 from league.play import add_play_parser
 from league.policy import load_opponent
 from league.tournament import add_tournament_parser
+from study.compare import add_compare_parser
 from study.quickstart import add_quickstart_parser
 from study.report import add_report_parser
 from study.sweep import add_sweep_parser
@@ -31,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_tournament_parser(subparsers)
     add_sweep_parser(subparsers)
     add_report_parser(subparsers)
+    add_compare_parser(subparsers)
     return parser
 
 

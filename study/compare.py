@@ -1,0 +1,57 @@
+"""``duel2d-league compare A B``: two studies of the same grid, run against each other seed by seed.
+
+For every method that both studies finished, and each seed that both have: the final win
+rate (mean of the last 10 evaluation points, docs/model.md §4) and the mean win rate over
+the whole run (the area under the win-rate curve), with the mean difference B - A, a
+two-sided Wilcoxon signed-rank test and Cohen's d_z (study/stats.py). It answers questions
+such as "does bf16 change the results?" (README, "Precision"), and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from study import stats
+from study.report import StudyError, load_study
+
+MEASURES = (("final win rate", lambda w: stats.final_win_rate(w)), ("mean win rate over the run", np.mean))
+
+
+def compare(a: str, b: str) -> str:
+    """The markdown table of :mod:`study.compare` for studies ``a`` and ``b``."""
+    first, second = load_study(a), load_study(b)
+    lines = [f"Paired by seed: A = `{a}`, B = `{b}`; difference B - A; Wilcoxon two-sided.", "",
+             "| method | measure | pairs | mean A | mean B | mean difference | p | d_z |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for group in [g for g in first.groups if g in second.groups]:
+        runs_a, runs_b = first.finished(group), second.finished(group)
+        seeds = sorted(set(runs_a) & set(runs_b))
+        for name, measure in MEASURES:
+            va = [float(measure(runs_a[s].columns["win_rate"])) for s in seeds]
+            vb = [float(measure(runs_b[s].columns["win_rate"])) for s in seeds]
+            test = stats.paired_test(vb, va)
+            p = f"{test.p_value:.4g}" if test.reason is None else f"n/a ({test.reason})"
+            d_z = f"{test.d_z:.2f}" if np.isfinite(test.d_z) else "n/a"
+            lines.append(f"| `{group}` | {name} | {len(seeds)} | {np.mean(va):.3f} | {np.mean(vb):.3f} | "
+                         f"{test.mean_diff:+.3f} | {p} | {d_z} |")
+    return "\n".join(lines)
+
+
+def add_compare_parser(subparsers) -> None:
+    parser = subparsers.add_parser("compare", help="two studies of one grid against each other, seed by seed",
+                                   description=__doc__.split("\n\n")[0])
+    parser.add_argument("a", metavar="STUDY_A", help="a study directory (the baseline)")
+    parser.add_argument("b", metavar="STUDY_B", help="a study directory of the same methods and seeds")
+    parser.set_defaults(handler=run_compare)
+
+
+def run_compare(args) -> int:
+    try:
+        print(compare(args.a, args.b))
+    except StudyError as err:
+        print(f"duel2d-league compare: error: {err}", file=sys.stderr)
+        return 2
+    return 0
