@@ -198,6 +198,75 @@ def table3(rates: dict[str, dict[int, float]], baseline: str = BASELINE
     return rows
 
 
+# --- learning speed (Table 4) ------------------------------------------------------------
+
+SPEED_THRESHOLDS = (0.5, 0.8, 0.95)
+
+
+def learning_speed(run: RunData, window: float) -> dict[str, float]:
+    """A run's learning-speed measures: the mean win rate over the evaluation points within the
+    first ``window`` episodes and over the whole run (areas under the win-rate curve), and the
+    episodes until the win rate first reaches each threshold (the run's length if never)."""
+    episodes, wins = run.episodes, run.columns["win_rate"]
+    measures = {"auc_first": float(wins[episodes <= window].mean()), "auc_all": float(wins.mean())}
+    length = float(run.target if run.target is not None else run.last_episode)
+    for threshold in SPEED_THRESHOLDS:
+        reached = np.flatnonzero(wins >= threshold)
+        measures[f"to_{threshold:g}"] = float(episodes[reached[0]]) if reached.size else length
+        measures[f"missed_{threshold:g}"] = float(not reached.size)
+    return measures
+
+
+def speed_measures(study: Study, window: float) -> dict[str, dict[str, dict[int, float]]]:
+    """Measure -> group -> seed -> value, over finished runs."""
+    table: dict[str, dict[str, dict[int, float]]] = {}
+    for group in study.groups:
+        for seed, run in study.finished(group).items():
+            for name, value in learning_speed(run, window).items():
+                table.setdefault(name, {g: {} for g in study.groups})[group][seed] = value
+    return table
+
+
+def render_table4(study: Study) -> list[str]:
+    length = run_length(study)
+    window = min(float(ZOOM_EPISODES), float(length)) if length else float(ZOOM_EPISODES)
+    table = speed_measures(study, window)
+    if not table:
+        return ["", "## Table 4: learning speed", "", "No finished runs."]
+    labels = {"auc_first": f"mean win rate, first {window:,.0f} episodes",
+              "auc_all": "mean win rate, whole run",
+              **{f"to_{t:g}": f"episodes to a win rate of {t:g}" for t in SPEED_THRESHOLDS}}
+    out = ["", "## Table 4: learning speed", "",
+           f"Per run: the mean of its win rates over the evaluation points in the first {window:,.0f} episodes "
+           "and over the whole run (the area under its win-rate curve), and the episodes until its win rate first "
+           "reached 0.5, 0.8 and 0.95 (a run that never did counts as its length; the column `not reached` "
+           f"counts those runs). Each method against `{BASELINE}` as in Table 3: seed-paired Wilcoxon, d_z, stars.",
+           "", "| method | measure | seeds | mean | not reached | difference to ppo | p | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for group in study.groups:
+        for key, label in labels.items():
+            by_seed = table[key][group]
+            if not by_seed:
+                continue
+            missed = table[f"missed_{key[3:]}"][group] if key.startswith("to_") else None
+            not_reached = str(int(sum(missed.values()))) if missed is not None else "-"
+            mean = float(np.mean(list(by_seed.values())))
+            cells = [f"`{group}`", label, str(len(by_seed)), _f(mean, ",.0f" if key.startswith("to_") else ".3f"),
+                     not_reached]
+            if group == BASELINE:
+                cells += ["-", "-", "-", ""]
+            else:
+                paired, test, reason = table3({group: by_seed, BASELINE: table[key][BASELINE]})[group]
+                if test is None or reason is not None:
+                    cells += [_f(test.mean_diff, "+.3f") if test is not None else "n/a", "n/a",
+                              _dz(test.d_z) if test is not None else "n/a", "skipped"]
+                else:
+                    spec = "+,.0f" if key.startswith("to_") else "+.3f"
+                    cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", _dz(test.d_z), test.stars]
+            out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
 # --- figures ---------------------------------------------------------------------------
 
 def curve(runs: list[RunData], column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
@@ -451,6 +520,8 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
                 "ddof = 1; * p < 0.05, ** p < 0.01."]
     if skipped:
         out += [""] + [f"- {line}" for line in skipped]
+
+    out += render_table4(study)
 
     out += ["", "## Figures", ""]
     for i, fig in enumerate(figures, 1):

@@ -254,3 +254,39 @@ def test_a_directory_that_is_not_a_study_is_refused(tmp_path, capsys, layout):
     assert code == 2
     assert "error:" in err and ("is not a study" in err or "no such directory" in err)
     assert not (root / "REPORT.md").exists()
+
+
+def write_curve(root: Path, group: str, seed: int, wins: list[float]) -> None:
+    run = root / group / f"seed{seed:02d}"
+    run.mkdir(parents=True)
+    with (run / "eval.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta", "wall_s"])
+        for i, win in enumerate(wins):
+            writer.writerow([i * EVERY, i * 100, win, 0.0, 1.0 - win, 0.0, 0.0, 0.0])
+
+
+def test_table4_learning_speed_by_hand(tmp_path, capsys):
+    root = tmp_path / "speed"
+    episodes = 5 * EVERY  # evaluation points at 0, 50, ..., 250
+    write_study_toml(root, ["ppo", "vbrs"], [0, 1, 2], episodes=episodes)
+    ppo = {0: [0, 0.2, 0.4, 0.6, 0.9, 0.9], 1: [0, 0.1, 0.3, 0.5, 0.7, 0.85], 2: [0, 0.0, 0.2, 0.4, 0.6, 0.7]}
+    vbrs = {0: [0, 0.6, 0.9, 1.0, 1.0, 1.0], 1: [0, 0.5, 0.85, 0.96, 1.0, 1.0], 2: [0, 0.4, 0.8, 0.9, 0.95, 1.0]}
+    for seed in range(3):
+        write_curve(root, "ppo", seed, ppo[seed])
+        write_curve(root, "vbrs", seed, vbrs[seed])
+    code, _, err = run_report(root, capsys)
+    assert code == 0, err
+    text = (root / "REPORT.md").read_text()
+    section = text.split("## Table 4", 1)[1].split("\n## ", 1)[0]
+    rows = {tuple(c.strip() for c in line.strip("|").split("|")[:2]): [c.strip() for c in line.strip("|").split("|")]
+            for line in section.splitlines() if line.startswith("| `")}
+    whole = rows[("`vbrs`", "mean win rate, whole run")]
+    assert float(whole[3]) == pytest.approx(sum(sum(v) / 6 for v in vbrs.values()) / 3, abs=6e-4)
+    to_095 = rows[("`ppo`", "episodes to a win rate of 0.95")]
+    assert to_095[4] == "3" and float(to_095[3].replace(",", "")) == episodes   # never reached: the run's length
+    vbrs_08 = rows[("`vbrs`", "episodes to a win rate of 0.8")]
+    assert float(vbrs_08[3].replace(",", "")) == pytest.approx(100, abs=0.5)
+    ppo_08 = [200, 250, 250]                                                       # 0.9 at 200; 0.85 at 250; never
+    assert float(vbrs_08[5].replace(",", "")) == pytest.approx(100 - sum(ppo_08) / 3, abs=0.5)
+    assert vbrs_08[4] == "0" and rows[("`ppo`", "episodes to a win rate of 0.8")][4] == "1"
