@@ -161,8 +161,9 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
     seeds = list(range(spec.seeds)) if seeds is None else seeds
     if not seeds:
         raise SweepError("no seeds to run")
-    grid = Grid(preset, groups, seeds, spec.episodes if episodes is None else episodes, opponent, config_path,
-                config)
+    overridden = methods is not None or seeds is not None or episodes is not None
+    grid = Grid(f"{preset}, overridden" if overridden else preset, groups, seeds,
+                spec.episodes if episodes is None else episodes, opponent, config_path, config)
     for group in groups:
         method, beta = parse_group(group)
         if method == "vbrs":

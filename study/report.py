@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.rundir import EVAL_FILE, RunDir
+from agents.rundir import EVAL_FILE, DamagedFileError, RunDir
 from agents.vbrs import VBRSConfig
 from study import stats
 from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
@@ -91,6 +91,18 @@ class Study:
         return {s: r for s, r in sorted(self.runs.get(group, {}).items()) if r.finished}
 
 
+def _confidence(run_dir: RunDir, episodes: np.ndarray) -> dict[str, np.ndarray]:
+    """Dynamic VBRS's confidence c_k from train.csv, at the evaluation episodes (linear between
+    updates), as the column ``confidence``; nothing for a run without it."""
+    try:
+        train = run_dir.read_train() if run_dir.train_path.exists() else {}
+    except DamagedFileError:
+        return {}
+    if "confidence" not in train or not train["confidence"].size or not episodes.size:
+        return {}
+    return {"confidence": np.interp(episodes, train["episodes"], train["confidence"])}
+
+
 def _vbrs_table(run_dir: RunDir) -> dict:
     """The [vbrs] table of a run's config.toml, where it has one."""
     try:
@@ -138,6 +150,7 @@ def load_study(root: str | Path) -> Study:
             notes.append(f"`{group}/seed{seed:02d}` left out, damaged: {where}")
             continue
         columns = run_dir.read_eval(study_episodes)
+        columns.update(_confidence(run_dir, columns["episode"]))
         target = run_dir.run_length(study_episodes)[0]
         runs.setdefault(group, {})[seed] = RunData(group, seed, path.parent, columns, target, status.kind == "done")
         vbrs = _vbrs_table(run_dir)
@@ -256,7 +269,7 @@ def render_table4(study: Study) -> list[str]:
             if group == BASELINE:
                 cells += ["-", "-", "-", ""]
             else:
-                paired, test, reason = table3({group: by_seed, BASELINE: table[key][BASELINE]})[group]
+                paired, test, reason = table3({group: by_seed, BASELINE: table[key].get(BASELINE, {})})[group]
                 if test is None or reason is not None:
                     cells += [_f(test.mean_diff, "+.3f") if test is not None else "n/a", "n/a",
                               _dz(test.d_z) if test is not None else "n/a", "skipped"]
@@ -302,8 +315,10 @@ class Plotter:
         self.colors = {g: palette[i % len(palette)] for i, g in enumerate(study.groups)}
 
     def draw(self, file: str, series: list[tuple[str, str]], column: str, ylabel: str, title: str,
-             xlim: tuple[float, float] | None = None, ylim: tuple[float, float] | None = None) -> bool:
-        """One line and band per (group, label); False when nothing could be drawn."""
+             xlim: tuple[float, float] | None = None, ylim: tuple[float, float] | None = None,
+             within: tuple[float, float] | None = None) -> bool:
+        """One line and band per (group, label); bands clipped to ``within`` (a rate's [0, 1]);
+        False when nothing could be drawn."""
         fig, ax = self.plt.subplots(figsize=(8, 4.8))
         drawn = False
         for group, label in series:
@@ -320,6 +335,8 @@ class Plotter:
             color = self.colors.get(group)
             marker = "o" if x.size <= 25 else None
             ax.plot(x, mean, color=color, marker=marker, markersize=3, lw=1.4, label=f"{label} (n={len(runs)})")
+            if within is not None:
+                low, high = np.clip(low, *within), np.clip(high, *within)
             if np.isfinite(low).any():
                 ax.fill_between(x, low, high, color=color, alpha=0.18, lw=0)
             drawn = True
@@ -378,17 +395,18 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
     def add(ok: bool, file: str, caption: str, what: str):
         (figures.append(Figure(file, caption)) if ok else missing.append(f"{what}: no finished runs to draw"))
 
-    add(plot.draw("win_rate.png", main, "win_rate", "win rate", "Evaluation win rate", ylim=win),
+    add(plot.draw("win_rate.png", main, "win_rate", "win rate", "Evaluation win rate", ylim=win, within=(0, 1)),
         "win_rate.png", f"Win rate of every method against training episodes ({win_band}).", "win-rate curves")
     length = run_length(study)
     if length:
         window, note = zoom_window(study, length)
         add(plot.draw("win_rate_first.png", main, "win_rate", "win rate",
-                      f"First {window:,.0f} episodes", xlim=(0, window), ylim=win),
+                      f"First {window:,.0f} episodes", xlim=(0, window), ylim=win, within=(0, 1)),
             "win_rate_first.png", f"Zoom on the first {window:,.0f} training episodes ({win_band}).{note}",
             "zoom on the first episodes")
         add(plot.draw("win_rate_last.png", main, "win_rate", "win rate",
-                      f"Last {window:,.0f} episodes", xlim=(length - window, length), ylim=win),
+                      f"Last {window:,.0f} episodes", xlim=(length - window, length), ylim=win,
+                      within=(0, 1)),
             "win_rate_last.png", f"Zoom on the last {window:,.0f} training episodes ({win_band}).{note}",
             "zoom on the last episodes")
     add(plot.draw("beta.png", [(g, f"{g} (beta_max {b:g})") for g, b in dynamic], "beta", "beta_k",
@@ -396,10 +414,15 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
         "beta.png", f"The applied coefficient beta_k of dynamic VBRS at each evaluation ({band}).",
         "beta of dynamic VBRS")
     add(plot.draw("beta_max_sweep.png", [(g, f"beta_max = {b:g}") for g, b in dynamic], "win_rate", "win rate",
-                  "beta_max sweep (dynamic VBRS)", ylim=win),
+                  "beta_max sweep (dynamic VBRS)", ylim=win, within=(0, 1)),
         "beta_max_sweep.png", f"Win rate of dynamic VBRS for each beta_max of the sweep ({win_band}); "
                               f"beta_max = {dict(dynamic).get('vbrs', 0.01):g} is the plain `vbrs` run.",
         "beta_max sweep")
+    add(plot.draw("confidence.png", [(g, f"{g} (beta_max {b:g})") for g, b in dynamic], "confidence", "c_k",
+                  "Confidence c_k = exp(-Lbar_k / L_0) of dynamic VBRS", ylim=(-0.02, 1.02), within=(0, 1)),
+        "confidence.png", f"The confidence c_k = exp(-Lbar_k / L_0) that sets dynamic VBRS's target beta*_k = "
+                          f"beta_max c_k, from each run's train.csv at its evaluation episodes ({band}, clipped "
+                          f"to [0, 1]). Near 1, dynamic and fixed beta barely differ.", "confidence of dynamic VBRS (train.csv)")
     add(plot.draw("j_hat.png", main, "j_hat", "J_hat (discounted return under r)", "Evaluation J_hat"),
         "j_hat.png", f"J_hat, the mean discounted return under the preset reward r, of every method ({band}).",
         "J_hat curves")

@@ -290,3 +290,34 @@ def test_table4_learning_speed_by_hand(tmp_path, capsys):
     ppo_08 = [200, 250, 250]                                                       # 0.9 at 200; 0.85 at 250; never
     assert float(vbrs_08[5].replace(",", "")) == pytest.approx(100 - sum(ppo_08) / 3, abs=0.5)
     assert vbrs_08[4] == "0" and rows[("`ppo`", "episodes to a win rate of 0.8")][4] == "1"
+
+
+def test_win_rate_bands_are_clipped_to_the_unit_interval(tmp_path, capsys, monkeypatch):
+    from matplotlib.axes import Axes
+    root = tmp_path / "wide"
+    write_study_toml(root, ["ppo"], [0, 1], episodes=5 * EVERY)
+    write_curve(root, "ppo", 0, [0.0, 0.0, 1.0, 1.0, 0.0, 1.0])
+    write_curve(root, "ppo", 1, [0.0, 1.0, 0.0, 1.0, 1.0, 1.0])   # two seeds this far apart: t-bands past 0 and 1
+    bands = []
+    original = Axes.fill_between
+    monkeypatch.setattr(Axes, "fill_between", lambda self, x, low, high, **kw: bands.append((low, high))
+                        or original(self, x, low, high, **kw))
+    code, _, err = run_report(root, capsys)
+    assert code == 0, err
+    assert bands and all(low.min() >= 0.0 and high.max() <= 1.0 for low, high in bands)
+
+
+def test_confidence_of_dynamic_vbrs_is_drawn_from_train_csv(tmp_path, capsys):
+    root = tmp_path / "conf"
+    write_study_toml(root, ["vbrs"], [0, 1])
+    for seed in (0, 1):
+        run = write_run(root, "vbrs", seed, 0.5, beta=0.01)
+        with (run / "train.csv").open("w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["iteration", "episodes", "confidence"])
+            for i in range(1, 41):
+                writer.writerow([i, 25 * i, 0.5 + 0.01 * i])
+    code, _, err = run_report(root, capsys)
+    assert code == 0, err
+    assert (root / "confidence.png").exists()
+    assert "confidence.png" in (root / "REPORT.md").read_text()
