@@ -83,8 +83,8 @@ class EgoConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any], origin: str = "config") -> "EgoConfig":
         shared = {k: v for k, v in values.items() if not isinstance(v, dict)}
-        # A run's resolved config.toml also holds [run]; as --config it is ignored (the CLI says what to run).
-        tables = {k: v for k, v in values.items() if isinstance(v, dict) and k != "run"}
+        # A run's resolved config.toml also holds [run] and maybe [env]; as --config they are ignored.
+        tables = {k: v for k, v in values.items() if isinstance(v, dict) and k not in ("run", "env")}
         unknown = sorted(set(tables) - set(TABLES))
         if unknown:
             raise ConfigError(f"{origin}: unknown table(s) {', '.join('[' + t + ']' for t in unknown)}; "
@@ -113,9 +113,13 @@ class EgoConfig:
         return None if table is None else self.methods[table]
 
 
-def resolved_toml(run: RunSpec, train: TrainConfig, method_cfg: TomlConfig | None) -> str:
-    """The text of ``<out>/config.toml``: shared keys, then ``[run]``, then the method's table."""
+def resolved_toml(run: RunSpec, train: TrainConfig, method_cfg: TomlConfig | None,
+                  duel_config: DuelConfig | None = None) -> str:
+    """The text of ``<out>/config.toml``: shared keys, then ``[run]``, then the method's table, then
+    ``[env]``, the arena's config, where it is not the default one (configs/duel2d.toml)."""
     parts = ["# Resolved config of one train-ego run (agents/methods.py).", train.to_toml(), "[run]", run.to_toml()]
     if method_cfg is not None:
         parts += [f"[{METHODS[run.method].table}]", method_cfg.to_toml()]
+    if duel_config is not None and duel_config != DuelConfig():
+        parts += ["[env]", duel_config.to_toml()]
     return "\n".join(parts)

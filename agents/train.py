@@ -293,9 +293,10 @@ class TrainedRun:
 class RunFiles:
     """One run's directory while a cohort trains it: its CSV logs, checkpoint and wall time."""
 
-    def __init__(self, run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path):
+    def __init__(self, run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path,
+                 duel_config: DuelConfig | None):
         self.run, self.dir = run, RunDir(out)
-        self.config_text = resolved_toml(run, hp, method_cfg)
+        self.config_text = resolved_toml(run, hp, method_cfg, duel_config)
         self.eval_log, self.train_log = CsvLog(self.dir.eval_path), CsvLog(self.dir.train_path)
         self.wall_before, self.last_win = 0.0, math.nan
         self.state: dict[str, Any] | None = None   # the checkpoint's run state, when resuming
@@ -367,7 +368,7 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
     except RunDirError as err:
         raise TrainError(str(err)) from None
     torch.set_num_threads(hp.torch_threads)
-    files = [RunFiles(run, hp, method_cfg, out) for run, out in zip(runs, dirs)]
+    files = [RunFiles(run, hp, method_cfg, out, duel_config) for run, out in zip(runs, dirs)]
     errors: dict[int, str] = {}   # why a run stopped: refused at the start, or failed while training
     reports: dict[int, str] = {}  # error.txt of a refused run: the refusal's traceback
     with ExitStack() as locks:

@@ -80,7 +80,9 @@ def run_cohort(tasks: list[RunTask]) -> list[RunResult]:
             pass
         first = tasks[0]
         trained = train_cohort([t.run for t in tasks], first.hp, first.method_cfg, [t.out for t in tasks], quiet=True,
-                               make_opponent=opponent_factory(first.opponent, load_file=load_opponent))
+                               make_opponent=opponent_factory(first.opponent, first.duel_config,
+                                                              load_file=load_opponent),
+                               duel_config=first.duel_config)
     except (Exception, SystemExit) as err:
         text = traceback.format_exc()
         for task in tasks:
@@ -120,7 +122,7 @@ def _write_error(out: Path, text: str) -> None:
 
 def run_state(task: RunTask) -> RunStatus:
     """What the run directory holds before the sweep starts it (agents/rundir.py decides)."""
-    return RunDir(task.out).status(resolved_toml(task.run, task.hp, task.method_cfg))
+    return RunDir(task.out).status(resolved_toml(task.run, task.hp, task.method_cfg, task.duel_config))
 
 
 # --- backends --------------------------------------------------------------------------

@@ -24,6 +24,7 @@ from typing import Any, Iterable
 from agents.config import TrainConfig, differing_keys
 from agents.methods import METHODS, EgoConfig, RunSpec
 from duel2d.config import ConfigError, TomlConfig, toml_value
+from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
 
 MAIN_METHODS = ("ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "bsrs")   # the order of the paper's tables
@@ -106,6 +107,7 @@ class RunTask:
     method_cfg: TomlConfig | None
     out: str             # absolute run directory
     opponent: str        # what the worker loads: a scripted name or an absolute path
+    duel_config: DuelConfig | None = None   # the arena, where it is not the default one
 
     @property
     def name(self) -> str:
@@ -124,6 +126,8 @@ class Grid:
     config_path: str | None
     config: EgoConfig
     beta_max: dict[str, float] = field(default_factory=dict)   # dynamic-VBRS group -> beta_max
+    env_config_path: str | None = None      # --env-config: an arena other than configs/duel2d.toml's
+    duel_config: DuelConfig | None = None
 
     def tasks(self, out: Path) -> list[RunTask]:
         opponent = self.opponent if self.opponent in SCRIPTED else str(Path(self.opponent).resolve())
@@ -136,18 +140,20 @@ class Grid:
             for seed in self.seeds:
                 run = RunSpec(method=method, opponent=self.opponent, seed=seed, episodes=self.episodes)
                 tasks.append(RunTask(group, run, self.config.train, method_cfg,
-                                     str((out / group / seed_dir(seed)).resolve()), opponent))
+                                     str((out / group / seed_dir(seed)).resolve()), opponent, self.duel_config))
         return tasks
 
 
 def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int] | None = None,
-              episodes: int | None = None, opponent: str, config_path: str | None = None) -> Grid:
+              episodes: int | None = None, opponent: str, config_path: str | None = None,
+              env_config_path: str | None = None) -> Grid:
     """The groups and seeds of a preset, with the command line's overrides."""
     if preset not in PRESETS:
         raise SweepError(f"unknown preset {preset!r}: choose from {', '.join(PRESETS)}")
     spec = PRESETS[preset]
     try:
         config = EgoConfig.from_toml(config_path)
+        duel_config = None if env_config_path is None else DuelConfig.from_toml(env_config_path)
     except ConfigError as err:
         raise SweepError(str(err)) from None
     vbrs_beta = config.methods["vbrs"].beta_max
@@ -163,7 +169,8 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
         raise SweepError("no seeds to run")
     overridden = methods is not None or seeds is not None or episodes is not None
     grid = Grid(f"{preset}, overridden" if overridden else preset, groups, seeds,
-                spec.episodes if episodes is None else episodes, opponent, config_path, config)
+                spec.episodes if episodes is None else episodes, opponent, config_path, config,
+                env_config_path=env_config_path, duel_config=duel_config)
     for group in groups:
         method, beta = parse_group(group)
         if method == "vbrs":
@@ -204,7 +211,16 @@ def _hyperparameters(config: EgoConfig) -> dict[str, Any]:
 def study_document(grid: Grid) -> dict[str, Any]:
     return {"preset": grid.preset, "methods": grid.groups, "seeds": grid.seeds, "episodes": grid.episodes,
             "opponent": grid.opponent, "config": grid.config_path or "", "beta_max": dict(grid.beta_max),
-            "hyperparameters": _hyperparameters(grid.config)}
+            "hyperparameters": _hyperparameters(grid.config), "env": env_changes(grid.duel_config)}
+
+
+def env_changes(duel_config: DuelConfig | None) -> dict[str, Any]:
+    """The arena's keys that differ from configs/duel2d.toml's, as TOML reads them back."""
+    if duel_config is None:
+        return {}
+    default = DuelConfig()
+    return tomllib.loads("\n".join(f"{k} = {toml_value(v)}" for k, v in duel_config.to_dict().items()
+                                   if v != getattr(default, k)))
 
 
 def render_study(doc: dict[str, Any]) -> str:
@@ -221,6 +237,9 @@ def render_study(doc: dict[str, Any]) -> str:
              "# run is the sweep's point at the config's own beta_max and is not run twice)",
              "[beta_max]"]
     lines += [f"{toml_value(group)} = {toml_value(value)}" for group, value in doc["beta_max"].items()]
+    if doc.get("env"):
+        lines += ["", "# the arena's keys that differ from configs/duel2d.toml (--env-config)", "[env]"]
+        lines += [f"{key} = {toml_value(value)}" for key, value in doc["env"].items()]
     lines += ["", "# the resolved hyperparameters every run of this study uses", "[hyperparameters]"]
     hyper = doc["hyperparameters"]
     lines += [f"{key} = {toml_value(value)}" for key, value in hyper.items() if not isinstance(value, dict)]
@@ -244,6 +263,8 @@ def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
                          ) from None
     conflicts = [f"{key} (stored {old.get(key)!r}, requested {doc[key]!r})" for key in ("episodes", "opponent")
                  if old.get(key) != doc[key]]
+    if old.get("env", {}) != doc["env"]:
+        conflicts.append(f"env (stored {old.get('env', {})!r}, requested {doc['env']!r})")
     conflicts += ["hyperparameters." + d for d in differing_keys(old.get("hyperparameters", {}),
                                                                   doc["hyperparameters"])]
     conflicts += [f"beta_max of {g} (stored {old['beta_max'][g]!r}, requested {v!r})"

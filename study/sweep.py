@@ -49,6 +49,9 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--episodes", type=count(1), default=None,
                         help="training episodes of every run (default: the preset's)")
     parser.add_argument("--config", default=None, metavar="TOML", help="hyperparameters (configs/ego.toml)")
+    parser.add_argument("--env-config", default=None, metavar="TOML",
+                        help="the arena (configs/duel2d.toml's keys; default: its values), e.g. "
+                             "configs/misalignment-x5.toml for the reward-weight ablation")
     parser.add_argument("--cohort-size", type=count(1), default=None, metavar="R",
                         help="runs trained together as one computation (default: all the seeds of a method, one "
                              "cohort per method)")
@@ -100,7 +103,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     try:
         methods = None if args.methods is None else [m.strip() for m in args.methods.split(",") if m.strip()]
         grid = make_grid(args.preset, methods=methods, seeds=args.seeds, episodes=args.episodes,
-                         opponent=args.opponent, config_path=args.config)
+                         opponent=args.opponent, config_path=args.config, env_config_path=args.env_config)
         if args.dry_run:
             check_opponent(args.opponent)
             merge_study(out, grid)  # refuse a study of another grid here too

@@ -343,3 +343,23 @@ def test_ray_tasks_fill_the_same_layout(tmp_path):
     for task in tasks:
         assert column(Path(task.out) / "eval.csv", "episode") == [0, 10, 20]
     assert (tmp_path / "study" / "vbrs-beta0.05" / "seed01" / "config.toml").read_text().count("beta_max = 0.05") == 1
+
+
+def test_an_env_config_reaches_every_run_and_is_recorded(tmp_path, tiny_config, capsys):
+    weights = tmp_path / "x5.toml"
+    weights.write_text("k_ang = 0.1\nk_dist = 0.15\n")
+    runs = {}
+    for name, extra in (("plain", []), ("scaled", ["--env-config", str(weights)])):
+        out = tmp_path / name
+        assert main(["sweep", "--opponent", "stationary", "--config", str(tiny_config), "--methods", "ppo",
+                     "--seeds", "1", "--episodes", "10", "--out", str(out), "--quiet", *extra]) == 0
+        runs[name] = out / "ppo" / "seed00"
+    scaled = tomllib.loads((runs["scaled"] / "config.toml").read_text())
+    assert scaled["env"]["k_ang"] == 0.1 and scaled["env"]["k_dist"] == 0.15
+    assert "env" not in tomllib.loads((runs["plain"] / "config.toml").read_text())
+    assert tomllib.loads((tmp_path / "scaled" / "study.toml").read_text())["env"] == {"k_ang": 0.1, "k_dist": 0.15}
+    assert column(runs["scaled"] / "train.csv", "reward_mean") != column(runs["plain"] / "train.csv", "reward_mean")
+    # The same study directory refuses another arena.
+    assert main(["sweep", "--opponent", "stationary", "--config", str(tiny_config), "--methods", "ppo",
+                 "--seeds", "1", "--episodes", "10", "--out", str(tmp_path / "scaled"), "--quiet"]) == 2
+    assert "env (stored" in capsys.readouterr().err
