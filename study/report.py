@@ -27,6 +27,7 @@ import os
 import re
 import sys
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -209,6 +210,47 @@ def table3(rates: dict[str, dict[int, float]], baseline: str = BASELINE
         test = stats.paired_test([by_seed[s] for s in paired], [base[s] for s in paired])
         rows[group] = (paired, test, test.reason)
     return rows
+
+
+# --- the aggregate view (rliable) -------------------------------------------------------
+
+BOOTSTRAP_REPS = 2000
+
+
+def render_aggregate(rates: dict[str, dict[int, float]]) -> list[str]:
+    """The interquartile mean of each method's final win rates and the probability that it
+    improves on ppo, each with a 95% stratified-bootstrap interval (Agarwal et al., 2021; the
+    ``rliable`` library, the ``report`` extra; seeded, so a report is reproducible)."""
+    out = ["", "## Aggregate view: IQM and probability of improvement", ""]
+    try:
+        from rliable import library as rly, metrics
+    except ImportError:
+        return out + ["Not computed: needs the `rliable` library (`pip install -e '.[report]'`)."]
+    scores = {g: np.array([[v] for _, v in sorted(by_seed.items())]) for g, by_seed in rates.items() if by_seed}
+    if not scores:
+        return out + ["No finished runs."]
+    with warnings.catch_warnings():  # rliable 1.2 hands arch its RandomState through a deprecated keyword
+        warnings.simplefilter("ignore", FutureWarning)
+        iqm, iqm_ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]),
+                                                 reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0))
+        pairs = {g: (scores[g], scores[BASELINE]) for g in scores if g != BASELINE and BASELINE in scores}
+        probs, prob_ci = ({}, {}) if not pairs else rly.get_interval_estimates(
+            pairs, metrics.probability_of_improvement, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0))
+    out += [f"Final win rates (one task, the frozen opponent): `rliable`, {BOOTSTRAP_REPS} stratified bootstrap "
+            f"resamples of the runs, percentile intervals, seed 0. P(X > {BASELINE}) is the probability that a run of "
+            f"X beats a run of {BASELINE} (ties count half).", "",
+            f"| method | runs | IQM | 95% interval | P(X > {BASELINE}) | 95% interval |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    for group, values in scores.items():
+        low, high = iqm_ci[group][:, 0]
+        cells = [f"`{group}`", str(len(values)), _f(float(iqm[group][0])), f"[{_f(low)}, {_f(high)}]"]
+        if group in probs:
+            p_low, p_high = prob_ci[group][:, 0]
+            cells += [_f(float(probs[group])), f"[{_f(p_low)}, {_f(p_high)}]"]
+        else:
+            cells += ["-", "-"]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
 
 
 # --- learning speed (Table 4) ------------------------------------------------------------
@@ -544,6 +586,7 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     if skipped:
         out += [""] + [f"- {line}" for line in skipped]
 
+    out += render_aggregate(rates)
     out += render_table4(study)
 
     out += ["", "## Figures", ""]

@@ -321,3 +321,19 @@ def test_confidence_of_dynamic_vbrs_is_drawn_from_train_csv(tmp_path, capsys):
     assert code == 0, err
     assert (root / "confidence.png").exists()
     assert "confidence.png" in (root / "REPORT.md").read_text()
+
+
+def test_aggregate_view_iqm_and_probability_of_improvement(full_study, capsys):
+    pytest.importorskip("rliable")
+    code, _, err = run_report(full_study, capsys)
+    assert code == 0, err
+    text = (full_study / "REPORT.md").read_text()
+    section = table(text, "## Aggregate view")
+    iqm, low, high = float(section["ppo"][1]), *interval(section["ppo"][2])
+    ordered = sorted(PPO)
+    assert iqm == pytest.approx(sum(ordered[2:8]) / 6, abs=6e-4)   # the middle half of 10 runs (2.5 trimmed each side)
+    assert low <= iqm <= high
+    assert float(section["vbrs"][3]) == pytest.approx(
+        sum((v > p) + 0.5 * (v == p) for v in VBRS for p in PPO) / 100, abs=6e-4)
+    assert section["ppo"][3] == "-"
+    assert (full_study / "REPORT.md").read_text() == text  # seeded: the same report twice
