@@ -18,6 +18,18 @@ from torch import nn
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
+def gaussian_log_prob(z: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """log N(a; mean, exp(log_std)^2) summed over the action, from the standardised z = (a - mean) / std."""
+    return (-0.5 * z.square() - log_std - LOG_SQRT_2PI).sum(-1)
+
+
+def gaussian_log_prob_entropy(mean: torch.Tensor, log_std: torch.Tensor, actions: torch.Tensor
+                              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """log pi(a|s) of raw actions and the Gaussian's entropy, each summed over the action."""
+    z = (actions - mean) * torch.exp(-log_std)
+    return gaussian_log_prob(z, log_std), (0.5 + LOG_SQRT_2PI + log_std).sum(-1)
+
+
 def mlp(in_dim: int, out_dim: int, hidden_units: int = 128, hidden_layers: int = 5,
         out_gain: float = 1.0) -> nn.Sequential:
     """``hidden_layers`` fully connected ReLU layers of ``hidden_units``, then a linear output."""
@@ -74,17 +86,11 @@ class Actor(nn.Module):
         """A raw action and its log-probability (the rollout stores both)."""
         mean, log_std = self(obs)
         noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
-        action = mean + log_std.exp() * noise
-        logprob = (-0.5 * noise.square() - log_std - LOG_SQRT_2PI).sum(-1)
-        return action, logprob
+        return mean + log_std.exp() * noise, gaussian_log_prob(noise, log_std)
 
     def log_prob_entropy(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """log pi(a|s) of stored raw actions and the policy's entropy at s, each (...,)."""
-        mean, log_std = self(obs)
-        z = (actions - mean) * torch.exp(-log_std)
-        logprob = (-0.5 * z.square() - log_std - LOG_SQRT_2PI).sum(-1)
-        entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(-1)
-        return logprob, entropy
+        return gaussian_log_prob_entropy(*self(obs), actions)
 
 
 class ActorPolicy:

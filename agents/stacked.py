@@ -45,7 +45,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from agents.networks import LOG_SQRT_2PI, Actor, Critic, mlp
+from agents.networks import Actor, Critic, gaussian_log_prob, gaussian_log_prob_entropy, mlp
 
 ALIGN = 16  # floats per AVX-512 vector: fused Adam's vector width
 PRECISIONS = ("fp32", "bf16")
@@ -211,17 +211,11 @@ class StackedActor(nn.Module):
         (the draws ``Actor.sample`` makes for one run)."""
         mean, log_std = self(obs)
         noise = torch.stack([torch.randn(mean.shape[1:], generator=g) for g in generators])
-        action = mean + log_std.exp() * noise
-        logprob = (-0.5 * noise.square() - log_std - LOG_SQRT_2PI).sum(-1)
-        return action, logprob
+        return mean + log_std.exp() * noise, gaussian_log_prob(noise, log_std)
 
     def log_prob_entropy(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """log pi(a|s) and the entropy at s, each (R, B), as ``Actor.log_prob_entropy``."""
-        mean, log_std = self(obs)
-        z = (actions - mean) * torch.exp(-log_std)
-        logprob = (-0.5 * z.square() - log_std - LOG_SQRT_2PI).sum(-1)
-        entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(-1)
-        return logprob, entropy
+        return gaussian_log_prob_entropy(*self(obs), actions)
 
     def export(self, r: int) -> Actor:
         """Run r as an ``agents.networks.Actor`` (``league.policy.save_policy`` takes it)."""

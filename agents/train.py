@@ -356,8 +356,9 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
 
     A run that fails (a non-finite loss) stops alone: its ``error.txt`` says why and the
     others go on. A run that cannot start (its directory busy, damaged or holding another
-    config) is refused alone, or, with ``strict``, raises before anything trains. Runs resumed at different iterations (a kill between two runs' checkpoints)
-    first catch up, the ones behind alone, so that the cohort steps together.
+    config) is refused alone, or, with ``strict``, raises before anything trains. Runs resumed
+    at different iterations (a kill between two runs' checkpoints) first catch up, the ones
+    behind alone, so that the cohort steps together.
     ``on_iteration(cohort)`` is called after each iteration's checkpoints (tests use it to
     stop part-way, as a kill would); ``init_learner`` (one run's learner state) warm-starts
     fresh runs, as the league's stages do.

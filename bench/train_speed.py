@@ -39,20 +39,10 @@ from torch import nn
 from agents.config import TrainConfig
 from agents.methods import EgoConfig, RunSpec
 from agents.train import Cohort, evaluate, opponent_factory, train_cohort
+from cohort_speed import gemm_gflops  # bench/, the same GEMM timing
 from duel2d import ACT_DIM, OBS_DIM
 
 PAPER_RUNS, PAPER_EPISODES, COHORT, CORES = 80, 20_000, 10, 2
-
-
-def gemm_gflops(dtype: torch.dtype, size: int = 2048, repeats: int = 5) -> float:
-    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
-    a @ b
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - start)
-    return 2 * size ** 3 / statistics.median(times) / 1e9
 
 
 def net_flops(hp: TrainConfig, rows: int, out_dim: int, backward: bool) -> int:
