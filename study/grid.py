@@ -23,7 +23,7 @@ from typing import Any, Iterable
 
 from agents.config import TrainConfig, differing_keys
 from agents.methods import METHODS, EgoConfig, RunSpec
-from duel2d.config import ConfigError, TomlConfig, toml_value
+from duel2d.config import ConfigError, TomlConfig, read_toml, toml_value
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
 
@@ -40,11 +40,15 @@ class Preset:
     episodes: int
     beta_max_sweep: tuple[float, ...]
     about: str
+    precision: str = "fp32"   # the networks' precision, unless --precision or the --config file says one
 
 
 PRESETS = {
+    # bf16 on evidence: 10 seeds of ppo and of vbrs against `bouncing`, 2,000 episodes, in both
+    # precisions (results/precision, README "Precision"): no paired difference (Wilcoxon p >= 0.38).
     "paper": Preset(MAIN_METHODS, 10, 20_000, BETA_MAX_SWEEP,
-                    "docs/model.md §2.6 and §4: six methods x 10 seeds x 20,000 episodes, and the beta_max sweep"),
+                    "docs/model.md §2.6 and §4: six methods x 10 seeds x 20,000 episodes, and the beta_max sweep, "
+                    "bf16 networks", precision="bf16"),
     # Sized on this project's 2-core machine: the 24 runs took 11.5 minutes against `stationary`
     # with other jobs sharing the machine (54 s per 200-episode run on average), and 7 min 47 s
     # against the default league's opponent.pt on an otherwise idle machine (38 s median).
@@ -146,13 +150,17 @@ class Grid:
 
 def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int] | None = None,
               episodes: int | None = None, opponent: str, config_path: str | None = None,
-              env_config_path: str | None = None) -> Grid:
+              env_config_path: str | None = None, precision: str | None = None) -> Grid:
     """The groups and seeds of a preset, with the command line's overrides."""
     if preset not in PRESETS:
         raise SweepError(f"unknown preset {preset!r}: choose from {', '.join(PRESETS)}")
     spec = PRESETS[preset]
     try:
         config = EgoConfig.from_toml(config_path)
+        if precision is None and (config_path is None or "precision" not in read_toml(Path(config_path))):
+            precision = spec.precision
+        if precision is not None:
+            config = EgoConfig(config.train.replace(precision=precision), config.methods)
         duel_config = None if env_config_path is None else DuelConfig.from_toml(env_config_path)
     except ConfigError as err:
         raise SweepError(str(err)) from None

@@ -229,13 +229,26 @@ def render_aggregate(rates: dict[str, dict[int, float]]) -> list[str]:
     scores = {g: np.array([[v] for _, v in sorted(by_seed.items())]) for g, by_seed in rates.items() if by_seed}
     if not scores:
         return out + ["No finished runs."]
-    with warnings.catch_warnings():  # rliable 1.2 hands arch its RandomState through a deprecated keyword
-        warnings.simplefilter("ignore", FutureWarning)
-        iqm, iqm_ci = rly.get_interval_estimates(scores, lambda x: np.array([metrics.aggregate_iqm(x)]),
-                                                 reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0))
-        pairs = {g: (scores[g], scores[BASELINE]) for g in scores if g != BASELINE and BASELINE in scores}
-        probs, prob_ci = ({}, {}) if not pairs else rly.get_interval_estimates(
-            pairs, metrics.probability_of_improvement, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0))
+    def estimate(entries: dict, func) -> tuple[dict, dict]:
+        # rliable 1.2 hands arch its RandomState through a deprecated keyword, and arch then draws part
+        # of the bootstrap from numpy's global RNG: seed that too, one entry at a time, and put it back.
+        points, intervals = {}, {}
+        saved = np.random.get_state()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", FutureWarning)
+                for key, value in entries.items():
+                    np.random.seed(0)
+                    point, interval = rly.get_interval_estimates({key: value}, func, reps=BOOTSTRAP_REPS,
+                                                                 random_state=np.random.RandomState(0))
+                    points[key], intervals[key] = point[key], interval[key]
+        finally:
+            np.random.set_state(saved)
+        return points, intervals
+
+    iqm, iqm_ci = estimate(scores, lambda x: np.array([metrics.aggregate_iqm(x)]))
+    pairs = {g: (scores[g], scores[BASELINE]) for g in scores if g != BASELINE and BASELINE in scores}
+    probs, prob_ci = estimate(pairs, metrics.probability_of_improvement)
     out += [f"Final win rates (one task, the frozen opponent): `rliable`, {BOOTSTRAP_REPS} stratified bootstrap "
             f"resamples of the runs, percentile intervals, seed 0. P(X > {BASELINE}) is the probability that a run of "
             f"X beats a run of {BASELINE} (ties count half).", "",
@@ -312,11 +325,11 @@ def render_table4(study: Study) -> list[str]:
                 cells += ["-", "-", "-", ""]
             else:
                 paired, test, reason = table3({group: by_seed, BASELINE: table[key].get(BASELINE, {})})[group]
+                spec = "+,.0f" if key.startswith("to_") else "+.3f"
                 if test is None or reason is not None:
-                    cells += [_f(test.mean_diff, "+.3f") if test is not None else "n/a", "n/a",
+                    cells += [_f(test.mean_diff, spec) if test is not None else "n/a", "n/a",
                               _dz(test.d_z) if test is not None else "n/a", "skipped"]
                 else:
-                    spec = "+,.0f" if key.startswith("to_") else "+.3f"
                     cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", _dz(test.d_z), test.stars]
             out.append("| " + " | ".join(cells) + " |")
     return out

@@ -49,6 +49,9 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--episodes", type=count(1), default=None,
                         help="training episodes of every run (default: the preset's)")
     parser.add_argument("--config", default=None, metavar="TOML", help="hyperparameters (configs/ego.toml)")
+    parser.add_argument("--precision", choices=("fp32", "bf16"), default=None,
+                        help="the networks' precision (default: the --config file's, else the preset's: paper bf16, "
+                             "quick fp32)")
     parser.add_argument("--env-config", default=None, metavar="TOML",
                         help="the arena (configs/duel2d.toml's keys; default: its values), e.g. "
                              "configs/misalignment-x5.toml for the reward-weight ablation")
@@ -103,7 +106,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     try:
         methods = None if args.methods is None else [m.strip() for m in args.methods.split(",") if m.strip()]
         grid = make_grid(args.preset, methods=methods, seeds=args.seeds, episodes=args.episodes,
-                         opponent=args.opponent, config_path=args.config, env_config_path=args.env_config)
+                         opponent=args.opponent, config_path=args.config, env_config_path=args.env_config,
+                         precision=args.precision)
         if args.dry_run:
             check_opponent(args.opponent)
             merge_study(out, grid)  # refuse a study of another grid here too

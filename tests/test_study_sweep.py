@@ -363,3 +363,12 @@ def test_an_env_config_reaches_every_run_and_is_recorded(tmp_path, tiny_config, 
     assert main(["sweep", "--opponent", "stationary", "--config", str(tiny_config), "--methods", "ppo",
                  "--seeds", "1", "--episodes", "10", "--out", str(tmp_path / "scaled"), "--quiet"]) == 2
     assert "env (stored" in capsys.readouterr().err
+
+
+def test_the_paper_preset_trains_bf16_unless_told_otherwise(tmp_path):
+    assert make_grid("paper", opponent="stationary").config.train.precision == "bf16"
+    assert make_grid("quick", opponent="stationary").config.train.precision == "fp32"
+    assert make_grid("paper", opponent="stationary", precision="fp32").config.train.precision == "fp32"
+    explicit = tmp_path / "fp32.toml"
+    explicit.write_text('precision = "fp32"\n')
+    assert make_grid("paper", opponent="stationary", config_path=str(explicit)).config.train.precision == "fp32"
