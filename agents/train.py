@@ -171,6 +171,10 @@ class Cohort:
         """(R,) bool: the runs still training (not finished, not failed)."""
         return np.array([not self.finished(r) and self.errors[r] is None for r in range(len(self.runs))])
 
+    def betas(self) -> torch.Tensor:
+        """The ``beta`` column of eval.csv and train.csv per run: VBRS's coefficient, 0 for a method without one."""
+        return getattr(self.learner, "beta", torch.zeros(len(self.runs)))
+
     def actor(self, r: int) -> Actor:
         """Run r's actor as a plain network (for evaluation and opponent files)."""
         return self.learner.actor.export(r)
@@ -182,7 +186,6 @@ class Cohort:
         Returns, per run, the update's statistics (None where no update was made: the run's
         last rollout, or a run no longer active) and its evaluation rows (without ``wall_s``).
         """
-        hp = self.hp
         active = self.active()
         batch = self.collector.collect(self.learner.actor, self.generators, active)
         results: list[tuple[dict[str, float] | None, list[dict[str, float]]]] = [(None, []) for _ in self.runs]
@@ -193,7 +196,7 @@ class Cohort:
             return results
         self.learner.active = torch.from_numpy(updating)
         stats = self.learner.update(batch)
-        beta = getattr(self.learner, "beta", torch.zeros(len(self.runs)))
+        beta = self.betas()
         for r in np.flatnonzero(updating):
             counters = self.counters[r]
             counters.iteration += 1
@@ -214,7 +217,7 @@ class Cohort:
         hp, run, counters = self.hp, self.runs[r], self.counters[r]
         cumulative = counters.episodes + np.cumsum(batch.episodes_per_step[r])
         rows, actor = [], None
-        beta = float(getattr(self.learner, "beta", torch.zeros(len(self.runs)))[r])
+        beta = float(self.betas()[r])
         while counters.next_eval <= min(cumulative[-1], run.episodes):
             if counters.next_eval <= counters.episodes:  # reached before this rollout (episode 0)
                 steps = counters.env_steps
@@ -431,7 +434,7 @@ def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, met
             f.record(train_row, eval_rows, wall, cohort.run_state(r), cohort.finished(r))
             if writer is not None:
                 _write_scalars(writer, train_row, eval_rows, cohort.counters[r].env_steps)
-        betas = getattr(cohort.learner, "beta", torch.zeros(len(files)))
+        betas = cohort.betas()
         progress.show(sum(c.episodes for c in cohort.counters), sum(c.env_steps for c in cohort.counters),
                       float(np.nanmean([f.last_win for f in files])) if any(np.isfinite(f.last_win) for f in files)
                       else math.nan, float(betas.mean()))

@@ -9,7 +9,6 @@ such as "does bf16 change the results?" (README, "Precision"), and prints a mark
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np

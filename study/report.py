@@ -21,7 +21,6 @@ named), and a test without at least two paired seeds is skipped with its reason.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import os
 import re
