@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -42,9 +42,9 @@ def reset_policy(policy, done: np.ndarray) -> None:
         reset(done)
 
 
-def play_episodes(policy_a: BatchPolicy, policy_b: BatchPolicy, episodes: int, seed: int,
+def play_episodes(policy_a: BatchPolicy, policy_b: BatchPolicy, episodes: int, seed: int | Sequence[int],
                   config: DuelConfig | None = None, gamma: float = 1.0) -> MatchResult:
-    """Play ``episodes`` episodes, arena i seeded with ``seed + i``, seat a against seat b.
+    """Play ``episodes`` episodes, arena i seeded with ``seed + i`` (or ``seed[i]``), seat a against seat b.
 
     Each policy maps own-frame observations (m, OBS_DIM) to actions (m, ACT_DIM) for all arenas at once;
     an arena that finished keeps stepping (auto-reset) but its later episodes are not counted.

@@ -6,10 +6,16 @@ motion, rewards and observations of docs/model.md §1 are computed for all arena
 
 Arena ``i`` of ``DuelVectorEnv(n, seed=s)`` plays exactly the episodes of a
 ``duel_v0.parallel_env()`` reset once with ``seed=s + i`` and then reset without a seed
-after every episode: the same spawns, the same observations and rewards.
+after every episode: the same spawns, the same observations and rewards. ``seed`` may
+instead list one seed per arena, so that one env can hold several runs' arenas (a
+cohort's, agents/rollout.py): an arena's episodes depend on its own seed alone, never on
+the arenas beside it, and :meth:`DuelVectorEnv.arena_state` saves and restores a range of
+arenas exactly.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 import pymunk
@@ -44,10 +50,11 @@ class DuelVectorEnv:
     :class:`duel2d.Outcome` code (0 none, 1 win, 2 loss, 3 draw); a win is 1 in both.
     """
 
-    def __init__(self, num_envs: int, config: DuelConfig | None = None, seed: int | None = None):
+    def __init__(self, num_envs: int, config: DuelConfig | None = None, seed: int | Sequence[int] | None = None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = int(num_envs)
+        self._check_seed(seed)
         self.config = config = config if config is not None else DuelConfig()
         low, high = observation_bounds(config)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
@@ -77,11 +84,24 @@ class DuelVectorEnv:
         self.__dict__.update(state)
         self._index_bodies()  # pymunk gives bodies new ids (and maybe a new order) when unpickled
 
-    def _seed_arenas(self, seed: int | None) -> None:
-        self._rngs = [seeding.np_random(None if seed is None else seed + i)[0] for i in range(self.num_envs)]
+    def _check_seed(self, seed) -> None:
+        if seed is None or isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            return
+        if isinstance(seed, (str, bytes)) or not isinstance(seed, Sequence | np.ndarray) or len(seed) != self.num_envs:
+            raise ValueError(f"seed must be an integer or a sequence of {self.num_envs} integers (one per arena), "
+                             f"got {seed!r}")
 
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict]:
-        """Start a new episode in every arena; ``seed`` (or the constructor's) seeds arena i with seed + i."""
+    def _seed_arenas(self, seed: int | Sequence[int] | None) -> None:
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = [int(s) for s in seed]
+        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, dict]:
+        """Start a new episode in every arena; ``seed`` (or the constructor's) seeds arena i with
+        seed + i, or with seed[i] where it lists one seed per arena."""
+        self._check_seed(seed)
         if seed is not None or not self._rngs:
             self._seed_arenas(seed if seed is not None else self._seed)
         for i in range(self.num_envs):
@@ -94,6 +114,28 @@ class DuelVectorEnv:
         self.velocities[i] = 0.0
         self.headings[i] = initial_heading(*spawn_a), initial_heading(*spawn_b)
         self.steps[i] = 0
+
+    def arena_state(self, arenas: slice) -> dict:
+        """The state of arenas ``arenas`` (positions, velocities, headings, step counts and spawn
+        RNGs), enough for :meth:`set_arena_state` to go on exactly: pymunk keeps nothing across
+        steps (every step writes the agents into it anew and keeps no contact past its step)."""
+        if not self._rngs:
+            raise ValueError("arena_state() called before reset()")
+        return {"positions": self.positions[arenas].copy(), "velocities": self.velocities[arenas].copy(),
+                "headings": self.headings[arenas].copy(), "steps": self.steps[arenas].copy(),
+                "rngs": [rng.bit_generator.state for rng in self._rngs[arenas]]}
+
+    def set_arena_state(self, arenas: slice, state: dict) -> None:
+        """Put arenas ``arenas`` back where :meth:`arena_state` found them (after a reset of this env)."""
+        if not self._rngs:
+            raise ValueError("set_arena_state() called before reset()")
+        count = len(range(*arenas.indices(self.num_envs)))
+        if len(state["rngs"]) != count:
+            raise ValueError(f"the state holds {len(state['rngs'])} arenas, the slice {count}")
+        for key in ("positions", "velocities", "headings", "steps"):
+            getattr(self, key)[arenas] = state[key]
+        for rng, rng_state in zip(self._rngs[arenas], state["rngs"]):
+            rng.bit_generator.state = rng_state
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         if not self._rngs:
