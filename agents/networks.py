@@ -134,3 +134,27 @@ class ActorPolicy:
 
     def reset(self, done: np.ndarray) -> None:
         """An actor keeps no per-episode state."""
+
+
+def copies_of_one_actor(policies) -> bool:
+    """Whether ``policies`` are all :class:`ActorPolicy` of one network (the same layout and weights)
+    playing the same way, so that :func:`act_together` may act for them in one forward."""
+    if not policies or not all(isinstance(p, ActorPolicy) for p in policies):
+        return False
+    first = policies[0]
+    weights = first.actor.state_dict()
+    return all(p.deterministic == first.deterministic and p.actor.layout() == first.actor.layout()
+               and all(torch.equal(weights[k], v) for k, v in p.actor.state_dict().items()) for p in policies[1:])
+
+
+@torch.no_grad()
+def act_together(policies: list[ActorPolicy], obs: np.ndarray) -> np.ndarray:
+    """Actions (k, m, act_dim) of copies of one actor, policy j on rows ``obs[j]`` (k, m, obs_dim),
+    in one forward; each samples with its own generator, so its rows are those of ``policies[j](obs[j])``
+    (rows of a forward do not depend on the rows beside them)."""
+    k, m = obs.shape[:2]
+    mean, log_std = policies[0].actor(torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(k * m, -1))
+    if policies[0].deterministic:
+        return mean.reshape(k, m, -1).numpy()
+    noise = torch.cat([torch.randn((m, mean.shape[-1]), generator=p.generator, dtype=mean.dtype) for p in policies])
+    return (mean + log_std.exp() * noise).reshape(k, m, -1).numpy()

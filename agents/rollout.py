@@ -19,7 +19,8 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from duel2d import DuelVectorEnv
+from agents.networks import act_together, copies_of_one_actor
+from duel2d import ACT_DIM, DuelVectorEnv
 from duel2d.match import reset_policy
 
 Policy = Callable[[np.ndarray], np.ndarray]  # own-frame observations (m, 28) -> actions (m, 2)
@@ -59,27 +60,74 @@ class Rollout:
         return x.reshape(x.shape[0], *self.obs.shape[1:3], *x.shape[2:])
 
 
+class PolicyBlocks:
+    """Policies acting on consecutive blocks of one batch of rows, policy j on rows
+    ``j * block`` to ``(j + 1) * block``: a cohort's opponents, one per run's arenas, or an
+    evaluation's egos and opponents, one per evaluation's arenas.
+
+    Copies of one network (an opponent file, loaded once per run with a sampling seed of its
+    own) act in one forward over every block and sample with their own generators, so each
+    block gets exactly the actions its policy gives it alone; other policies (scripted ones,
+    different networks) act block by block. Itself a batch policy of :mod:`duel2d.match`.
+    """
+
+    def __init__(self, policies: list[Policy], block: int):
+        self.policies, self.block = policies, block
+        self.batched = copies_of_one_actor(policies)
+
+    def __call__(self, obs: np.ndarray, blocks: np.ndarray | None = None) -> np.ndarray:
+        """Actions (k * block, act_dim) for own-frame observations (k * block, obs_dim), zero in the
+        blocks not listed in ``blocks`` (default: all)."""
+        k = len(self.policies)
+        obs = obs.reshape(k, self.block, -1)
+        blocks = np.arange(k) if blocks is None else blocks
+        actions = np.zeros((k, self.block, ACT_DIM), dtype=np.float32)
+        if self.batched and len(blocks):
+            actions[blocks] = act_together([self.policies[j] for j in blocks], obs[blocks])
+        else:
+            for j in blocks:
+                actions[j] = self.policies[j](obs[j])
+        return actions.reshape(k * self.block, ACT_DIM)
+
+    def reset(self, done: np.ndarray) -> None:
+        """``done`` (k * block,): the rows that start a new episode."""
+        for policy, block_done in zip(self.policies, done.reshape(len(self.policies), self.block)):
+            if block_done.any():
+                reset_policy(policy, block_done)
+
+
 class RolloutCollector:
     """Plays each run's actor against its frozen opponent, ``num_steps`` at a time.
 
-    Run r has arenas of its own (``envs[r]``) and an opponent of its own (``opponents[r]``),
-    so what it collects never depends on the other runs of its cohort. The learners sit in
-    seat ``seat`` (0 = a, the ego's; 1 = b, the league's opponent B) and the opponents in the
-    other; both act in their own frames. The actors of all runs act in one stacked forward.
+    ``env`` holds the arenas of every run, run r's being ``num_envs / R`` consecutive ones
+    (their seeds are the run's own), and ``opponents[r]`` is run r's opponent, so what a run
+    collects never depends on the other runs of its cohort. The learners sit in seat ``seat``
+    (0 = a, the ego's; 1 = b, the league's opponent B) and the opponents in the other; both
+    act in their own frames. The actors of all runs act in one stacked forward, the
+    opponents in one batch (:class:`PolicyBlocks`), and one ``env.step`` moves every arena.
     """
 
-    def __init__(self, envs: list[DuelVectorEnv], opponents: list[Policy], num_steps: int, seat: int = 0):
-        self.envs, self.opponents, self.num_steps = envs, opponents, num_steps
+    def __init__(self, env: DuelVectorEnv, opponents: list[Policy], num_steps: int, seat: int = 0):
+        if env.num_envs % len(opponents):
+            raise ValueError(f"{env.num_envs} arenas do not split evenly between {len(opponents)} runs")
+        self.runs, self.arenas = len(opponents), env.num_envs // len(opponents)
+        self.env, self.opponents, self.num_steps = env, PolicyBlocks(opponents, self.arenas), num_steps
         self.seat, self.other = seat, 1 - seat
-        self.obs = [env.reset()[0] for env in envs]
-        for env, opponent in zip(envs, opponents):
-            reset_policy(opponent, np.ones(env.num_envs, dtype=bool))
+        self.obs = env.reset()[0]
+        self.opponents.reset(np.ones(env.num_envs, dtype=bool))
+
+    def arenas_of(self, r: int) -> slice:
+        return slice(r * self.arenas, (r + 1) * self.arenas)
 
     @torch.no_grad()
     def collect(self, actor, generators: list[torch.Generator], active: np.ndarray) -> Rollout:
-        """A rollout of every run; runs not ``active`` (finished or failed) stand still, their rows zero."""
-        R, T, N = len(self.envs), self.num_steps, self.envs[0].num_envs
-        obs_dim = self.obs[0].shape[-1]
+        """A rollout of every run; runs not ``active`` (finished or failed) stand still, their rows zero.
+
+        (Their arenas go on stepping with zero actions in the shared env: nothing of them is
+        recorded, and a run never becomes active again in its cohort.)
+        """
+        R, T, N = self.runs, self.num_steps, self.arenas
+        obs_dim = self.obs.shape[-1]
         obs = np.zeros((R, T, N, obs_dim), dtype=np.float32)
         next_obs = np.zeros((R, T, N, obs_dim), dtype=np.float32)
         actions = torch.zeros((R, T, N, actor.act_dim))
@@ -87,25 +135,31 @@ class RolloutCollector:
         rewards = np.zeros((R, T, N), dtype=np.float32)
         terminated = np.zeros((R, T, N), dtype=bool)
         truncated = np.zeros((R, T, N), dtype=bool)
-        joint = np.empty((N, 2, actor.act_dim), dtype=np.float32)
+        joint = np.zeros((R * N, 2, actor.act_dim), dtype=np.float32)
+        ego_actions = joint.reshape(R, N, 2, -1)[:, :, self.seat]
         outcomes, lengths = [[] for _ in range(R)], [[] for _ in range(R)]
         runs = np.flatnonzero(active)
         for t in range(T):
-            for r in runs:
-                obs[r, t] = self.obs[r][:, self.seat]
+            current = self.obs.reshape(R, N, 2, obs_dim)
+            obs[runs, t] = current[runs, :, self.seat]
             action, logprob = actor.sample(torch.from_numpy(obs[:, t]), generators)
             actions[:, t], logprobs[:, t] = action, logprob
-            for r in runs:
-                joint[:, self.seat] = action[r].numpy()
-                joint[:, self.other] = self.opponents[r](self.obs[r][:, self.other])
-                self.obs[r], reward, terminated[r, t], truncated[r, t], info = self.envs[r].step(joint)
-                rewards[r, t] = reward[:, self.seat]
-                next_obs[r, t] = info["final_observation"][:, self.seat]  # the observation reached, before any reset
-                done = terminated[r, t] | truncated[r, t]
-                if done.any():
-                    outcomes[r].append(info["outcome"][done, self.seat])
-                    lengths[r].append(info["episode_length"][done])
-                    reset_policy(self.opponents[r], done)
+            ego_actions[runs] = action.numpy()[runs]
+            joint[:, self.other] = self.opponents(self.obs[:, self.other], runs)
+            self.obs, reward, ended_by_win, timed_out, info = self.env.step(joint)
+            rewards[runs, t] = reward.reshape(R, N, 2)[runs, :, self.seat]
+            terminated[runs, t] = ended_by_win.reshape(R, N)[runs]
+            truncated[runs, t] = timed_out.reshape(R, N)[runs]
+            next_obs[runs, t] = info["final_observation"].reshape(R, N, 2, obs_dim)[runs, :, self.seat]
+            done = ended_by_win | timed_out
+            if done.any():
+                outcome, length = info["outcome"].reshape(R, N, 2), info["episode_length"].reshape(R, N)
+                run_done = done.reshape(R, N)
+                for r in runs:
+                    if run_done[r].any():
+                        outcomes[r].append(outcome[r, run_done[r], self.seat])
+                        lengths[r].append(length[r, run_done[r]])
+                self.opponents.reset(done)
         ended = terminated | truncated
         return Rollout(torch.from_numpy(obs), actions, logprobs, torch.from_numpy(rewards),
                        torch.from_numpy(terminated).float(), torch.from_numpy(truncated).float(),
@@ -114,11 +168,15 @@ class RolloutCollector:
                        [np.concatenate(n) if n else np.zeros(0, np.int64) for n in lengths])
 
     def run_state(self, r: int) -> dict[str, Any]:
-        """Run r's arenas (RNGs included), current observation and opponent, pickled: enough to go on exactly."""
-        return {"env": pickle.dumps(self.envs[r]), "obs": self.obs[r].copy(),
-                "opponent": pickle.dumps(self.opponents[r])}
+        """Run r's arenas (RNGs included), current observation and opponent: enough to go on exactly."""
+        arenas = self.arenas_of(r)
+        return {"arenas": self.env.arena_state(arenas), "obs": self.obs[arenas].copy(),
+                "opponent": pickle.dumps(self.opponents.policies[r])}
 
     def load_run_state(self, r: int, state: dict[str, Any]) -> None:
-        self.envs[r] = pickle.loads(state["env"])
-        self.obs[r] = state["obs"].copy()
-        self.opponents[r] = pickle.loads(state["opponent"])
+        arenas = self.arenas_of(r)
+        self.env.set_arena_state(arenas, state["arenas"])
+        self.obs[arenas] = state["obs"]
+        policies = list(self.opponents.policies)
+        policies[r] = pickle.loads(state["opponent"])
+        self.opponents = PolicyBlocks(policies, self.arenas)

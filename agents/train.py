@@ -2,8 +2,9 @@
 
 A cohort trains the runs of one method and config (seeds) as one computation
 (:class:`Cohort`, agents/learner.py); ``train-ego`` is a cohort of one. An iteration
-collects 16 x 256 steps of each run on its own DuelVectorEnv, runs the evaluations that
-each run's finished episodes call for, then updates every run that is not over. Each run
+collects 16 x 256 steps of each run (one DuelVectorEnv holds every run's arenas, seeded
+as the run's own), runs the evaluations that each run's finished episodes call for (all
+of the iteration's in one batch), then updates every run that is not over. Each run
 writes, into its ``out``, exactly what it would write trained alone:
 
 - ``config.toml``: the resolved config (shared keys, ``[run]``, the method's table);
@@ -54,15 +55,15 @@ from agents.config import TrainConfig, differing_keys
 from agents.methods import RunSpec, make_learner, resolved_toml
 from agents.networks import Actor, ActorPolicy
 from agents.progress import Progress
-from agents.rollout import Policy, RolloutCollector
+from agents.rollout import Policy, PolicyBlocks, RolloutCollector
 from agents.rundir import CsvLog, RunDir, RunDirError, atomic_write, load_checkpoint, save_checkpoint, writable_dir
 from duel2d import ACT_DIM, OBS_DIM, DuelVectorEnv
 from duel2d.config import TomlConfig
-from duel2d.match import play_episodes
+from duel2d.match import MatchResult, play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 
-CHECKPOINT_VERSION = 2  # 2: one run's state of a cohort (1: the single-run trainer's)
+CHECKPOINT_VERSION = 3  # 3: a run's arenas as arrays (2: as a pickled env of its own; 1: the single-run trainer's)
 OpponentLoader = Callable[[Path, int], Policy]  # (opponent file, sampling seed) -> policy
 
 
@@ -107,22 +108,41 @@ def opponent_factory(spec: str, duel_config: DuelConfig | None = None,
 
 def evaluate(actor: torch.nn.Module, make_opponent: Callable[[int], Policy], index: int, hp: TrainConfig,
              duel_config: DuelConfig | None = None, seat: str = "a") -> dict[str, float]:
-    """Evaluation ``index`` (docs/model.md §4): one episode in each of ``eval_episodes`` seeded arenas.
+    """Evaluation ``index`` (docs/model.md §4) of ``actor``: see :func:`evaluate_together`."""
+    return evaluate_together([(actor, index)], make_opponent, hp, duel_config, seat)[0]
 
-    Rates and ``j_hat`` are the learner's, in its ``seat``; rewards are zero-sum (docs/model.md §1.5),
+
+def evaluate_together(requests: list[tuple[torch.nn.Module, int]], make_opponent: Callable[[int], Policy],
+                      hp: TrainConfig, duel_config: DuelConfig | None = None, seat: str = "a"
+                      ) -> list[dict[str, float]]:
+    """Evaluations ``(actor, index)`` (docs/model.md §4), played in one batch, each exactly as alone.
+
+    Evaluation ``index`` plays one episode in each of ``eval_episodes`` arenas seeded
+    ``eval_seed + eval_episodes * index + i``, against a fresh opponent whose sampling seed is
+    fixed per index; the ego samples with a seed fixed per index too (or plays its mean
+    action, ``eval_deterministic``). One env holds every evaluation's arenas, and copies of
+    one opponent network act in one forward (agents.rollout.PolicyBlocks). Rates and
+    ``j_hat`` are the learner's, in its ``seat``; rewards are zero-sum (docs/model.md §1.5),
     so seat b's return is minus seat a's.
     """
     n = hp.eval_episodes
-    ego = ActorPolicy(actor, deterministic=hp.eval_deterministic, seed=derive_seed(hp.eval_seed, index, 2))
-    opponent = make_opponent(derive_seed(hp.eval_seed, index, 1))
-    seats = (ego, opponent) if seat == "a" else (opponent, ego)
-    result = play_episodes(*seats, n, seed=hp.eval_seed + n * index, config=duel_config, gamma=hp.gamma)
-    j_hat = float(result.discounted_return.mean())
-    if seat == "a":
-        wins, losses = result.win_rate, result.loss_rate
-    else:
-        wins, losses, j_hat = result.loss_rate, result.win_rate, -j_hat
-    return {"win_rate": wins, "loss_rate": losses, "draw_rate": result.draw_rate, "j_hat": j_hat}
+    egos = PolicyBlocks([ActorPolicy(actor, deterministic=hp.eval_deterministic,
+                                     seed=derive_seed(hp.eval_seed, index, 2)) for actor, index in requests], n)
+    opponents = PolicyBlocks([make_opponent(derive_seed(hp.eval_seed, index, 1)) for _, index in requests], n)
+    seeds = [hp.eval_seed + n * index + i for _, index in requests for i in range(n)]
+    seats = (egos, opponents) if seat == "a" else (opponents, egos)
+    played = play_episodes(*seats, len(seeds), seed=seeds, config=duel_config, gamma=hp.gamma)
+    rows = []
+    for j in range(len(requests)):
+        block = slice(j * n, (j + 1) * n)
+        result = MatchResult(played.outcome[block], played.length[block], played.discounted_return[block])
+        j_hat = float(result.discounted_return.mean())
+        if seat == "a":
+            wins, losses = result.win_rate, result.loss_rate
+        else:
+            wins, losses, j_hat = result.loss_rate, result.win_rate, -j_hat
+        rows.append({"win_rate": wins, "loss_rate": losses, "draw_rate": result.draw_rate, "j_hat": j_hat})
+    return rows
 
 
 # --- the cohort ------------------------------------------------------------------------
@@ -158,9 +178,11 @@ class Cohort:
         self.generators = [torch.Generator().manual_seed(derive_seed(run.seed, 2)) for run in runs]
         self.learner = make_learner(runs[0].method, hp, method_cfg, [run.seed for run in runs], self.generators,
                                     duel_config)
-        envs = [DuelVectorEnv(hp.num_envs, duel_config, seed=run.seed * hp.num_envs) for run in runs]
+        # run r's arenas are seeded as if it trained alone: seed * num_envs + i
+        env = DuelVectorEnv(len(runs) * hp.num_envs, duel_config,
+                            seed=[run.seed * hp.num_envs + i for run in runs for i in range(hp.num_envs)])
         opponents = [self.make_opponent(derive_seed(run.seed, 1)) for run in runs]
-        self.collector = RolloutCollector(envs, opponents, hp.num_steps, seat="ab".index(runs[0].seat))
+        self.collector = RolloutCollector(env, opponents, hp.num_steps, seat="ab".index(runs[0].seat))
         self.counters = [Counters() for _ in runs]
         self.errors: list[str | None] = [None] * len(runs)
 
@@ -189,8 +211,17 @@ class Cohort:
         active = self.active()
         batch = self.collector.collect(self.learner.actor, self.generators, active)
         results: list[tuple[dict[str, float] | None, list[dict[str, float]]]] = [(None, []) for _ in self.runs]
-        for r in np.flatnonzero(active):
-            results[r] = (None, self._evaluations(r, batch))
+        due = {r: self._evaluation_points(r, batch) for r in np.flatnonzero(active)}
+        requests = [(r, row) for r, rows in due.items() for row in rows]
+        if requests:
+            actors = {r: self.actor(r) for r, rows in due.items() if rows}
+            scores = evaluate_together([(actors[r], row["episode"] // self.hp.eval_every) for r, row in requests],
+                                       self.make_opponent, self.hp, self.duel_config, self.runs[0].seat)
+            for (r, row), score in zip(requests, scores):
+                row.update(score)
+                row["beta"] = float(self.betas()[r])
+        for r, rows in due.items():
+            results[r] = (None, rows)
         updating = self.active()
         if not updating.any():
             return results
@@ -212,24 +243,18 @@ class Cohort:
             results[r] = (row, results[r][1])
         return results
 
-    def _evaluations(self, r: int, batch) -> list[dict[str, float]]:
-        """Run r's evaluation points that its rollout reached, and its counters moved past the rollout."""
+    def _evaluation_points(self, r: int, batch) -> list[dict[str, float]]:
+        """Run r's evaluation points that its rollout reached (``episode`` and ``env_steps``), and
+        its counters moved past the rollout."""
         hp, run, counters = self.hp, self.runs[r], self.counters[r]
         cumulative = counters.episodes + np.cumsum(batch.episodes_per_step[r])
-        rows, actor = [], None
-        beta = float(self.betas()[r])
+        rows = []
         while counters.next_eval <= min(cumulative[-1], run.episodes):
             if counters.next_eval <= counters.episodes:  # reached before this rollout (episode 0)
                 steps = counters.env_steps
             else:
                 steps = counters.env_steps + (int(np.searchsorted(cumulative, counters.next_eval)) + 1) * hp.num_envs
-            if actor is None:
-                actor = self.actor(r)
-            row = {"episode": counters.next_eval, "env_steps": steps}
-            row.update(evaluate(actor, self.make_opponent, counters.next_eval // hp.eval_every, hp, self.duel_config,
-                                run.seat))
-            row["beta"] = beta
-            rows.append(row)
+            rows.append({"episode": counters.next_eval, "env_steps": steps})
             counters.next_eval += hp.eval_every
         counters.episodes = int(cumulative[-1])
         counters.env_steps += batch.num_steps

@@ -63,7 +63,7 @@ def test_rollout_stores_final_observations_and_flags():
     # spawn, > 12 m apart, is impossible in 5 steps at 2 m/s).
     config = DuelConfig(max_cycles=5)
     env = DuelVectorEnv(3, config, seed=7)
-    collector = RolloutCollector([env], [make_policy("stationary", 0)], num_steps=12)
+    collector = RolloutCollector(env, [make_policy("stationary", 0)], num_steps=12)
     torch.manual_seed(0)
     actor = Actor(28, 2)
     stacked = StackedActor.from_actors([actor])
@@ -102,12 +102,12 @@ def test_rollout_stores_final_observations_and_flags():
 
 def test_collector_state_round_trip_continues_exactly():
     config = DuelConfig(max_cycles=40)  # episodes end inside the rollouts
-    a = RolloutCollector([DuelVectorEnv(3, config, seed=5)], [make_policy("bouncing", 1)], num_steps=50)
+    a = RolloutCollector(DuelVectorEnv(3, config, seed=5), [make_policy("bouncing", 1)], num_steps=50)
     actor = StackedActor.from_actors([Actor(28, 2, hidden_units=16, hidden_layers=1)])
     active = np.ones(1, dtype=bool)
     a.collect(actor, [torch.Generator().manual_seed(0)], active)
     state = a.run_state(0)
-    b = RolloutCollector([DuelVectorEnv(3, config, seed=99)], [make_policy("bouncing", 7)], num_steps=50)
+    b = RolloutCollector(DuelVectorEnv(3, config, seed=99), [make_policy("bouncing", 7)], num_steps=50)
     b.load_run_state(0, state)
     first, second = (c.collect(actor, [torch.Generator().manual_seed(1)], active) for c in (a, b))
     for name in ("obs", "actions", "rewards", "terminated", "truncated", "next_obs"):
