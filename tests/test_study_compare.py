@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from study.cli import main
-from test_study_report import PPO, write_run, write_study_toml
+from test_study_report import EPISODES, PPO, write_run, write_study_toml
 
 
 def test_compare_pairs_seeds_and_tests_the_differences(tmp_path, capsys):
@@ -28,3 +28,25 @@ def test_compare_pairs_seeds_and_tests_the_differences(tmp_path, capsys):
 def test_compare_refuses_a_directory_that_is_no_study(tmp_path, capsys):
     assert main(["compare", str(tmp_path), str(tmp_path)]) == 2
     assert "not a study" in capsys.readouterr().err
+
+
+def test_compare_up_to_an_episode_sets_a_long_study_against_a_short_one(tmp_path, capsys):
+    # write_run's curves are 0 before their last 10 points: up to the short study's end (episode 500),
+    # the long one's final points are still 0 and its J_hat -1 (j_hat = 5 win - 1).
+    short, long = tmp_path / "short", tmp_path / "long"
+    write_study_toml(short, ["ppo"], list(range(10)), episodes=EPISODES // 2)
+    write_study_toml(long, ["ppo"], list(range(10)))
+    for seed in range(10):
+        write_run(short, "ppo", seed, 0.5 + 0.01 * seed, last_episode=EPISODES // 2)
+        write_run(long, "ppo", seed, 0.9)
+    assert main(["compare", str(short), str(long), "--episodes", str(EPISODES // 2)]) == 0
+    rows = {line.split("|")[2].strip(): [c.strip() for c in line.strip("|").split("|")]
+            for line in capsys.readouterr().out.splitlines() if line.startswith("| `ppo`")}
+    assert float(rows["final win rate"][3]) == pytest.approx(0.545, abs=0.01)  # 0.5 + 0.01 * mean(seed)
+    assert float(rows["final win rate"][4]) == 0.0
+    assert float(rows["final J_hat"][4]) == pytest.approx(-1.0)
+    assert main(["compare", str(short), str(long)]) == 0
+    rows = {line.split("|")[2].strip(): [c.strip() for c in line.strip("|").split("|")]
+            for line in capsys.readouterr().out.splitlines() if line.startswith("| `ppo`")}
+    assert float(rows["final win rate"][4]) == pytest.approx(0.9, abs=0.01)
+    assert float(rows["final J_hat"][4]) == pytest.approx(3.5, abs=0.05)
