@@ -2,21 +2,23 @@
 
 Run: ``python bench/train_speed.py`` (single-threaded torch, one core; about ten minutes).
 
-Every cohort trains against the stationary opponent with the networks and rollout of
-docs/model.md §2.6 (5 x 128 ReLU, 16 arenas x 256 steps per run, minibatch 1024, 10 epochs),
-evaluation off. The baseline is a cohort of one in fp32: what ``train-ego`` runs, so ten
-runs of it on one core take ten times as long as one. Rounds interleave the measured loops
+Every cohort trains against an opponent file (``--opponent``, default the published league's,
+the study's opponent) with the networks and rollout of docs/model.md §2.6 (5 x 128 ReLU, 16
+arenas x 256 steps per run, minibatch 1024, 10 epochs), evaluation off. The baseline is a
+cohort of one in fp32: what ``train-ego`` runs, so ten runs of it on one core take ten
+times as long as one. Rounds interleave the measured loops
 so that machine noise hits all of them alike; figures are medians over rounds.
 
 - ``env steps/s``: iterations (rollout + update) of every run of the cohort, per second.
 - ``update``: the matmul FLOPs of one update (forward + backward, unpadded layer shapes)
   over its time, as a fraction of a 2048 x 2048 bf16 GEMM timed in the same process.
-- ``sb3 ppo``: SB3's PPO on ``duel2d.EgoEnv`` in a ``DummyVecEnv`` of 16, the same network
-  sizes and batch.
+- ``sb3 ppo``: SB3's PPO on ``duel2d.EgoEnv`` against the same opponent in a ``DummyVecEnv``
+  of 16, the same network sizes and batch.
+- ``evaluation``: one evaluation (50 episodes of the untrained policy) alone, and per
+  evaluation when a cohort's 10 runs evaluate in one batch.
 - ``projection``: the paper preset (80 runs x 20,000 episodes, in cohorts of 10, two at a
   time on two cores) from the measured per-step costs, the episode lengths of a short cohort
-  against an opponent file (``--opponent``, default the published league's) and the measured
-  cost of an evaluation.
+  against the opponent and the measured cost of a batched evaluation.
 
 Goals (issue "Cohort training"): a cohort of 10 vbrs >= 5x (at least 2.5x) the baseline's
 env steps/s; the update >= 30% of the bf16 GEMM rate; vbrs / ppo <= 1.3 in a cohort; the
@@ -38,9 +40,10 @@ from torch import nn
 
 from agents.config import TrainConfig
 from agents.methods import EgoConfig, RunSpec
-from agents.train import Cohort, evaluate, opponent_factory, train_cohort
+from agents.train import Cohort, evaluate_together, opponent_factory, train_cohort
 from cohort_speed import gemm_gflops  # bench/, the same GEMM timing
 from duel2d import ACT_DIM, OBS_DIM
+from league.policy import load_opponent
 
 PAPER_RUNS, PAPER_EPISODES, COHORT, CORES = 80, 20_000, 10, 2
 
@@ -70,10 +73,10 @@ def update_flops(method: str, hp: TrainConfig) -> int:
     raise ValueError(method)
 
 
-def make_cohort(method: str, hp: TrainConfig, runs: int) -> Cohort:
+def make_cohort(method: str, hp: TrainConfig, runs: int, opponent: str) -> Cohort:
     config = EgoConfig.from_toml(None)
-    cohort = Cohort([RunSpec(method=method, opponent="stationary", seed=s, episodes=10 ** 9) for s in range(runs)],
-                    hp, config.method_config(method))
+    cohort = Cohort([RunSpec(method=method, opponent=opponent, seed=s, episodes=10 ** 9) for s in range(runs)],
+                    hp, config.method_config(method), opponent_factory(opponent, load_file=load_opponent))
     cohort.iterate()  # warm-up (it also runs the episode-0 evaluations)
     return cohort
 
@@ -94,13 +97,13 @@ def time_cohort(cohort: Cohort, iterations: int) -> tuple[float, float, float]:
     return rate, statistics.median(rollouts), statistics.median(updates)
 
 
-def make_sb3(hp: TrainConfig):
+def make_sb3(hp: TrainConfig, opponent: str):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from duel2d import EgoEnv
 
-    env = DummyVecEnv([EgoEnv for _ in range(hp.num_envs)])
+    env = DummyVecEnv([lambda i=i: EgoEnv(opponent=load_opponent(Path(opponent), i)) for i in range(hp.num_envs)])
     model = PPO("MlpPolicy", env, n_steps=hp.num_steps, batch_size=hp.minibatch, n_epochs=hp.epochs,
                 learning_rate=hp.actor_lr, gamma=hp.gamma, gae_lambda=hp.gae_lambda, clip_range=hp.clip,
                 ent_coef=hp.ent_coef, max_grad_norm=hp.max_grad_norm, seed=0, device="cpu", verbose=0,
@@ -120,7 +123,6 @@ def time_sb3(model, iterations: int) -> float:
 
 def episode_length(opponent: str, episodes: int) -> float:
     """The mean training episode length of a short two-seed ppo cohort against ``opponent``."""
-    from league.policy import load_opponent
     hp = EgoConfig.from_toml(None).train.replace(eval_every=10 ** 9)
     with tempfile.TemporaryDirectory() as tmp:
         outs = [Path(tmp) / "s0", Path(tmp) / "s1"]
@@ -133,15 +135,15 @@ def episode_length(opponent: str, episodes: int) -> float:
     return statistics.mean(lengths)
 
 
-def evaluation_seconds(hp: TrainConfig, opponent: str, repeats: int = 3) -> float:
-    from league.policy import load_opponent
-    cohort = Cohort([RunSpec(method="ppo", opponent=opponent, seed=0, episodes=10 ** 9)], hp, None,
-                    opponent_factory(opponent, load_file=load_opponent))
-    factory, actor, times = cohort.make_opponent, cohort.actor(0), []
+def evaluation_seconds(hp: TrainConfig, opponent: str, together: int, repeats: int = 3) -> float:
+    """Seconds per evaluation when ``together`` runs' evaluations play in one batch."""
+    cohort = Cohort([RunSpec(method="ppo", opponent=opponent, seed=s, episodes=10 ** 9) for s in range(together)],
+                    hp, None, opponent_factory(opponent, load_file=load_opponent))
+    actors, times = [cohort.actor(r) for r in range(together)], []
     for i in range(repeats):
         start = time.perf_counter()
-        evaluate(actor, factory, i, hp)
-        times.append(time.perf_counter() - start)
+        evaluate_together([(actor, i) for actor in actors], cohort.make_opponent, hp)
+        times.append((time.perf_counter() - start) / together)
     return statistics.median(times)
 
 
@@ -163,8 +165,8 @@ def main() -> None:
         "ppo bf16 x10": ("ppo", bf16, COHORT), "vbrs fp32 x10": ("vbrs", base, COHORT),
         "vbrs bf16 x10": ("vbrs", bf16, COHORT),
     }
-    cohorts = {name: make_cohort(method, hp, runs) for name, (method, hp, runs) in variants.items()}
-    sb3 = make_sb3(base)
+    cohorts = {name: make_cohort(method, hp, runs, args.opponent) for name, (method, hp, runs) in variants.items()}
+    sb3 = make_sb3(base, args.opponent)
     rates = {name: [] for name in [*variants, "sb3 ppo"]}
     updates = {name: [] for name in variants}
     rollouts = {name: [] for name in variants}
@@ -202,7 +204,8 @@ def main() -> None:
           f"ours ppo (cohort of 1, fp32) / sb3 ppo: {ratio('ppo fp32 x1', 'sb3 ppo'):.2f}x")
 
     length = episode_length(args.opponent, args.length_episodes)
-    eval_s = evaluation_seconds(base, args.opponent)
+    eval_alone_s = evaluation_seconds(base, args.opponent, 1)
+    eval_s = evaluation_seconds(base, args.opponent, COHORT)
     per_step = {m: 1.0 / statistics.median(rates[f"{m} bf16 x10"]) for m in ("ppo", "vbrs")}
     # vbrs's cost for every run: an upper bound (ppo, pbrs, rnd and bsrs train one critic).
     for label, steps in ((f"L = {length:.0f} (the first {args.length_episodes} episodes against {args.opponent})",
@@ -213,7 +216,8 @@ def main() -> None:
         print(f"paper preset, {label}: {total / 3600:.1f} h on {CORES} cores of this machine "
               f"(fp32 GEMM {fp32_rate:.0f} GFLOP/s): training {train_s / CORES / 3600:.1f} h + evaluations "
               f"{evals_s / CORES / 3600:.1f} h (goal <= 3 h)")
-    print(f"  (an evaluation of the untrained policy against the opponent: {eval_s:.2f} s for 50 episodes)")
+    print(f"  (an evaluation of the untrained policy against the opponent, 50 episodes: {eval_alone_s:.2f} s alone, "
+          f"{eval_s:.2f} s each when {COHORT} runs evaluate in one batch)")
 
 
 if __name__ == "__main__":
