@@ -1,10 +1,11 @@
 """``duel2d-league compare A B``: two studies of the same grid, run against each other seed by seed.
 
 For every method that both studies finished, and each seed that both have: the final win
-rate (mean of the last 10 evaluation points, docs/model.md §4), the mean win rate over
-the whole run (the area under the win-rate curve) and the final J_hat (the preset reward's
-discounted return, comparable only between studies of one reward), with the mean
-difference B - A, a two-sided Wilcoxon signed-rank test and Cohen's d_z (study/stats.py).
+rate (mean of the last 10 evaluation points, docs/model.md §4), the mean win rate over the
+whole run (the area under the win-rate curve), the final draw rate and the final J_hat
+(the preset reward's discounted return, comparable only between studies of one reward),
+with the mean difference B - A, a two-sided Wilcoxon signed-rank test and Cohen's d_z
+(study/stats.py).
 ``--episodes N`` compares the evaluations up to episode N only, so that a long study can
 be set against a shorter one over the shorter one's span (a run's first N episodes do not
 depend on how long it goes on). It answers questions such as "does bf16 change the
@@ -22,7 +23,8 @@ from study import stats
 from study.report import StudyError, load_study
 
 MEASURES = (("final win rate", "win_rate", stats.final_win_rate), ("mean win rate over the run", "win_rate", np.mean),
-            ("final J_hat", "j_hat", stats.final_win_rate))  # the mean of the last 10 points, whatever the column
+            ("final draw rate", "draw_rate", stats.final_win_rate),  # the mean of the last 10 points, whatever the column
+            ("final J_hat", "j_hat", stats.final_win_rate))
 
 
 def compare(a: str, b: str, episodes: int | None = None) -> str:

@@ -45,6 +45,7 @@ def test_compare_up_to_an_episode_sets_a_long_study_against_a_short_one(tmp_path
     assert float(rows["final win rate"][3]) == pytest.approx(0.545, abs=0.01)  # 0.5 + 0.01 * mean(seed)
     assert float(rows["final win rate"][4]) == 0.0
     assert float(rows["final J_hat"][4]) == pytest.approx(-1.0)
+    assert float(rows["final draw rate"][4]) == pytest.approx(0.9)  # write_run: draws = 0.9 - win
     assert main(["compare", str(short), str(long)]) == 0
     rows = {line.split("|")[2].strip(): [c.strip() for c in line.strip("|").split("|")]
             for line in capsys.readouterr().out.splitlines() if line.startswith("| `ppo`")}
