@@ -172,10 +172,10 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
     groups = canonical_groups(names, vbrs_beta)
     if not groups:
         raise SweepError("no methods to run")
+    overridden = methods is not None or seeds is not None or episodes is not None
     seeds = list(range(spec.seeds)) if seeds is None else seeds
     if not seeds:
         raise SweepError("no seeds to run")
-    overridden = methods is not None or seeds is not None or episodes is not None
     grid = Grid(f"{preset}, overridden" if overridden else preset, groups, seeds,
                 spec.episodes if episodes is None else episodes, opponent, config_path, config,
                 env_config_path=env_config_path, duel_config=duel_config)

@@ -82,6 +82,7 @@ def lock_is_free(path: Path) -> bool:
 
 def test_paper_preset_is_six_methods_and_the_beta_max_sweep_at_ten_seeds():
     grid = make_grid("paper", opponent="stationary")
+    assert grid.preset == "paper"                      # not "overridden": the command line changed nothing
     assert grid.groups == PAPER_GROUPS                 # beta_max 0.01 is the plain vbrs run, not a ninth group
     assert grid.seeds == list(range(10)) and grid.episodes == 20_000
     assert grid.beta_max == {"vbrs": 0.01, "vbrs-beta0.002": 0.002, "vbrs-beta0.05": 0.05}
@@ -105,7 +106,8 @@ def test_overrides_and_the_beta_max_sweep_point_of_the_config(tmp_path):
     grid = make_grid("paper", methods=["ppo", "vbrs-beta0.01", "vbrs-beta0.05", "vbrs"], seeds=[3, 5],
                      episodes=40, opponent="chase")
     assert grid.groups == ["ppo", "vbrs", "vbrs-beta0.05"]       # vbrs-beta0.01 is vbrs
-    assert grid.seeds == [3, 5] and grid.episodes == 40
+    assert grid.seeds == [3, 5] and grid.episodes == 40 and grid.preset == "paper, overridden"
+    assert make_grid("paper", episodes=40, opponent="chase").preset == "paper, overridden"
     assert all(t.run.opponent == "chase" and t.run.episodes == 40 for t in grid.tasks(tmp_path))
     config = tmp_path / "beta.toml"
     config.write_text("[vbrs]\nbeta_max = 0.05\n")
