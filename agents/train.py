@@ -217,9 +217,10 @@ class Cohort:
             actors = {r: self.actor(r) for r, rows in due.items() if rows}
             scores = evaluate_together([(actors[r], row["episode"] // self.hp.eval_every) for r, row in requests],
                                        self.make_opponent, self.hp, self.duel_config, self.runs[0].seat)
+            beta = self.betas()
             for (r, row), score in zip(requests, scores):
                 row.update(score)
-                row["beta"] = float(self.betas()[r])
+                row["beta"] = float(beta[r])
         for r, rows in due.items():
             results[r] = (None, rows)
         updating = self.active()

@@ -54,7 +54,7 @@ class DuelVectorEnv:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = int(num_envs)
-        self._check_seed(seed)
+        self._arena_seeds(seed)  # a bad seed is refused here, not at the first reset
         self.config = config = config if config is not None else DuelConfig()
         low, high = observation_bounds(config)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
@@ -84,26 +84,21 @@ class DuelVectorEnv:
         self.__dict__.update(state)
         self._index_bodies()  # pymunk gives bodies new ids (and maybe a new order) when unpickled
 
-    def _check_seed(self, seed) -> None:
+    def _arena_seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
+        """One seed per arena: seed + i for an integer (None: unseeded), else the listed ones (checked)."""
         if seed is None or isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            return
+            return [None if seed is None else int(seed) + i for i in range(self.num_envs)]
         if isinstance(seed, (str, bytes)) or not isinstance(seed, Sequence | np.ndarray) or len(seed) != self.num_envs:
             raise ValueError(f"seed must be an integer or a sequence of {self.num_envs} integers (one per arena), "
                              f"got {seed!r}")
-
-    def _seed_arenas(self, seed: int | Sequence[int] | None) -> None:
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = [int(s) for s in seed]
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        return [int(s) for s in seed]
 
     def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, dict]:
         """Start a new episode in every arena; ``seed`` (or the constructor's) seeds arena i with
         seed + i, or with seed[i] where it lists one seed per arena."""
-        self._check_seed(seed)
         if seed is not None or not self._rngs:
-            self._seed_arenas(seed if seed is not None else self._seed)
+            seeds = self._arena_seeds(seed if seed is not None else self._seed)
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
         for i in range(self.num_envs):
             self._reset_arena(i)
         return self._observations(), {}
