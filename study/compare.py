@@ -22,9 +22,8 @@ from agents.cli import count
 from study import stats
 from study.report import StudyError, load_study
 
-MEASURES = (("final win rate", "win_rate", stats.final_win_rate), ("mean win rate over the run", "win_rate", np.mean),
-            ("final draw rate", "draw_rate", stats.final_win_rate),  # the mean of the last 10 points, whatever the column
-            ("final J_hat", "j_hat", stats.final_win_rate))
+MEASURES = (("final win rate", "win_rate", stats.final_value), ("mean win rate over the run", "win_rate", np.mean),
+            ("final draw rate", "draw_rate", stats.final_value), ("final J_hat", "j_hat", stats.final_value))
 
 
 def compare(a: str, b: str, episodes: int | None = None) -> str:

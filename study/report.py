@@ -179,7 +179,7 @@ def load_study(root: str | Path) -> Study:
 
 def final_rates(study: Study, last: int) -> dict[str, dict[int, float]]:
     """Group -> seed -> final win rate, over finished runs."""
-    return {g: {s: stats.final_win_rate(r.columns["win_rate"], last) for s, r in study.finished(g).items()}
+    return {g: {s: stats.final_value(r.columns["win_rate"], last) for s, r in study.finished(g).items()}
             for g in study.groups}
 
 

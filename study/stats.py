@@ -25,11 +25,12 @@ CONFIDENCE = 0.95
 FINAL_POINTS = 10
 
 
-def final_win_rate(win_rates: Sequence[float], last: int = FINAL_POINTS) -> float:
-    """The mean of the last ``last`` evaluation points (all of them if the run has fewer)."""
-    values = np.asarray(win_rates, dtype=float)
+def final_value(points: Sequence[float], last: int = FINAL_POINTS) -> float:
+    """A run's final value of an evaluation column (its win rate, draw rate, J_hat): the mean of
+    its last ``last`` evaluation points (all of them if the run has fewer)."""
+    values = np.asarray(points, dtype=float)
     if values.size == 0:
-        raise ValueError("a run without evaluation points has no final win rate")
+        raise ValueError("a run without evaluation points has no final value")
     return float(values[-last:].mean())
 
 

@@ -134,10 +134,10 @@ def test_stars_thresholds():
     assert stats.stars(math.nan) == ""
 
 
-def test_final_win_rate_is_the_mean_of_the_last_ten_points():
+def test_final_value_is_the_mean_of_the_last_ten_points():
     rates = [0.0] * 5 + [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
-    assert stats.final_win_rate(rates) == pytest.approx(0.55)
-    assert stats.final_win_rate([0.2, 0.4]) == pytest.approx(0.3)     # fewer than 10: all of them
-    assert stats.final_win_rate(rates, last=2) == pytest.approx(0.95)
+    assert stats.final_value(rates) == pytest.approx(0.55)
+    assert stats.final_value([0.2, 0.4]) == pytest.approx(0.3)     # fewer than 10: all of them
+    assert stats.final_value(rates, last=2) == pytest.approx(0.95)
     with pytest.raises(ValueError):
-        stats.final_win_rate([])
+        stats.final_value([])
