@@ -1,4 +1,4 @@
-"""league: the opponent curriculum of docs/model.md §3, the snapshot tournament and the command line."""
+"""league: the opponent curriculum of docs/model.md §3, the snapshot tournament, and their subcommands (train-opponent, tournament, play)."""
 
 from league.policy import load_policy
 
