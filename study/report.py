@@ -59,6 +59,7 @@ class RunData:
     columns: dict[str, np.ndarray]
     target: int | None          # training episodes the run was asked for, where known
     done: bool                  # every evaluation point of the run is there (agents/rundir.py)
+    wall_s: float | None = None  # its training time so far, across resumes (train.csv), where known
 
     @property
     def episodes(self) -> np.ndarray:
@@ -91,16 +92,17 @@ class Study:
         return {s: r for s, r in sorted(self.runs.get(group, {}).items()) if r.finished}
 
 
-def _confidence(run_dir: RunDir, episodes: np.ndarray) -> dict[str, np.ndarray]:
-    """Dynamic VBRS's confidence c_k from train.csv, at the evaluation episodes (linear between
-    updates), as the column ``confidence``; nothing for a run without it."""
+def _from_train(run_dir: RunDir, episodes: np.ndarray) -> tuple[dict[str, np.ndarray], float | None]:
+    """What train.csv adds: dynamic VBRS's confidence c_k at the evaluation episodes (linear
+    between updates) as the column ``confidence``, where the run has it, and the run's wall time."""
     try:
         train = run_dir.read_train() if run_dir.train_path.exists() else {}
     except DamagedFileError:
-        return {}
+        return {}, None
+    wall_s = float(train["wall_s"][-1]) if "wall_s" in train and train["wall_s"].size else None
     if "confidence" not in train or not train["confidence"].size or not episodes.size:
-        return {}
-    return {"confidence": np.interp(episodes, train["episodes"], train["confidence"])}
+        return {}, wall_s
+    return {"confidence": np.interp(episodes, train["episodes"], train["confidence"])}, wall_s
 
 
 def _vbrs_table(run_dir: RunDir) -> dict:
@@ -150,9 +152,11 @@ def load_study(root: str | Path) -> Study:
             notes.append(f"`{group}/seed{seed:02d}` left out, damaged: {where}")
             continue
         columns = run_dir.read_eval(study_episodes)
-        columns.update(_confidence(run_dir, columns["episode"]))
+        extra, wall_s = _from_train(run_dir, columns["episode"])
+        columns.update(extra)
         target = run_dir.run_length(study_episodes)[0]
-        runs.setdefault(group, {})[seed] = RunData(group, seed, path.parent, columns, target, status.kind == "done")
+        runs.setdefault(group, {})[seed] = RunData(group, seed, path.parent, columns, target, status.kind == "done",
+                                                   wall_s)
         vbrs = _vbrs_table(run_dir)
         if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
             try:
@@ -485,6 +489,30 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
 
 # --- REPORT.md -------------------------------------------------------------------------
 
+def _hours(seconds: float) -> str:
+    minutes = round(seconds / 60)
+    return f"{minutes // 60} h {minutes % 60:02d} min"
+
+
+def render_wall_time(study: Study) -> list[str]:
+    """The wall time of each method's finished runs: that of its slowest run, which is a
+    cohort's, since the runs of a cohort step together."""
+    rows = []
+    for group in study.groups:
+        walls = [r.wall_s for r in study.finished(group).values() if r.wall_s is not None]
+        if walls:
+            rows.append((group, len(walls), max(walls)))
+    if not rows:
+        return []
+    out = ["", "## Wall time", "", "| method | finished runs | wall time of its slowest run |", "| --- | --- | --- |"]
+    out += [f"| `{group}` | {n} | {_hours(wall)} |" for group, n, wall in rows]
+    out += ["", f"Sum over methods: {_hours(sum(wall for _, _, wall in rows))}. A run's time is the last `wall_s` "
+                "of its train.csv, summed over resumes; the runs of a cohort step together, so a cohort's time is "
+                "its slowest run's, and the sum is the study's time had the cohorts run one after another. What "
+                "else shared the machine is not recorded."]
+    return out
+
+
 def _f(x: float, spec: str = ".3f") -> str:
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
 
@@ -600,6 +628,7 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
 
     out += render_aggregate(rates)
     out += render_table4(study)
+    out += render_wall_time(study)
 
     out += ["", "## Figures", ""]
     for i, fig in enumerate(figures, 1):

@@ -337,3 +337,19 @@ def test_aggregate_view_iqm_and_probability_of_improvement(full_study, capsys):
         sum((v > p) + 0.5 * (v == p) for v in VBRS for p in PPO) / 100, abs=6e-4)
     assert section["ppo"][3] == "-"
     assert (full_study / "REPORT.md").read_text() == text  # seeded: the same report twice
+
+
+def test_wall_time_of_a_method_is_its_slowest_finished_run(tmp_path, capsys):
+    root = tmp_path / "wall"
+    write_study_toml(root, ["ppo", "vbrs"], [0, 1])
+    walls = {("ppo", 0): 1200.0, ("ppo", 1): 3600.0, ("vbrs", 0): 5430.0}
+    for (group, seed), wall in walls.items():
+        run = write_run(root, group, seed, 0.5)
+        (run / "train.csv").write_text(f"iteration,episodes,wall_s\n1,500,{wall / 2}\n2,1000,{wall}\n")
+    write_run(root, "vbrs", 1, 0.5, last_episode=500)   # unfinished: not counted
+    code, _, err = run_report(root, capsys)
+    assert code == 0, err
+    rows = table((root / "REPORT.md").read_text(), "## Wall time")
+    assert rows["ppo"] == ["2", "1 h 00 min"]
+    assert rows["vbrs"] == ["1", "1 h 30 min"]
+    assert "Sum over methods: 2 h 30 min" in (root / "REPORT.md").read_text()
