@@ -7,6 +7,12 @@ import sys
 import time
 
 
+def hms(seconds: float) -> str:
+    """A duration as hours:minutes:seconds, e.g. 1:34:35."""
+    seconds = int(round(max(seconds, 0.0)))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
 def progress_enabled(quiet: bool) -> bool:
     """Show progress unless asked not to, off a terminal (stderr) or under CI."""
     return not quiet and sys.stderr.isatty() and not os.environ.get("CI")

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from agents.methods import resolved_toml
-from agents.progress import StatusLine
+from agents.progress import StatusLine, hms
 from agents.rundir import DamagedFileError, RunDir, RunStatus
 from agents.train import opponent_factory, train_cohort
 from league.policy import load_opponent
@@ -257,11 +257,6 @@ class RayBackend:
 
 
 # --- progress --------------------------------------------------------------------------
-
-def hms(seconds: float) -> str:
-    seconds = int(round(max(seconds, 0.0)))
-    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
-
 
 def _last_episode(run_dir: str) -> int:
     """The episode of a run's last evaluation point (0 if none or unreadable yet): for the ETA."""

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.progress import hms
 from agents.rundir import EVAL_FILE, DamagedFileError, RunDir
 from agents.vbrs import VBRSConfig
 from study import stats
@@ -489,11 +490,6 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
 
 # --- REPORT.md -------------------------------------------------------------------------
 
-def _hours(seconds: float) -> str:
-    minutes = round(seconds / 60)
-    return f"{minutes // 60} h {minutes % 60:02d} min"
-
-
 def render_wall_time(study: Study) -> list[str]:
     """The wall time of each method's finished runs: that of its slowest run, which is a
     cohort's, since the runs of a cohort step together."""
@@ -505,8 +501,8 @@ def render_wall_time(study: Study) -> list[str]:
     if not rows:
         return []
     out = ["", "## Wall time", "", "| method | finished runs | wall time of its slowest run |", "| --- | --- | --- |"]
-    out += [f"| `{group}` | {n} | {_hours(wall)} |" for group, n, wall in rows]
-    out += ["", f"Sum over methods: {_hours(sum(wall for _, _, wall in rows))}. A run's time is the last `wall_s` "
+    out += [f"| `{group}` | {n} | {hms(wall)} |" for group, n, wall in rows]
+    out += ["", f"Sum over methods: {hms(sum(wall for _, _, wall in rows))}. A run's time is the last `wall_s` "
                 "of its train.csv, summed over resumes; the runs of a cohort step together, so a cohort's time is "
                 "its slowest run's, and the sum is the study's time had the cohorts run one after another. What "
                 "else shared the machine is not recorded."]

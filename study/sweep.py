@@ -16,11 +16,12 @@ from pathlib import Path
 
 from agents.cli import count
 from agents.methods import METHODS
+from agents.progress import hms
 from agents.rundir import DirLock, RunDirError, atomic_write, writable_dir
 from agents.train import TrainError, opponent_factory
 from duel2d.scripted import SCRIPTED
 from league.policy import load_opponent
-from study.execute import LocalBackend, RayBackend, SweepOutcome, execute, hms, run_state
+from study.execute import LocalBackend, RayBackend, SweepOutcome, execute, run_state
 from study.grid import (BETA_PREFIX, PRESETS, STUDY_FILE, Grid, SweepError, make_grid, merge_study, parse_seeds,
                         render_study)
 

@@ -350,6 +350,6 @@ def test_wall_time_of_a_method_is_its_slowest_finished_run(tmp_path, capsys):
     code, _, err = run_report(root, capsys)
     assert code == 0, err
     rows = table((root / "REPORT.md").read_text(), "## Wall time")
-    assert rows["ppo"] == ["2", "1 h 00 min"]
-    assert rows["vbrs"] == ["1", "1 h 30 min"]
-    assert "Sum over methods: 2 h 30 min" in (root / "REPORT.md").read_text()
+    assert rows["ppo"] == ["2", "1:00:00"]
+    assert rows["vbrs"] == ["1", "1:30:30"]
+    assert "Sum over methods: 2:30:30" in (root / "REPORT.md").read_text()
