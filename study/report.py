@@ -8,7 +8,8 @@ It writes ``REPORT.md`` and its PNG figures into the study directory:
 - Table 2: per method, the final win rate (mean of each seed's last 10 evaluation points)
   over seeds: mean, 95% t-interval, SD (ddof=1), number of seeds;
 - Table 3: each method against ``ppo`` on seed-paired final win rates (paired by seed
-  number): two-sided Wilcoxon signed-rank test, Cohen's d_z, stars;
+  number): two-sided Wilcoxon signed-rank test, Cohen's d_z, stars; Table 3b the same for
+  each VBRS variant (fixed beta, the beta_max sweep) against dynamic ``vbrs``;
 - figures: win-rate curves (mean and 95% t-interval band over seeds) against training
   episodes, zooms of the first and last 4,000 episodes (a fifth of the run when runs are
   shorter than the paper's 20,000), beta of dynamic VBRS, the beta_max sweep, J_hat.
@@ -33,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.methods import METHODS
 from agents.progress import hms
 from agents.rundir import EVAL_FILE, DamagedFileError, RunDir
 from agents.vbrs import VBRSConfig
@@ -41,6 +43,7 @@ from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
 
 SEED_DIR = re.compile(r"^seed(\d+)$")
 BASELINE = "ppo"
+VBRS_BASELINE = "vbrs"   # what fixed beta and the beta_max sweep vary
 PAPER_EPISODES, ZOOM_EPISODES = 20_000, 4_000
 DEFAULT_BETA_MAX = VBRSConfig().beta_max   # for a `vbrs` run whose config is not at hand
 REPORT_FILE = "REPORT.md"
@@ -214,6 +217,41 @@ def table3(rates: dict[str, dict[int, float]], baseline: str = BASELINE
         test = stats.paired_test([by_seed[s] for s in paired], [base[s] for s in paired])
         rows[group] = (paired, test, test.reason)
     return rows
+
+
+def vbrs_variants(groups: list[str]) -> list[str]:
+    """The groups that vary dynamic VBRS (fixed beta, the beta_max sweep): those whose method
+    reads the ``[vbrs]`` table, other than ``vbrs`` itself."""
+    return [g for g in groups if g != VBRS_BASELINE and METHODS[parse_group(g)[0]].table == VBRS_BASELINE]
+
+
+def render_paired(title: str, tests: dict, groups: list[str], baseline: str) -> list[str]:
+    """A Table 3: each group's seed-paired test against ``baseline``, skipped ones with why."""
+    out = ["", f"## {title}", "",
+           "| method | pairs | mean difference | W | p (two-sided) | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
+    notes = []
+    for group in groups:
+        if group == baseline or group not in tests:
+            continue
+        paired, test, reason = tests[group]
+        if test is None or reason is not None:
+            diff = _f(test.mean_diff, "+.3f") if test is not None else "n/a"
+            out.append(f"| `{group}` | {len(paired)} | {diff} | n/a | n/a | "
+                       f"{_dz(test.d_z) if test is not None else 'n/a'} | skipped |")
+            notes.append(f"`{group}`: {reason}")
+            continue
+        out.append(f"| `{group}` | {test.n} | {_f(test.mean_diff, '+.3f')} | {test.statistic:g} | "
+                   f"{test.p_value:.4g} | {_dz(test.d_z)} | {test.stars} |")
+        if test.nonzero < test.n:
+            notes.append(f"`{group}`: {test.n - test.nonzero} zero difference(s) dropped by the test "
+                         f"(ranks over {test.nonzero} pairs)")
+    if baseline not in groups:
+        notes.append(f"no `{baseline}` runs: nothing to test against")
+    out += ["", f"Differences: method - {baseline}, per seed. `scipy.stats.wilcoxon(d, alternative='two-sided')` "
+                "(exact distribution for small samples; zero differences dropped); d_z = mean(d) / SD(d), "
+                "ddof = 1; * p < 0.05, ** p < 0.01."]
+    return out + ([""] + [f"- {line}" for line in notes] if notes else [])
 
 
 # --- the aggregate view (rliable) -------------------------------------------------------
@@ -595,33 +633,11 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     out += ["", "Mean over seeds of the final win rates; interval: `scipy.stats.t.interval(0.95, n - 1, "
                 "mean, SD / sqrt(n))`; SD with ddof = 1."]
 
-    out += ["", f"## Table 3: each method against `{BASELINE}`", "",
-            "| method | pairs | mean difference | W | p (two-sided) | d_z | sig. |",
-            "| --- | --- | --- | --- | --- | --- | --- |"]
-    skipped = []
-    for group in study.groups:
-        if group == BASELINE or group not in t3:
-            continue
-        paired, test, reason = t3[group]
-        if test is None or reason is not None:
-            diff = _f(test.mean_diff, "+.3f") if test is not None else "n/a"
-            out.append(f"| `{group}` | {len(paired)} | {diff} | n/a | n/a | "
-                       f"{_dz(test.d_z) if test is not None else 'n/a'} | skipped |")
-            skipped.append(f"`{group}`: {reason}")
-            continue
-        out.append(f"| `{group}` | {test.n} | {_f(test.mean_diff, '+.3f')} | {test.statistic:g} | "
-                   f"{test.p_value:.4g} | {_dz(test.d_z)} | {test.stars} |")
-        if test.nonzero < test.n:
-            skipped.append(f"`{group}`: {test.n - test.nonzero} zero difference(s) dropped by the test "
-                           f"(ranks over {test.nonzero} pairs)")
-    if BASELINE not in study.groups:
-        skipped.append(f"no `{BASELINE}` runs: nothing to test against")
-    out += ["", "Differences: method - ppo, per seed. `scipy.stats.wilcoxon(d, alternative='two-sided')` "
-                "(exact distribution for small samples; zero differences dropped); d_z = mean(d) / SD(d), "
-                "ddof = 1; * p < 0.05, ** p < 0.01."]
-    if skipped:
-        out += [""] + [f"- {line}" for line in skipped]
-
+    out += render_paired(f"Table 3: each method against `{BASELINE}`", t3, study.groups, BASELINE)
+    if VBRS_BASELINE in rates and any(vbrs_variants(study.groups)):
+        variants = {g: rates[g] for g in [VBRS_BASELINE, *vbrs_variants(study.groups)]}
+        out += render_paired(f"Table 3b: each VBRS variant against `{VBRS_BASELINE}`",
+                             table3(variants, VBRS_BASELINE), list(variants), VBRS_BASELINE)
     out += render_aggregate(rates)
     out += render_table4(study)
     out += render_wall_time(study)

@@ -136,6 +136,16 @@ def test_full_study_tables_and_figures(full_study, capsys):
     assert t3["pbrs"][-1] == "skipped"
     assert "`pbrs`: every paired difference is zero: no test possible" in text
 
+    t3b = table(text, "## Table 3b")   # the VBRS variants against dynamic vbrs, not against ppo
+    assert set(t3b) == {"vbrs-beta0.002"}
+    pairs, diff, w, p, dz, sig = t3b["vbrs-beta0.002"]
+    differences = [PPO[s] + 0.01 - VBRS[s] for s in range(10)]   # all negative, all distinct
+    mean_d, sd_d, _, _ = hand_summary(differences)
+    assert (pairs, number(w), sig) == ("10", 0, "**")
+    assert number(diff) == pytest.approx(mean_d, abs=6e-4)
+    assert number(p) == pytest.approx(2 / 1024, rel=1e-3)
+    assert number(dz) == pytest.approx(mean_d / sd_d, abs=6e-3)
+
     for name in FIGURES:
         path = full_study / name
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
