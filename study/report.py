@@ -10,6 +10,10 @@ It writes ``REPORT.md`` and its PNG figures into the study directory:
 - Table 3: each method against ``ppo`` on seed-paired final win rates (paired by seed
   number): two-sided Wilcoxon signed-rank test, Cohen's d_z, stars; Table 3b the same for
   each VBRS variant (fixed beta, the beta_max sweep) against dynamic ``vbrs``;
+- the aggregate view (rliable): IQM and probability of improvement over ``ppo``;
+- Table 4: learning speed (areas under the win-rate curve, episodes to 0.5 / 0.8 / 0.95) and
+  Table 5: final draw rate and J_hat, each against ``ppo`` as in Table 3;
+- the wall time of each method's runs;
 - figures: win-rate curves (mean and 95% t-interval band over seeds) against training
   episodes, zooms of the first and last 4,000 episodes (a fifth of the run when runs are
   shorter than the paper's 20,000), beta of dynamic VBRS, the beta_max sweep, J_hat.
@@ -353,21 +357,30 @@ def render_table4(study: Study) -> list[str]:
            f"counts those runs). Each method against `{BASELINE}` as in Table 3: seed-paired Wilcoxon, d_z, stars.",
            "", "| method | measure | seeds | mean | not reached | difference to ppo | p | d_z | sig. |",
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for group in study.groups:
+    return out + measure_rows(study.groups, table, labels, not_reached=True)
+
+
+def measure_rows(groups: list[str], table: dict[str, dict[str, dict[int, float]]], labels: dict[str, str],
+                 not_reached: bool = False) -> list[str]:
+    """Table rows of per-run measures (measure -> group -> seed), each method against ``ppo`` as in
+    Table 3; with ``not_reached``, a column that counts the runs ``missed_X`` of each ``to_X``
+    (episodes to a threshold), "-" for other measures."""
+    out = []
+    for group in groups:
         for key, label in labels.items():
             by_seed = table[key][group]
             if not by_seed:
                 continue
-            missed = table[f"missed_{key[3:]}"][group] if key.startswith("to_") else None
-            not_reached = str(int(sum(missed.values()))) if missed is not None else "-"
+            episodes = key.startswith("to_")
             mean = float(np.mean(list(by_seed.values())))
-            cells = [f"`{group}`", label, str(len(by_seed)), _f(mean, ",.0f" if key.startswith("to_") else ".3f"),
-                     not_reached]
+            cells = [f"`{group}`", label, str(len(by_seed)), _f(mean, ",.0f" if episodes else ".3f")]
+            if not_reached:
+                cells.append(str(int(sum(table[f"missed_{key[3:]}"][group].values()))) if episodes else "-")
             if group == BASELINE:
                 cells += ["-", "-", "-", ""]
             else:
                 paired, test, reason = table3({group: by_seed, BASELINE: table[key].get(BASELINE, {})})[group]
-                spec = "+,.0f" if key.startswith("to_") else "+.3f"
+                spec = "+,.0f" if episodes else "+.3f"
                 if test is None or reason is not None:
                     cells += [_f(test.mean_diff, spec) if test is not None else "n/a", "n/a",
                               _dz(test.d_z) if test is not None else "n/a", "skipped"]
@@ -375,6 +388,20 @@ def render_table4(study: Study) -> list[str]:
                     cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", _dz(test.d_z), test.stars]
             out.append("| " + " | ".join(cells) + " |")
     return out
+
+
+def render_table5(study: Study, last: int) -> list[str]:
+    """The final draw rate and J_hat, each method against ``ppo``: whether a method that wins as
+    often (or more) scores less preset reward, the paper's Figure 6."""
+    table = {column: {g: {s: stats.final_value(r.columns[column], last) for s, r in study.finished(g).items()}
+                      for g in study.groups} for column in ("draw_rate", "j_hat")}
+    out = ["", "## Table 5: final draw rate and J_hat", "",
+           f"Per run: the mean of its last {last} evaluation points, as for the final win rate. J_hat is the mean "
+           "discounted return under the preset reward r (docs/model.md §4). Each method against "
+           f"`{BASELINE}` as in Table 3.",
+           "", "| method | measure | seeds | mean | difference to ppo | p | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    return out + measure_rows(study.groups, table, {"draw_rate": "final draw rate", "j_hat": "final J_hat"})
 
 
 # --- figures ---------------------------------------------------------------------------
@@ -640,6 +667,7 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
                              table3(variants, VBRS_BASELINE), list(variants), VBRS_BASELINE)
     out += render_aggregate(rates)
     out += render_table4(study)
+    out += render_table5(study, last)
     out += render_wall_time(study)
 
     out += ["", "## Figures", ""]

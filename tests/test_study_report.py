@@ -63,6 +63,14 @@ def table(text: str, heading: str) -> dict[str, list[str]]:
     return rows
 
 
+def measure_table(text: str, heading: str) -> dict[tuple[str, str], list[str]]:
+    """The rows of a table with a row per method and measure (Tables 4 and 5), by (method, measure):
+    every cell, the first two included."""
+    section = text.split(heading, 1)[1].split("\n## ", 1)[0]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in section.splitlines() if line.startswith("| `")]
+    return {(cells[0].strip("`"), cells[1]): cells for cells in rows}
+
+
 def number(cell: str) -> float:
     return float(cell)
 
@@ -145,6 +153,17 @@ def test_full_study_tables_and_figures(full_study, capsys):
     assert number(diff) == pytest.approx(mean_d, abs=6e-4)
     assert number(p) == pytest.approx(2 / 1024, rel=1e-3)
     assert number(dz) == pytest.approx(mean_d / sd_d, abs=6e-3)
+
+    t5 = measure_table(text, "## Table 5")
+    # write_run makes each point's J_hat 5 x win - 1 and its draw rate 0.9 - win
+    _, _, seeds, mean, diff, p, dz, sig = t5[("vbrs", "final J_hat")]
+    assert number(mean) == pytest.approx(5 * sum(VBRS) / 10 - 1, abs=6e-4)
+    assert number(diff) == pytest.approx(5 * sum(VBRS[s] - PPO[s] for s in range(10)) / 10, abs=6e-4)
+    assert (number(p), sig) == (pytest.approx(2 / 1024, rel=1e-3), "**")
+    _, _, seeds, mean, diff, p, dz, sig = t5[("vbrs", "final draw rate")]
+    assert number(mean) == pytest.approx(0.9 - sum(VBRS) / 10, abs=6e-4)
+    assert number(diff) == pytest.approx(-sum(VBRS[s] - PPO[s] for s in range(10)) / 10, abs=6e-4)
+    assert t5[("ppo", "final J_hat")][4:] == ["-", "-", "-", ""]
 
     for name in FIGURES:
         path = full_study / name
@@ -288,18 +307,16 @@ def test_table4_learning_speed_by_hand(tmp_path, capsys):
     code, _, err = run_report(root, capsys)
     assert code == 0, err
     text = (root / "REPORT.md").read_text()
-    section = text.split("## Table 4", 1)[1].split("\n## ", 1)[0]
-    rows = {tuple(c.strip() for c in line.strip("|").split("|")[:2]): [c.strip() for c in line.strip("|").split("|")]
-            for line in section.splitlines() if line.startswith("| `")}
-    whole = rows[("`vbrs`", "mean win rate, whole run")]
+    rows = measure_table(text, "## Table 4")
+    whole = rows[("vbrs", "mean win rate, whole run")]
     assert float(whole[3]) == pytest.approx(sum(sum(v) / 6 for v in vbrs.values()) / 3, abs=6e-4)
-    to_095 = rows[("`ppo`", "episodes to a win rate of 0.95")]
+    to_095 = rows[("ppo", "episodes to a win rate of 0.95")]
     assert to_095[4] == "3" and float(to_095[3].replace(",", "")) == episodes   # never reached: the run's length
-    vbrs_08 = rows[("`vbrs`", "episodes to a win rate of 0.8")]
+    vbrs_08 = rows[("vbrs", "episodes to a win rate of 0.8")]
     assert float(vbrs_08[3].replace(",", "")) == pytest.approx(100, abs=0.5)
     ppo_08 = [200, 250, 250]                                                       # 0.9 at 200; 0.85 at 250; never
     assert float(vbrs_08[5].replace(",", "")) == pytest.approx(100 - sum(ppo_08) / 3, abs=0.5)
-    assert vbrs_08[4] == "0" and rows[("`ppo`", "episodes to a win rate of 0.8")][4] == "1"
+    assert vbrs_08[4] == "0" and rows[("ppo", "episodes to a win rate of 0.8")][4] == "1"
 
 
 def test_win_rate_bands_are_clipped_to_the_unit_interval(tmp_path, capsys, monkeypatch):
