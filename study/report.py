@@ -13,6 +13,7 @@ It writes ``REPORT.md`` and its PNG figures into the study directory:
 - the aggregate view (rliable): IQM and probability of improvement over ``ppo``;
 - Table 4: learning speed (areas under the win-rate curve, episodes to 0.5 / 0.8 / 0.95) and
   Table 5: final draw rate and J_hat, each against ``ppo`` as in Table 3;
+- the dynamic schedule: mean c_k and beta_k / beta_max of each dynamic-VBRS group;
 - the wall time of each method's runs;
 - figures: win-rate curves (mean and 95% t-interval band over seeds) against training
   episodes, zooms of the first and last 4,000 episodes (a fifth of the run when runs are
@@ -505,12 +506,40 @@ def zoom_window(study: Study, length: int) -> tuple[float, str]:
     return window, note + f", {window:,.0f} episodes instead of {ZOOM_EPISODES:,}."
 
 
+def dynamic_groups(study: Study) -> list[tuple[str, float]]:
+    """The groups of dynamic VBRS with their beta_max, by beta_max."""
+    return sorted(((g, b) for g, b in study.meta["beta_max"].items() if g in study.groups), key=lambda item: item[1])
+
+
+def render_schedule(study: Study) -> list[str]:
+    """How far dynamic VBRS's schedule moves beta_k off beta_max: the mean confidence c_k (train.csv)
+    and the mean applied beta_k / beta_max over each run's evaluation points, averaged over runs."""
+    length = run_length(study)
+    window = min(float(ZOOM_EPISODES), float(length)) if length else float(ZOOM_EPISODES)
+    rows = []
+    for group, beta_max in dynamic_groups(study):
+        runs = [r for r in study.finished(group).values() if "confidence" in r.columns]
+        if not runs:
+            continue
+        first = np.mean([r.columns["confidence"][r.episodes <= window].mean() for r in runs])
+        whole = np.mean([r.columns["confidence"].mean() for r in runs])
+        share = np.mean([r.columns["beta"].mean() for r in runs]) / beta_max if beta_max > 0 else math.nan
+        rows.append(f"| `{group}` | {beta_max:g} | {len(runs)} | {_f(first)} | {_f(whole)} | {_f(share)} |")
+    if not rows:
+        return []
+    return ["", "## The dynamic schedule: c_k and beta_k", "",
+            "Per run, the mean over its evaluation points of the confidence c_k = exp(-Lbar_k / L_0) (from train.csv) "
+            "and of the applied beta_k / beta_max; the mean over runs. Where c_k sits near 1, dynamic VBRS applies "
+            "nearly beta_max throughout, as fixed-beta VBRS does.", "",
+            f"| method | beta_max | runs | mean c_k, first {window:,.0f} episodes | mean c_k, whole run | "
+            "mean beta_k / beta_max, whole run |", "| --- | --- | --- | --- | --- | --- |", *rows]
+
+
 def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
     """Draw every figure; returns those drawn and a line for each that had no data."""
     plot = Plotter(study)
     main = [(g, g) for g in study.groups if g in MAIN_METHODS]
-    dynamic = sorted(((g, b) for g, b in study.meta["beta_max"].items() if g in study.groups),
-                     key=lambda item: item[1])
+    dynamic = dynamic_groups(study)
     win = (-0.02, 1.02)
     figures, missing = [], []
     band = "mean over seeds, band: 95% t-interval"
@@ -668,6 +697,7 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     out += render_aggregate(rates)
     out += render_table4(study)
     out += render_table5(study, last)
+    out += render_schedule(study)
     out += render_wall_time(study)
 
     out += ["", "## Figures", ""]

@@ -347,7 +347,14 @@ def test_confidence_of_dynamic_vbrs_is_drawn_from_train_csv(tmp_path, capsys):
     code, _, err = run_report(root, capsys)
     assert code == 0, err
     assert (root / "confidence.png").exists()
-    assert "confidence.png" in (root / "REPORT.md").read_text()
+    text = (root / "REPORT.md").read_text()
+    assert "confidence.png" in text
+    # c_k at the evaluation episodes 0, 50, ..., 1000: 0.5 + episode / 2500, held at 0.51 before episode 25
+    mean_c = (0.51 + sum(0.5 + 50 * k / 2500 for k in range(1, 21))) / 21
+    beta_max, runs, first, whole, share = table(text, "## The dynamic schedule")["vbrs"]
+    assert (beta_max, runs) == ("0.01", "2")
+    assert number(first) == number(whole) == pytest.approx(mean_c, abs=6e-4)   # the run is shorter than 4,000
+    assert number(share) == pytest.approx(10 / 21, abs=6e-4)   # write_run's beta: beta_max * i / 21, i = 0..20
 
 
 def test_aggregate_view_iqm_and_probability_of_improvement(full_study, capsys):
