@@ -342,9 +342,15 @@ def speed_measures(study: Study, window: float) -> dict[str, dict[str, dict[int,
     return table
 
 
-def render_table4(study: Study) -> list[str]:
+def first_window(study: Study) -> float:
+    """The early window of Table 4 and the schedule table: the first 4,000 episodes, or the
+    whole run when runs are shorter."""
     length = run_length(study)
-    window = min(float(ZOOM_EPISODES), float(length)) if length else float(ZOOM_EPISODES)
+    return min(float(ZOOM_EPISODES), float(length)) if length else float(ZOOM_EPISODES)
+
+
+def render_table4(study: Study) -> list[str]:
+    window = first_window(study)
     table = speed_measures(study, window)
     if not table:
         return ["", "## Table 4: learning speed", "", "No finished runs."]
@@ -514,8 +520,7 @@ def dynamic_groups(study: Study) -> list[tuple[str, float]]:
 def render_schedule(study: Study) -> list[str]:
     """How far dynamic VBRS's schedule moves beta_k off beta_max: the mean confidence c_k (train.csv)
     and the mean applied beta_k / beta_max over each run's evaluation points, averaged over runs."""
-    length = run_length(study)
-    window = min(float(ZOOM_EPISODES), float(length)) if length else float(ZOOM_EPISODES)
+    window = first_window(study)
     rows = []
     for group, beta_max in dynamic_groups(study):
         runs = [r for r in study.finished(group).values() if "confidence" in r.columns]
