@@ -190,9 +190,9 @@ def load_study(root: str | Path) -> Study:
 
 # --- tables ----------------------------------------------------------------------------
 
-def final_rates(study: Study, last: int) -> dict[str, dict[int, float]]:
-    """Group -> seed -> final win rate, over finished runs."""
-    return {g: {s: stats.final_value(r.columns["win_rate"], last) for s, r in study.finished(g).items()}
+def final_rates(study: Study, last: int, column: str = "win_rate") -> dict[str, dict[int, float]]:
+    """Group -> seed -> final value of an eval.csv column (the win rate by default), over finished runs."""
+    return {g: {s: stats.final_value(r.columns[column], last) for s, r in study.finished(g).items()}
             for g in study.groups}
 
 
@@ -400,8 +400,7 @@ def measure_rows(groups: list[str], table: dict[str, dict[str, dict[int, float]]
 def render_table5(study: Study, last: int) -> list[str]:
     """The final draw rate and J_hat, each method against ``ppo``: whether a method that wins as
     often (or more) scores less preset reward, the paper's Figure 6."""
-    table = {column: {g: {s: stats.final_value(r.columns[column], last) for s, r in study.finished(g).items()}
-                      for g in study.groups} for column in ("draw_rate", "j_hat")}
+    table = {column: final_rates(study, last, column) for column in ("draw_rate", "j_hat")}
     out = ["", "## Table 5: final draw rate and J_hat", "",
            f"Per run: the mean of its last {last} evaluation points, as for the final win rate. J_hat is the mean "
            "discounted return under the preset reward r (docs/model.md §4). Each method against "
@@ -695,8 +694,9 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
                 "mean, SD / sqrt(n))`; SD with ddof = 1."]
 
     out += render_paired(f"Table 3: each method against `{BASELINE}`", t3, study.groups, BASELINE)
-    if VBRS_BASELINE in rates and any(vbrs_variants(study.groups)):
-        variants = {g: rates[g] for g in [VBRS_BASELINE, *vbrs_variants(study.groups)]}
+    variant_groups = vbrs_variants(study.groups)
+    if VBRS_BASELINE in rates and variant_groups:
+        variants = {g: rates[g] for g in [VBRS_BASELINE, *variant_groups]}
         out += render_paired(f"Table 3b: each VBRS variant against `{VBRS_BASELINE}`",
                              table3(variants, VBRS_BASELINE), list(variants), VBRS_BASELINE)
     out += render_aggregate(rates)
