@@ -39,7 +39,16 @@ def td_update(critic: StackedCritic, optimizer: torch.optim.Optimizer, obs: torc
         loss = (critic(gather(obs, idx)) - target).square().mean(dim=1)
         clipped_step(optimizer, critic, loss, hp.max_grad_norm, active)
         losses.append(loss.detach())
-    return torch.stack(losses).mean(dim=0)
+    return mean_over_minibatches(losses)
+
+
+def mean_over_minibatches(losses: Sequence[torch.Tensor]) -> torch.Tensor:
+    """The mean of per-minibatch losses, each (R,), added one after another: a reduction over a
+    stacked (n, R) tensor adds in an order that depends on R, and a run's log must not depend on its cohort."""
+    total = losses[0].clone()
+    for loss in losses[1:]:
+        total += loss
+    return total / len(losses)
 
 
 @torch.no_grad()

@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from agents.config import TrainConfig
+from agents.critic import mean_over_minibatches
 from agents.learner import Learner, Stats
 from agents.networks import mlp
 from agents.optim import gather, minibatches
@@ -103,7 +104,7 @@ class RND(Learner):
             loss = (self.target(xb) - self.predictor(xb)).square().flatten(1).mean(dim=1)
             clipped_step(self.predictor_opt, self.predictor, loss, self.hp.max_grad_norm, self.active)
             losses.append(loss.detach())
-        return torch.stack(losses).mean(dim=0)
+        return mean_over_minibatches(losses)
 
     def update(self, batch: Rollout) -> Stats:
         # 1. Observation statistics, then the normalised s_{t+1}.
