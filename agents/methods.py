@@ -71,6 +71,7 @@ class RunSpec(TomlConfig):
     episodes: int = param(20_000, "training episodes", low=1)
     seat: str = param("a", "the learner's seat; the opponent takes the other (the league trains B in b)",
                       choices=("a", "b"))
+    opponent_sha256: str = param("", "the opponent's identity: sha256 of its weights ('' for a scripted one)")
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ critic). The actor's mean and log-std both come from one output layer on one tru
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import numpy as np
@@ -28,6 +29,17 @@ def gaussian_log_prob_entropy(mean: torch.Tensor, log_std: torch.Tensor, actions
     """log pi(a|s) of raw actions and the Gaussian's entropy, each summed over the action."""
     z = (actions - mean) * torch.exp(-log_std)
     return gaussian_log_prob(z, log_std), (0.5 + LOG_SQRT_2PI + log_std).sum(-1)
+
+
+def weights_digest(module: nn.Module) -> str:
+    """The sha256 of a network's weights (names, dtypes, shapes and bytes, in state-dict order): an
+    identity for "the same opponent" that does not depend on the file that carried it."""
+    digest = hashlib.sha256()
+    for name, tensor in module.state_dict().items():
+        value = tensor.detach().cpu().contiguous()
+        digest.update(f"{name}:{value.dtype}:{tuple(value.shape)}:".encode())
+        digest.update(value.view(torch.uint8).numpy().tobytes() if value.numel() else b"")
+    return digest.hexdigest()
 
 
 def mlp(in_dim: int, out_dim: int, hidden_units: int = 128, hidden_layers: int = 5,

@@ -7,6 +7,8 @@
   up to the run's last multiple of e (docs/model.md §4);
 - ``train.csv``: one row per update, iterations 1, 2, ...;
 - ``checkpoint.pt``: everything a resume needs, written atomically after every iteration;
+- ``actor.pt``: the final actor of a finished run, weights only (``league.load_policy`` and
+  ``play --a RUN_DIR`` play it; a published study keeps it);
 - ``error.txt``: the traceback of a run that failed under a sweep;
 - ``.run.lock``: held (``flock``) by the one process that writes the run.
 
@@ -36,9 +38,11 @@ import numpy as np
 import torch
 
 from agents.config import differing_keys
+from agents.networks import Actor
 
 CONFIG_FILE, EVAL_FILE, TRAIN_FILE = "config.toml", "eval.csv", "train.csv"
 CHECKPOINT_FILE, ERROR_FILE, LOCK_FILE = "checkpoint.pt", "error.txt", ".run.lock"
+ACTOR_FILE, ACTOR_FORMAT = "actor.pt", "duel2d-league/run-actor"
 EVAL_COLUMNS = ("episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta")
 
 
@@ -95,6 +99,13 @@ def load_checkpoint(path: Path, *, weights_only: bool, remedy: str | None = None
     except Exception as err:  # an intact archive that torch still cannot read: not ours
         raise DamagedFileError(f"{path} is not readable ({type(err).__name__}: {str(err).splitlines()[0]}); "
                                f"{remedy}") from None
+
+
+def save_actor(path: Path, actor: Actor, *, episodes: int) -> None:
+    """A finished run's actor, weights only (plain tensors and values, safe to load anywhere), checksummed
+    like every archive here: ``format``, ``network`` (the actor's layout), ``state_dict``, ``episodes``."""
+    save_checkpoint(path, {"format": ACTOR_FORMAT, "network": actor.layout(), "episodes": episodes,
+                           "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()}})
 
 
 class DirLock:
@@ -216,6 +227,7 @@ class RunDir:
     train_path = property(lambda self: self.path / TRAIN_FILE)
     checkpoint_path = property(lambda self: self.path / CHECKPOINT_FILE)
     error_path = property(lambda self: self.path / ERROR_FILE)
+    actor_path = property(lambda self: self.path / ACTOR_FILE)
 
     def lock(self) -> DirLock:
         """The run's lock: every writer of the directory holds it (RunBusy for a second one)."""

@@ -24,12 +24,16 @@ writes, into its ``out``, exactly what it would write trained alone:
   the last update (0 for methods without one);
 - ``train.csv``: one row per update (losses, entropy, approx KL, clip fraction, each
   critic's explained variance, beta, the main critic's TD loss and its EMA, ...);
+- ``actor.pt``: the final actor of a finished run, weights only (agents/rundir.py);
 - ``checkpoint.pt``: written atomically (tmp file + os.replace) after every iteration;
   its content is checksummed and checked on load (agents/rundir.py);
   it holds the run's learner state (networks, optimisers, method state, in single-run
   layouts), its torch generator, its arenas and opponent, its counters and how many CSV
   rows were written. Rerunning the same command resumes from it, in any cohort, and
-  gives the same files as an uninterrupted run; a different config is refused;
+  gives the same files as an uninterrupted run; a different config is refused, and so is
+  another opponent (``[run] opponent_sha256``, the sha256 of the weights it loaded), but a
+  larger ``episodes`` extends the run: a finished run's checkpoint also holds the state
+  before its last rollout, which ended the run without an update that a longer run makes;
 - ``error.txt``: why a run failed (a non-finite loss); the others of its cohort go on.
 
 The run holds the directory's lock (``.run.lock``) while it writes: a second writer of the
@@ -53,10 +57,11 @@ import torch
 
 from agents.config import TrainConfig, differing_keys
 from agents.methods import RunSpec, make_learner, resolved_toml
-from agents.networks import Actor, ActorPolicy
+from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import Progress
 from agents.rollout import Policy, PolicyBlocks, RolloutCollector
-from agents.rundir import CsvLog, RunDir, RunDirError, atomic_write, load_checkpoint, save_checkpoint, writable_dir
+from agents.rundir import (CsvLog, RunDir, RunDirError, atomic_write, load_checkpoint, save_actor, save_checkpoint,
+                           writable_dir)
 from duel2d import ACT_DIM, OBS_DIM, DuelVectorEnv
 from duel2d.config import TomlConfig
 from duel2d.match import MatchResult, play_episodes
@@ -102,6 +107,13 @@ def opponent_factory(spec: str, duel_config: DuelConfig | None = None,
 
     load(0)
     return load
+
+
+def opponent_identity(make_opponent: Callable[[int], Policy]) -> str:
+    """What ``[run] opponent_sha256`` records: the sha256 of the opponent network's weights, or ""
+    for an opponent without one (a scripted policy)."""
+    actor = getattr(make_opponent(0), "actor", None)
+    return weights_digest(actor) if isinstance(actor, torch.nn.Module) else ""
 
 
 # --- evaluation ------------------------------------------------------------------------
@@ -287,15 +299,35 @@ def tensorboard_writer(logdir: str | None):
     return SummaryWriter(logdir)
 
 
-def check_resumable(run_dir: RunDir, config_text: str) -> bool:
-    """Whether ``run_dir`` holds a run to resume; TrainError if it holds a different one."""
+def check_resumable(run_dir: RunDir, config_text: str) -> str:
+    """What ``run_dir`` holds for a run of ``config_text``: "new" (nothing to resume), "resume", or
+    "extend" (the same run, stored with fewer episodes: a run's first N episodes do not depend on
+    its length); TrainError if it holds a different run."""
     if not run_dir.config_path.exists():
-        return False
-    differences = differing_keys(run_dir.read_config(), tomllib.loads(config_text))
+        return "new"
+    stored, requested = run_dir.read_config(), tomllib.loads(config_text)
+    stored_episodes = stored.get("run", {}).get("episodes")
+    requested_episodes = requested.get("run", {}).get("episodes")
+    extends = (isinstance(stored_episodes, int) and isinstance(requested_episodes, int)
+               and requested_episodes > stored_episodes)
+    if extends:
+        stored = {**stored, "run": {**stored["run"], "episodes": requested_episodes}}
+    stored_opponent = stored.get("run", {}).get("opponent_sha256")
+    requested_opponent = requested.get("run", {}).get("opponent_sha256")
+    if stored_opponent is None and requested_opponent == "":  # a scripted opponent is named by opponent alone
+        stored = {**stored, "run": {**stored.get("run", {}), "opponent_sha256": ""}}
+    differences = differing_keys(stored, requested)
+    if stored_opponent is not None and stored_opponent != requested_opponent:
+        raise TrainError(f"{run_dir.path} trained against another opponent (weights sha256 "
+                         f"{stored_opponent[:12] or 'none: a scripted one'}, now "
+                         f"{str(requested_opponent)[:12] or 'none: a scripted one'}); refusing to resume. "
+                         f"Use another --out, or delete it to start over.")
     if differences:
         raise TrainError(f"{run_dir.path} holds a run with a different config; refusing to resume. Differences: "
                          + "; ".join(differences) + ". Use another --out, or delete it to start over.")
-    return run_dir.checkpoint_path.exists()
+    if not run_dir.checkpoint_path.exists():
+        return "new"
+    return "extend" if extends else "resume"
 
 
 @dataclass
@@ -320,37 +352,59 @@ class TrainedRun:
 
 
 class RunFiles:
-    """One run's directory while a cohort trains it: its CSV logs, checkpoint and wall time."""
+    """One run's directory while a cohort trains it: its CSV logs, checkpoint, final actor and wall time."""
 
     def __init__(self, run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path,
                  duel_config: DuelConfig | None):
-        self.run, self.dir = run, RunDir(out)
+        self.run, self.hp, self.dir = run, hp, RunDir(out)
         self.config_text = resolved_toml(run, hp, method_cfg, duel_config)
         self.eval_log, self.train_log = CsvLog(self.dir.eval_path), CsvLog(self.dir.train_path)
         self.wall_before, self.last_win = 0.0, math.nan
         self.state: dict[str, Any] | None = None   # the checkpoint's run state, when resuming
         self.done = False
+        self.saved: dict[str, Any] = self._point()  # where the last checkpoint stands
+
+    def _point(self) -> dict[str, Any]:
+        """Where the run stands now, as a checkpoint records it."""
+        return {"run": self.state, "eval_rows": self.eval_log.rows, "train_rows": self.train_log.rows,
+                "wall_s": self.wall_before, "last_win_rate": self.last_win}
+
+    def _go_to(self, point: dict[str, Any]) -> None:
+        self.eval_log.keep(point["eval_rows"])
+        self.train_log.keep(point["train_rows"])
+        self.state, self.wall_before, self.last_win = point["run"], point["wall_s"], point["last_win_rate"]
+        self.saved = point
 
     def open(self) -> None:
-        """Resume from the checkpoint (CSV rows cut to those it knows), or start the files anew."""
-        if check_resumable(self.dir, self.config_text):
-            saved = load_checkpoint(self.dir.checkpoint_path, weights_only=False)
-            if not isinstance(saved, dict) or saved.get("version") != CHECKPOINT_VERSION:
-                raise TrainError(f"{self.dir.checkpoint_path} is not a checkpoint of this version; delete "
-                                 f"{self.dir.path} to start over")
-            self.eval_log.keep(saved["eval_rows"])
-            self.train_log.keep(saved["train_rows"])
-            self.state, self.done = saved["run"], saved["done"]
-            self.wall_before, self.last_win = saved["wall_s"], saved["last_win_rate"]
-        else:
+        """Resume from the checkpoint (CSV rows cut to those it knows), extend a finished run from the
+        point before its last rollout, or start the files anew."""
+        how = check_resumable(self.dir, self.config_text)
+        if how == "new":
             for log in (self.eval_log, self.train_log):
                 log.keep(0)
+            atomic_write(self.dir.config_path, self.config_text.encode())
+            return
+        saved = load_checkpoint(self.dir.checkpoint_path, weights_only=False)
+        if not isinstance(saved, dict) or saved.get("version") != CHECKPOINT_VERSION:
+            raise TrainError(f"{self.dir.checkpoint_path} is not a checkpoint of this version; delete "
+                             f"{self.dir.path} to start over")
+        self._go_to({k: saved[k] for k in ("run", "eval_rows", "train_rows", "wall_s", "last_win_rate")})
+        self.done = saved["done"]
+        if how == "extend":
+            if self.done:  # its last rollout ended the run without an update: redo it under the new length
+                if "before_last" not in saved:
+                    raise TrainError(f"{self.dir.path} finished without the state an extension needs (an "
+                                     f"older checkpoint); train it anew in another --out")
+                self._go_to(saved["before_last"])
+                self.done = False
+            self.dir.actor_path.unlink(missing_ok=True)
             atomic_write(self.dir.config_path, self.config_text.encode())
 
     def record(self, train_row: dict | None, eval_rows: list[dict], wall: float, state: dict[str, Any],
                done: bool) -> None:
         """Append the iteration's rows, then checkpoint (rows first: a kill between the two redoes
-        the iteration, which gives the same rows)."""
+        the iteration, which gives the same rows); a finished run also writes its final actor."""
+        before = self.saved
         for row in eval_rows:
             row["wall_s"] = self.wall_before + wall
             self.eval_log.append(row)
@@ -359,20 +413,27 @@ class RunFiles:
             train_row["wall_s"] = self.wall_before + wall
             self.train_log.append(train_row)
         self.state, self.done = state, done
-        save_checkpoint(self.dir.checkpoint_path, {
-            "version": CHECKPOINT_VERSION, "config": self.config_text, "run": state,
-            "eval_rows": self.eval_log.rows, "train_rows": self.train_log.rows, "wall_s": self.wall_before + wall,
-            "last_win_rate": self.last_win, "done": done})
+        self.saved = {**self._point(), "wall_s": self.wall_before + wall}
+        checkpoint = {"version": CHECKPOINT_VERSION, "config": self.config_text, **self.saved, "done": done}
+        if done:  # an extension goes on from before the last rollout, which a longer run would update on
+            checkpoint["before_last"] = before
+            save_actor(self.dir.actor_path, self.actor(), episodes=state["counters"]["episodes"])
+        save_checkpoint(self.dir.checkpoint_path, checkpoint)
 
-    def result(self, hp: TrainConfig, error: str | None = None) -> TrainedRun:
+    def actor(self) -> Actor:
+        hp = self.hp
+        actor = Actor(OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
+        assert self.state is not None
+        actor.load_state_dict(self.state["learner"]["components"]["actor"])
+        return actor
+
+    def result(self, error: str | None = None) -> TrainedRun:
         """The run as its last recorded state left it (a run that failed before any: no actor)."""
         status = "failed" if error else "done"
         if self.state is None:
             return TrainedRun(self.run, self.dir.path, status, Counters(), None, None, error)
-        actor = Actor(OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
-        actor.load_state_dict(self.state["learner"]["components"]["actor"])
         return TrainedRun(self.run, self.dir.path, status, Counters(**self.state["counters"]), self.state["learner"],
-                          actor, error)
+                          self.actor(), error)
 
 
 def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None, outs: list[str | Path], *,
@@ -398,6 +459,13 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
     except RunDirError as err:
         raise TrainError(str(err)) from None
     torch.set_num_threads(hp.torch_threads)
+    make_opponent = make_opponent or opponent_factory(runs[0].opponent, duel_config)
+    identity = opponent_identity(make_opponent)
+    for run in runs:
+        if run.opponent_sha256 not in ("", identity):
+            raise TrainError(f"opponent {run.opponent!r}: its weights (sha256 {identity[:12]}) are not those the run "
+                             f"was planned against ({run.opponent_sha256[:12]})")
+    runs = [run.replace(opponent_sha256=identity) for run in runs]
     files = [RunFiles(run, hp, method_cfg, out, duel_config) for run, out in zip(runs, dirs)]
     errors: dict[int, str] = {}   # why a run stopped: refused at the start, or failed while training
     reports: dict[int, str] = {}  # error.txt of a refused run: the refusal's traceback
@@ -432,7 +500,7 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
                 writer.close()
     for i, error in errors.items():
         files[i].dir.error_path.write_text(reports.get(i, error + "\n"))
-    return [f.result(hp, errors.get(i)) for i, f in enumerate(files)]
+    return [f.result(errors.get(i)) for i, f in enumerate(files)]
 
 
 def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, method_cfg, make_opponent,

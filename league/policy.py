@@ -26,7 +26,8 @@ import torch
 
 from agents.config import TrainConfig
 from agents.networks import Actor, ActorPolicy
-from agents.rundir import DamagedFileError, RunDir, load_checkpoint, save_checkpoint
+from agents.rundir import (ACTOR_FILE, ACTOR_FORMAT, CHECKPOINT_FILE, DamagedFileError, RunDir, load_checkpoint,
+                           save_checkpoint)
 from duel2d import ACT_DIM, OBS_DIM
 from duel2d.physics import DuelConfig
 
@@ -83,6 +84,9 @@ def read_policy_file(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise OpponentFileError(f"opponent file not found: {path}")
+    if path.name in (CHECKPOINT_FILE, ACTOR_FILE) and RunDir(path.parent).config_path.is_file():
+        raise OpponentFileError(f"{path} is a file of the train-ego run {path.parent}: pass the run directory "
+                                f"itself, {path.parent}")
     payload = _weights_only(path, "not an opponent file: use one that train-opponent wrote")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise OpponentFileError(f"{path}: not an opponent file (no format tag {FORMAT!r})")
@@ -113,22 +117,30 @@ def check_env_config(payload: dict, env_config: DuelConfig, path: str | Path) ->
 
 
 def read_run_actor(run: str | Path) -> dict:
-    """The trained actor of a train-ego run directory, in an opponent file's layout (weights only)."""
+    """The trained actor of a train-ego run directory, in an opponent file's layout (weights only):
+    a finished run's ``actor.pt``, else the actor of the run's checkpoint (where training stands)."""
     run_dir = RunDir(run)
-    if not run_dir.checkpoint_path.is_file():
-        raise OpponentFileError(f"{run}: not a train-ego run directory (no {run_dir.checkpoint_path.name})")
-    try:
-        hp = TrainConfig.from_dict({k: v for k, v in run_dir.read_config().items() if not isinstance(v, dict)})
-    except (OSError, ValueError) as err:
-        raise OpponentFileError(f"{run}: its config.toml does not read ({err})") from None
-    state = _weights_only(run_dir.checkpoint_path, "train the run again", numpy_arrays=True)
-    try:
-        weights = state["run"]["learner"]["components"]["actor"]
-    except (KeyError, TypeError):
-        raise OpponentFileError(f"{run_dir.checkpoint_path}: not a train-ego checkpoint") from None
-    layout = {"obs_dim": OBS_DIM, "act_dim": ACT_DIM, "hidden_units": hp.hidden_units,
-              "hidden_layers": hp.hidden_layers, "log_std_min": hp.log_std_min, "log_std_max": hp.log_std_max}
-    episodes = int(state["run"]["counters"]["episodes"])
+    if run_dir.actor_path.is_file():
+        payload = _weights_only(run_dir.actor_path, "train the run again, or delete the file to play its checkpoint")
+        if not isinstance(payload, dict) or payload.get("format") != ACTOR_FORMAT:
+            raise OpponentFileError(f"{run_dir.actor_path}: not a run's actor file (no format tag {ACTOR_FORMAT!r})")
+        layout, weights, episodes = payload.get("network"), payload.get("state_dict"), payload.get("episodes")
+    elif run_dir.checkpoint_path.is_file():
+        try:
+            hp = TrainConfig.from_dict({k: v for k, v in run_dir.read_config().items() if not isinstance(v, dict)})
+        except (OSError, ValueError) as err:
+            raise OpponentFileError(f"{run}: its config.toml does not read ({err})") from None
+        state = _weights_only(run_dir.checkpoint_path, "train the run again", numpy_arrays=True)
+        try:
+            weights = state["run"]["learner"]["components"]["actor"]
+            episodes = int(state["run"]["counters"]["episodes"])
+        except (KeyError, TypeError):
+            raise OpponentFileError(f"{run_dir.checkpoint_path}: not a train-ego checkpoint") from None
+        layout = {"obs_dim": OBS_DIM, "act_dim": ACT_DIM, "hidden_units": hp.hidden_units,
+                  "hidden_layers": hp.hidden_layers, "log_std_min": hp.log_std_min, "log_std_max": hp.log_std_max}
+    else:
+        raise OpponentFileError(f"{run}: not a train-ego run directory (no {run_dir.actor_path.name} or "
+                                f"{run_dir.checkpoint_path.name})")
     return {"kind": "run", "stage": 0, "iteration": 0, "episodes": episodes,
             "env_config": {k: _plain(v) for k, v in DuelConfig().to_dict().items()},
             "network": layout, "state_dict": weights}

@@ -23,9 +23,11 @@ from typing import Any, Iterable
 
 from agents.config import TrainConfig, differing_keys
 from agents.methods import METHODS, EgoConfig, RunSpec
+from agents.train import TrainError, opponent_factory, opponent_identity
 from duel2d.config import ConfigError, TomlConfig, read_toml, toml_value
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
+from league.policy import load_opponent
 
 MAIN_METHODS = ("ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "bsrs")   # the order of the paper's tables
 BETA_MAX_SWEEP = (0.002, 0.01, 0.05)                                  # docs/model.md §2.4, Figure 5
@@ -132,6 +134,7 @@ class Grid:
     beta_max: dict[str, float] = field(default_factory=dict)   # dynamic-VBRS group -> beta_max
     env_config_path: str | None = None      # --env-config: an arena other than configs/duel2d.toml's
     duel_config: DuelConfig | None = None
+    opponent_sha256: str = ""               # the opponent's identity (agents.train.opponent_identity)
 
     def tasks(self, out: Path) -> list[RunTask]:
         opponent = self.opponent if self.opponent in SCRIPTED else str(Path(self.opponent).resolve())
@@ -142,7 +145,8 @@ class Grid:
             if beta is not None:
                 method_cfg = method_cfg.replace(beta_max=beta)
             for seed in self.seeds:
-                run = RunSpec(method=method, opponent=self.opponent, seed=seed, episodes=self.episodes)
+                run = RunSpec(method=method, opponent=self.opponent, seed=seed, episodes=self.episodes,
+                              opponent_sha256=self.opponent_sha256)
                 tasks.append(RunTask(group, run, self.config.train, method_cfg,
                                      str((out / group / seed_dir(seed)).resolve()), opponent, self.duel_config))
         return tasks
@@ -176,9 +180,13 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
     seeds = list(range(spec.seeds)) if seeds is None else seeds
     if not seeds:
         raise SweepError("no seeds to run")
+    try:
+        identity = opponent_identity(opponent_factory(opponent, duel_config, load_file=load_opponent))
+    except TrainError as err:
+        raise SweepError(str(err)) from None
     grid = Grid(f"{preset}, overridden" if overridden else preset, groups, seeds,
                 spec.episodes if episodes is None else episodes, opponent, config_path, config,
-                env_config_path=env_config_path, duel_config=duel_config)
+                env_config_path=env_config_path, duel_config=duel_config, opponent_sha256=identity)
     for group in groups:
         method, beta = parse_group(group)
         if method == "vbrs":
@@ -218,7 +226,8 @@ def _hyperparameters(config: EgoConfig) -> dict[str, Any]:
 
 def study_document(grid: Grid) -> dict[str, Any]:
     return {"preset": grid.preset, "methods": grid.groups, "seeds": grid.seeds, "episodes": grid.episodes,
-            "opponent": grid.opponent, "config": grid.config_path or "", "beta_max": dict(grid.beta_max),
+            "opponent": grid.opponent, "opponent_sha256": grid.opponent_sha256,
+            "config": grid.config_path or "", "beta_max": dict(grid.beta_max),
             "hyperparameters": _hyperparameters(grid.config), "env": env_changes(grid.duel_config)}
 
 
@@ -239,6 +248,7 @@ def render_study(doc: dict[str, Any]) -> str:
              f"seeds = {toml_value(doc['seeds'])}",
              f"episodes = {toml_value(doc['episodes'])}",
              f"opponent = {toml_value(doc['opponent'])}",
+             f"opponent_sha256 = {toml_value(doc['opponent_sha256'])}  # its weights ('': a scripted opponent)",
              f"config = {toml_value(doc['config'])}  # the --config file ('': the built-in defaults of configs/ego.toml)",
              "",
              "# beta_max of each dynamic-VBRS group (the beta_max sweep of docs/model.md §2.4; the plain `vbrs`",
@@ -271,6 +281,9 @@ def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
                          ) from None
     conflicts = [f"{key} (stored {old.get(key)!r}, requested {doc[key]!r})" for key in ("episodes", "opponent")
                  if old.get(key) != doc[key]]
+    if old.get("opponent_sha256", doc["opponent_sha256"]) != doc["opponent_sha256"]:
+        conflicts.append(f"opponent_sha256 (stored {old['opponent_sha256']!r}, requested {doc['opponent_sha256']!r}: "
+                         f"the opponent file holds other weights)")
     if old.get("env", {}) != doc["env"]:
         conflicts.append(f"env (stored {old.get('env', {})!r}, requested {doc['env']!r})")
     conflicts += ["hyperparameters." + d for d in differing_keys(old.get("hyperparameters", {}),
