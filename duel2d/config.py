@@ -126,7 +126,10 @@ class TomlConfig:
         """The config as TOML text that :meth:`from_toml` reads back to an equal config."""
         lines = []
         for f in dataclasses.fields(self):
-            lines.append(f"# {f.metadata.get('doc', '')} ({_range_text(f.metadata)})")
+            meta = f.metadata
+            bounded = any(meta.get(key) is not None for key in ("choices", "low", "high"))
+            allowed = f" ({_range_text(meta)})" if bounded else ""
+            lines.append(f"# {f.metadata.get('doc', '')}{allowed}")
             lines.append(f"{f.name} = {toml_value(getattr(self, f.name))}")
         return "\n".join(lines) + "\n"
 

@@ -56,8 +56,9 @@ def test_play_takes_an_opponent_file_and_writes_a_gif(tmp_path, capsys):
 def test_play_refuses_bad_input(capsys):
     assert main(["play", "--a", "no-such-policy"]) == 2
     assert "no-such-policy" in capsys.readouterr().err
-    assert main(["play", "--episodes", "0"]) == 2
-    assert "--episodes" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["play", "--episodes", "0"])
+    assert "--episodes: must be at least 1" in capsys.readouterr().err
 
 
 def test_every_subcommand_has_a_handler():
@@ -65,3 +66,51 @@ def test_every_subcommand_has_a_handler():
     subparsers = next(a for a in parser._actions if a.dest == "command")
     for name, sub in subparsers.choices.items():
         assert sub.get_default("handler") is not None, name
+
+
+def test_play_checks_the_gif_path_before_playing(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    for bad, why in ((tmp_path / "file" / "duel.gif", "not a directory"), (tmp_path, "end in .gif"),
+                     (tmp_path / "duel.txt", "end in .gif")):
+        assert main(["play", "--episodes", "1", "--gif", str(bad)]) == 2
+        captured = capsys.readouterr()
+        assert captured.out == ""  # refused before the first episode
+        assert len(captured.err.strip().splitlines()) == 1 and why in captured.err
+    (tmp_path / "dir.gif").mkdir()
+    assert main(["play", "--episodes", "1", "--gif", str(tmp_path / "dir.gif")]) == 2
+    assert "is a directory" in capsys.readouterr().err
+
+
+def test_play_seeds_follow_the_one_rule(capsys):
+    with pytest.raises(SystemExit):
+        main(["play", "--seed", str(2**40)])
+    assert "32 bits" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["play", "--seed", "-1"])
+    assert main(["play", "--episodes", "1", "--seed", str(2**32 - 1)]) == 0
+
+
+def test_play_says_to_pass_a_run_directory_not_its_checkpoint(tmp_path, capsys):
+    from agents.methods import RunSpec
+    from agents.train import train_ego
+    from agents.config import TrainConfig
+    hp = TrainConfig(num_envs=2, num_steps=32, minibatch=64, epochs=1, hidden_units=16, hidden_layers=2,
+                     eval_every=5, eval_episodes=2)
+    run = tmp_path / "run"
+    train_ego(RunSpec(method="ppo", opponent="random", episodes=5), hp, None, run, quiet=True)
+    for inner in ("checkpoint.pt", "actor.pt"):
+        assert main(["play", "--episodes", "1", "--a", str(run / inner)]) == 2
+        err = capsys.readouterr().err
+        assert "pass the run directory" in err and len(err.strip().splitlines()) == 1
+    assert main(["play", "--episodes", "1", "--a", str(run)]) == 0
+
+
+def test_an_interrupted_command_says_how_to_resume(monkeypatch, capsys):
+    import agents.cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(agents.cli, "train_ego", interrupted)
+    assert main(["train-ego", "--method", "ppo", "--opponent", "random", "--out", "x", "--quiet"]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == "duel2d-league train-ego: interrupted; rerun the same command to resume"

@@ -149,3 +149,16 @@ def test_missing_and_invalid_files_are_config_errors(tmp_path):
 def test_config_is_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         DuelConfig().eta = 0.5
+
+
+def test_written_comments_give_a_range_only_where_there_is_one():
+    from agents.config import TrainConfig
+    from agents.methods import RunSpec
+
+    text = TrainConfig().to_toml() + RunSpec().to_toml()
+    comments = dict(zip(text.splitlines()[1::2], text.splitlines()[0::2]))
+    assert comments["eval_deterministic = false"].endswith("primary figure)")   # a bool: no "(in [-inf, inf])"
+    assert comments['opponent = "stationary"'].endswith("or an opponent file")
+    assert comments["seed = 0"].endswith("(in [0, 4294967295])")
+    assert comments['seat = "a"'].endswith("(one of 'a', 'b')")
+    assert "[-inf, inf]" not in text
