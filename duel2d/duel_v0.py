@@ -16,7 +16,8 @@ O1 = [-5, -1] x [-2, 4] and O2 = [1, 5] x [-4, 2]. Seat ``a`` spawns uniformly i
 [-9, -6]^2, seat ``b`` in [6, 9]^2, at rest, each heading toward the centre.
 
 **Actions.** An acceleration (ax, ay) in the agent's own frame. Finite values outside the
-box are clipped (a Gaussian policy samples unbounded raw actions); NaN or inf is an error.
+box are clipped (a Gaussian policy samples unbounded raw actions); NaN or inf is an error. The
+AEC form refuses a bad action at its own agent's turn, and that agent stays selected.
 Speed is clamped to v_max = 2 m/s. Walls and obstacles reflect an agent with the damped
 mirror ``v <- eta (v - 2 (v . n) n)``, eta = 0.8. Agents pass through each other.
 
@@ -64,6 +65,7 @@ Every constant and formula is fixed by ``docs/model.md`` §1.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -71,7 +73,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import OrderEnforcingWrapper
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from duel2d.layout import ACT_DIM, ENCODING, KINEMATICS, OBS_DIM
 from duel2d.outcome import Outcome
@@ -91,9 +93,10 @@ def parallel_env(render_mode: str | None = None, config: DuelConfig | None = Non
     return DuelEnv(render_mode=render_mode, config=config, **overrides)
 
 
-def raw_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
-    """The AEC form, converted from the parallel env by PettingZoo's own wrapper."""
-    return parallel_to_aec(parallel_env(render_mode=render_mode, config=config, **overrides))
+def raw_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any) -> DuelAECEnv:
+    """The AEC form, converted from the parallel env by PettingZoo's own wrapper (``env()`` adds the
+    order enforcing)."""
+    return DuelAECEnv(parallel_env(render_mode=render_mode, config=config, **overrides))
 
 
 def env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
@@ -228,6 +231,8 @@ class DuelEnv(ParallelEnv):
         if not self.agents:
             raise ValueError("step() called with no live agents: the episode has ended (or never began); "
                              "call reset() first")
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         if len(actions) != 2 or "a" not in actions or "b" not in actions:
             _check_action_keys(actions)
         cfg = self.config
@@ -353,6 +358,21 @@ class DuelEnv(ParallelEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None
         return state
+
+
+class DuelAECEnv(parallel_to_aec_wrapper):
+    """PettingZoo's parallel-to-AEC wrapper around :class:`DuelEnv` that checks each action at its own turn.
+
+    PettingZoo's wrapper only stores seat a's action and hands both to the parallel step at seat b's
+    turn: a bad action of a's would be refused at b's turn, and at every later one (it stays stored),
+    until a reset. Checked here, it is refused at a's turn with nothing stored, and a stays selected."""
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        # A finished agent's step must pass None (PettingZoo's dead step); the wrapper checks that.
+        if not (self.terminations[agent] or self.truncations[agent]):
+            _action_pair(agent, action)
+        super().step(action)
 
 
 def _accelerate(v: list[float], ux: float, uy: float, a_max: float, dt: float, v_max: float) -> list[float]:

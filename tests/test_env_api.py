@@ -423,6 +423,80 @@ def test_a_refused_step_changes_nothing(bad_seat, bad):
     np.testing.assert_array_equal(act(env, (0.5, 0.0))[0]["a"], act(twin, (0.5, 0.0))[0]["a"])
 
 
+@pytest.mark.parametrize("actions", [None, [np.zeros(2), np.zeros(2)], (np.zeros(2), np.zeros(2)), np.zeros((2, 2)),
+                                     "ab"], ids=["none", "list", "tuple", "array", "string"])
+def test_actions_that_are_no_dict_are_refused_with_one_clear_error(actions):
+    env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, velocities={"a": (0.5, 0.25), "b": (-1.0, 0.0)})
+    before = env.state()
+    with pytest.raises(TypeError, match=r"^actions must be a dict \{agent: action\}, got "):
+        env.step(actions)
+    np.testing.assert_array_equal(env.state(), before)
+    assert env._steps == 0
+    twin, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, velocities={"a": (0.5, 0.25), "b": (-1.0, 0.0)})
+    np.testing.assert_array_equal(act(env, (1.0, 0.5))[0]["a"], act(twin, (1.0, 0.5))[0]["a"])
+
+
+def test_actions_in_a_read_only_mapping_are_accepted():
+    from types import MappingProxyType
+
+    env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
+    twin, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
+    actions = {"a": np.array([1.0, 0.5], np.float32), "b": np.array([-0.5, 2.0], np.float32)}
+    np.testing.assert_array_equal(env.step(MappingProxyType(actions))[0]["b"], twin.step(actions)[0]["b"])
+
+
+AEC_BAD_ACTIONS = [np.array([math.nan, 0.0], np.float32), np.zeros(3, np.float32), "up", None]
+AEC_BAD_IDS = ["nan", "len3", "string", "none"]
+
+
+def aec_turn_actions(seed):
+    rng = np.random.default_rng(seed)
+    return lambda: rng.uniform(-2.0, 2.0, 2).astype(np.float32)
+
+
+@pytest.mark.parametrize("bad_seat", ["a", "b"])
+@pytest.mark.parametrize("bad", AEC_BAD_ACTIONS, ids=AEC_BAD_IDS)
+def test_aec_env_refuses_a_bad_action_at_its_own_turn_and_changes_nothing(bad_seat, bad):
+    # PettingZoo's wrapper alone stored a's bad action and refused b's good one, turn after turn.
+    env, twin = duel_v0.env(max_cycles=25), duel_v0.env(max_cycles=25)
+    env.reset(seed=4)
+    twin.reset(seed=4)
+    draw_env, draw_twin = aec_turn_actions(1), aec_turn_actions(1)
+    for _ in range(2 if bad_seat == "a" else 3):  # one full cycle, then a's turn too when b is to be bad
+        env.step(draw_env())
+        twin.step(draw_twin())
+    assert env.agent_selection == bad_seat
+    before = (env.state(), env.unwrapped._steps, dict(env._cumulative_rewards), env.observe("a"), env.observe("b"))
+    for _ in range(2):  # the second try too: nothing was stored by the first
+        with pytest.raises(ValueError, match=f"^action for agent '{bad_seat}' "):
+            env.step(bad)
+        assert env.agent_selection == bad_seat
+    np.testing.assert_array_equal(env.state(), before[0])
+    assert env.unwrapped._steps == before[1] and env._cumulative_rewards == before[2]
+    np.testing.assert_array_equal(env.observe("a"), before[3])
+    np.testing.assert_array_equal(env.observe("b"), before[4])
+    # The episode then runs to its end exactly as the twin's, which never saw the bad action.
+    turns = 0
+    for agent, other in zip(env.agent_iter(), twin.agent_iter()):
+        assert agent == other
+        mine, theirs = env.last(), twin.last()
+        np.testing.assert_array_equal(mine[0], theirs[0])
+        assert mine[1:] == theirs[1:]
+        done = mine[2] or mine[3]
+        env.step(None if done else draw_env())
+        twin.step(None if done else draw_twin())
+        turns += 1
+    assert not env.agents and not twin.agents
+    assert env.unwrapped._steps == twin.unwrapped._steps > before[1]
+    assert turns >= 2
+
+
+def test_aec_env_is_pettingzoos_wrapper_so_its_converters_recognise_it():
+    from pettingzoo.utils.conversions import aec_to_parallel
+
+    assert isinstance(aec_to_parallel(duel_v0.env()), DuelEnv)
+
+
 @pytest.mark.parametrize("key", ["position", "velocity", "heading", "seed", "Positions"])
 def test_reset_refuses_an_unknown_option_naming_it_and_the_known_ones(key):
     env = duel_v0.parallel_env()
