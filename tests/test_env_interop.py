@@ -302,6 +302,9 @@ def test_torchrl_rollout_across_episode_ends(torchrl_modules, group_map):
     (group_a, index_a), (group_b, index_b) = groups[group_map]
     outcome_a = rollout["next", group_a, "info", "outcome"][:, index_a]
     outcome_b = rollout["next", group_b, "info", "outcome"][:, index_b]
+    # TorchRL stacks every info field as float32, bools and int codes too (README: cast before comparing).
+    assert {rollout["next", group_a, "info", key].dtype for key in ("outcome", "can_fire")} == {torch.float32}
+    outcome_a, outcome_b = outcome_a.long(), outcome_b.long()
     done = rollout["next", "done"].reshape(-1)
     assert done.sum() >= 10  # max_cycles = 120: at least 12 episodes ended
     assert set(outcome_a[done].tolist()) <= {int(Outcome.WIN), int(Outcome.LOSS), int(Outcome.DRAW)}
