@@ -238,21 +238,21 @@ def test_bad_config_exits_2_naming_the_key(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_tensorboard_needs_its_package(tmp_path, capsys):
-    try:
-        import torch.utils.tensorboard  # noqa: F401
-        installed = True
-    except ImportError:
-        installed = False
+def test_tensorboard_writes_the_scalars(tmp_path):
+    pytest.importorskip("torch.utils.tensorboard")
+    code = cli("--method", "ppo", "--opponent", "stationary", "--episodes", "1",
+               "--tensorboard", str(tmp_path / "tb"), "--out", str(tmp_path / "run"))
+    assert code == 0 and any((tmp_path / "tb").iterdir())
+
+
+def test_tensorboard_needs_its_package(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # as if tensorboard were not installed
     out = tmp_path / "run"
     code = cli("--method", "ppo", "--opponent", "stationary", "--episodes", "1",
                "--tensorboard", str(tmp_path / "tb"), "--out", str(out))
-    if installed:
-        assert code == 0 and any((tmp_path / "tb").iterdir())
-    else:
-        assert code == 2
-        assert "tensorboard" in capsys.readouterr().err
-        assert not out.exists() and not (tmp_path / "tb").exists()
+    assert code == 2
+    assert "pip install 'duel2d-league[tensorboard]'" in capsys.readouterr().err
+    assert not out.exists() and not (tmp_path / "tb").exists()
 
 
 def test_config_file_mirrors_the_defaults():
