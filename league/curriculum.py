@@ -23,6 +23,11 @@ learner (networks and optimiser states), so a kill at any point resumes where it
 finished stages are read back, the interrupted one continues from its checkpoint.
 ``opponent.pt`` is the last snapshot; ``stages.csv`` gathers every stage's evaluation
 points (win, loss and draw rates against the current partner) and ``stages.png`` plots them.
+
+Beyond docs/model.md §3 (off by default, ``[hardening] rounds = 0``): hardening rounds against
+exploiters (league/harden.py) follow stage 3 in ``out/hardening``, starting from ``opponent.pt``,
+which they leave as it is; their final B is ``out/hardening/opponent.pt``. ``--start-from FILE``
+runs the hardening rounds alone, from any opponent file, into ``--out``.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ import copy
 import csv
 import io
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +51,13 @@ from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.match import reset_policy
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
+from league.harden import (
+    HARDENING_DIR,
+    HardeningConfig,
+    default_exploiter,
+    read_hardening,
+    train_hardening,
+)
 from league.policy import save_policy
 
 
@@ -65,23 +77,26 @@ class CurriculumConfig(TomlConfig):
 
 @dataclass(frozen=True)
 class LeagueConfig:
-    """A whole ``configs/league.toml``: ``[curriculum]`` and ``[ppo]`` (agents.config.TrainConfig)."""
+    """A whole ``configs/league.toml``: ``[curriculum]``, ``[ppo]`` (agents.config.TrainConfig, B's learner),
+    ``[hardening]`` (league.harden.HardeningConfig) and ``[hardening.exploiter]`` (the exploiters' TrainConfig)."""
 
     curriculum: CurriculumConfig
     train: TrainConfig
+    hardening: HardeningConfig = field(default_factory=HardeningConfig)
+    exploiter: TrainConfig = field(default_factory=default_exploiter)
 
     @classmethod
     def from_toml(cls, path: str | Path | None) -> "LeagueConfig":
         if path is None:
             return cls(CurriculumConfig(), TrainConfig())
         values = read_toml(path)
-        unknown = sorted(set(values) - {"curriculum", "ppo"})
+        unknown = sorted(set(values) - {"curriculum", "ppo", "hardening"})
         if unknown:
             raise ConfigError(f"{path}: unknown key(s) or table(s) {', '.join(unknown)}; "
-                              f"expected the tables [curriculum] and [ppo]")
+                              f"expected the tables [curriculum], [ppo] and [hardening]")
         try:
             return cls(CurriculumConfig.from_dict(values.get("curriculum", {})),
-                       TrainConfig.from_dict(values.get("ppo", {})))
+                       TrainConfig.from_dict(values.get("ppo", {})), *read_hardening(values.get("hardening", {})))
         except ConfigError as err:
             raise ConfigError(f"{path}: {err}") from None
 
@@ -160,7 +175,8 @@ STAGE_COLUMNS = ("stage", "iteration", "partner", "episode", "total_episode", "e
 
 def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: bool = False,
                  duel_config: DuelConfig | None = None, on_stage=None) -> Path:
-    """Run (or resume) the whole curriculum into ``out``; returns the path of ``opponent.pt``.
+    """Run (or resume) the whole curriculum into ``out``; returns the path of the final opponent:
+    ``opponent.pt`` (stage 3), or ``hardening/opponent.pt`` after hardening rounds.
 
     ``on_stage(stage, trainer)`` is called after each stage (tests use it to stop part-way).
     """
@@ -206,6 +222,8 @@ def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_
                 iteration=config.curriculum.iterations, episodes=episodes_so_far)
     write_stages_csv(config.curriculum, out)
     plot_stages(out / "stages.csv", out / "stages.png")
+    if config.hardening.rounds:
+        return train_hardening(config, seed, out / HARDENING_DIR, opponent, quiet=quiet, duel_config=duel_config)
     return opponent
 
 
@@ -273,6 +291,10 @@ def add_train_opponent_parser(subparsers) -> None:
                              f"{defaults.selfplay_episodes})")
     parser.add_argument("--iterations", type=count(1), default=None,
                         help=f"self-play iterations (default: the config's; built in {defaults.iterations})")
+    parser.add_argument("--rounds", type=count(0), default=None,
+                        help="hardening rounds after stage 3 (default: the config's [hardening] rounds; built in 0)")
+    parser.add_argument("--start-from", default=None, metavar="FILE",
+                        help="run only the hardening rounds, from this opponent file, into --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(handler=run_train_opponent)
 
@@ -286,8 +308,13 @@ def run_train_opponent(args) -> int:
         if args.iterations is not None:
             overrides["iterations"] = args.iterations
         if overrides:
-            config = LeagueConfig(config.curriculum.replace(**overrides), config.train)
-        opponent = train_league(config, args.seed, args.out, quiet=args.quiet)
+            config = replace(config, curriculum=config.curriculum.replace(**overrides))
+        if args.rounds is not None:
+            config = replace(config, hardening=config.hardening.replace(rounds=args.rounds))
+        if args.start_from is not None:
+            opponent = train_hardening(config, args.seed, args.out, args.start_from, quiet=args.quiet)
+        else:
+            opponent = train_league(config, args.seed, args.out, quiet=args.quiet)
     except (ConfigError, TrainError, RunDirError) as err:
         print(f"duel2d-league train-opponent: error: {err}", file=sys.stderr)
         return 2
