@@ -1,5 +1,10 @@
 """Round-robin tournament of the league's snapshots and scripted partners (docs/model.md §3).
 
+The players are a league directory's ``snapshot_NN.pt`` files, the ``b_NN.pt`` files of its
+hardening rounds (league/harden.py; in the directory itself or in its ``hardening/``), any
+further opponent files (``--also``) and the scripted partners; a file whose network is one
+already playing (``b_00.pt`` is the opponent hardening started from) plays once.
+
 Every pair plays ``episodes`` seeded episodes in each seating (i in seat a and j in b, then
 the reverse). ``payoff[i, j]`` is i's win rate against j over both seatings; ratings are
 Elo, fitted to every game at once by maximum likelihood under the Bradley-Terry model
@@ -26,9 +31,11 @@ from agents.progress import StatusLine
 from agents.rundir import RunDirError, writable_dir
 from duel2d.match import play_episodes
 from duel2d.physics import DuelConfig
+from league.harden import HARDENING_DIR, weights_digest
 
 ELO_SCALE = 400.0 / math.log(10.0)  # Elo points per unit of log-odds
 SNAPSHOT_PATTERN = re.compile(r"snapshot_(\d+)\.pt$")
+HARDENED_PATTERN = re.compile(r"^b_(\d+)\.pt$")
 
 
 @dataclass(frozen=True)
@@ -144,10 +151,43 @@ def snapshot_paths(league_dir: str | Path) -> list[Path]:
     league_dir = Path(league_dir)
     if not league_dir.is_dir():
         raise FileNotFoundError(f"league directory not found: {league_dir}")
-    found = sorted((int(m.group(1)), p) for p in league_dir.iterdir() if (m := SNAPSHOT_PATTERN.search(p.name)))
+    found = _numbered(league_dir, SNAPSHOT_PATTERN)
     if not found:
         raise FileNotFoundError(f"{league_dir}: no snapshot_NN.pt files (is it a train-opponent output directory?)")
-    return [p for _, p in found]
+    return found
+
+
+def _numbered(folder: Path, pattern: re.Pattern) -> list[Path]:
+    if not folder.is_dir():
+        return []
+    found = []
+    for path in folder.iterdir():
+        match = pattern.search(path.name)
+        if match:
+            found.append((int(match.group(1)), path))
+    return [p for _, p in sorted(found)]
+
+
+def league_paths(league_dir: str | Path) -> list[Path]:
+    """A league directory's players: its snapshots, then its hardened Bs (its own, then its
+    ``hardening/`` directory's), each in order."""
+    league_dir = Path(league_dir)
+    if not league_dir.is_dir():
+        raise FileNotFoundError(f"league directory not found: {league_dir}")
+    found = [p for folder in (league_dir, league_dir / HARDENING_DIR)
+             for pattern in (SNAPSHOT_PATTERN, HARDENED_PATTERN) for p in _numbered(folder, pattern)]
+    if not found:
+        raise FileNotFoundError(f"{league_dir}: no snapshot_NN.pt or b_NN.pt files (is it a train-opponent output "
+                                f"directory?)")
+    return found
+
+
+def player_name(path: Path, taken: set[str]) -> str:
+    """The file's stem, else with its folder, else its whole path (unique: one file plays once)."""
+    for name in (path.stem, f"{path.parent.name}/{path.stem}"):
+        if name not in taken:
+            return name
+    return str(path)
 
 
 # --- command line ------------------------------------------------------------------------
@@ -158,7 +198,10 @@ SCRIPTED_PARTNERS = ("stationary", "bouncing")
 def add_tournament_parser(subparsers) -> None:
     parser = subparsers.add_parser("tournament", help="round robin of a league's snapshots and scripted partners",
                                    description=__doc__.split("\n\n")[0])
-    parser.add_argument("league_dir", metavar="LEAGUE", help="a train-opponent output directory (snapshot_NN.pt files)")
+    parser.add_argument("league_dir", metavar="LEAGUE",
+                        help="a train-opponent output directory (snapshot_NN.pt and hardening rounds' b_NN.pt files)")
+    parser.add_argument("--also", nargs="+", action="extend", default=[], metavar="FILE",
+                        help="more players: opponent files (or train-ego run directories), e.g. another league's")
     parser.add_argument("--episodes", type=count(1), default=100, help="episodes per pair and seating (default 100)")
     parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the first match (default 0)")
     parser.add_argument("--out", default=None, help="output directory (default LEAGUE_DIR/tournament)")
@@ -172,11 +215,17 @@ def run_tournament(args) -> int:
     from duel2d.scripted import make_policy
     from league.policy import OpponentFileError, load_policy
 
+    players, networks = {}, {}
     try:
-        players = {path.stem: (lambda seed, path=path: load_policy(path, seed=seed)) for path in
-                   snapshot_paths(args.league_dir)}
-        for player in players.values():
-            player(0)  # refuse a corrupt or foreign snapshot before playing anything
+        for path in league_paths(args.league_dir) + [Path(p) for p in args.also]:
+            if not path.exists():
+                raise FileNotFoundError(f"opponent file not found: {path}")
+            digest = weights_digest(load_policy(path).actor)  # refuses a corrupt or foreign file before any game
+            if digest in networks:
+                print(f"{path}: the same network as {networks[digest]}, which plays for both", file=sys.stderr)
+                continue
+            networks[digest] = name = player_name(path, set(players) | set(SCRIPTED_PARTNERS))
+            players[name] = lambda seed, path=path: load_policy(path, seed=seed)
     except (FileNotFoundError, OpponentFileError) as err:
         print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
         return 2

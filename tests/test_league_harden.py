@@ -293,3 +293,19 @@ def test_exploiters_take_the_paper_presets_hyperparameters():
     exploiter = LeagueConfig.from_toml("configs/league.toml").exploiter
     assert exploiter == EgoConfig.from_toml("configs/ego.toml").train.replace(precision=PRESETS["paper"].precision)
     assert LeagueConfig.from_toml(None).exploiter == exploiter  # the built-in default is the same
+
+
+def test_the_tournament_takes_hardened_bs_and_further_files_once_each(tmp_path, capsys):
+    league_dir, other = tmp_path / "league", tmp_path / "other"
+    for path, seed in ((league_dir / "snapshot_01.pt", 0),
+                       (league_dir / "hardening" / "b_00.pt", 0),  # hardening started from snapshot 1: plays once
+                       (league_dir / "hardening" / "b_01.pt", 1),
+                       (other / "snapshot_01.pt", 2)):             # another league's snapshot of the same name
+        start_file(path, seed=seed, config=DuelConfig())
+    assert main(["tournament", str(league_dir), "--also", str(other / "snapshot_01.pt"), "--episodes", "1",
+                 "--quiet"]) == 0
+    assert "the same network as snapshot_01" in capsys.readouterr().err
+    names = {r["player"] for r in read_rows(league_dir / "tournament" / "ratings.csv")}
+    assert names == {"snapshot_01", "b_01", "other/snapshot_01", "stationary", "bouncing"}
+    assert main(["tournament", str(league_dir), "--also", str(tmp_path / "missing.pt"), "--quiet"]) == 2
+    assert "not found" in capsys.readouterr().err
