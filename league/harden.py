@@ -375,7 +375,7 @@ def _train_b(config: LeagueConfig, run: RunSpec, out: Path, k: int, state: dict[
     return train_ego(run, config.train, None, out / f"harden_{k:02d}" / "b", quiet=quiet,
                      make_opponent=lambda s: LeagueMix(pools, s, duel_config), on_iteration=on_iteration,
                      duel_config=duel_config, init_learner=state,
-                     label=f"hardening round {k}/{cfg.rounds}: B vs the mixture")
+                     label=f"hardening round {k}: B vs the mixture")
 
 
 # --- rounds.csv and rounds.png ------------------------------------------------------------
