@@ -49,6 +49,7 @@ from agents.methods import RunSpec, make_learner
 from agents.networks import Actor, ActorPolicy
 from agents.progress import progress_enabled
 from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
+from agents.stacked import StackedActor
 from agents.train import (
     TrainedRun,
     TrainError,
@@ -162,10 +163,49 @@ class Pool:
     weights: np.ndarray
 
 
+class ActorGroup:
+    """Actors of one layout as one batch policy: row i is played by ``actors[row_member[i]]``, all of them
+    in one stacked forward (agents.stacked), each sampling with a generator of its own seed.
+
+    One forward instead of one per member: B's partner has up to 17 networks in 16 arenas, and
+    acting for them one by one took several times as long as B's own update.
+    """
+
+    def __init__(self, actors: list[Actor], seeds: list[int], row_member: np.ndarray):
+        self.net = StackedActor.from_actors(actors)
+        self.rows = [np.flatnonzero(np.asarray(row_member) == j) for j in range(len(actors))]
+        self.width = max(len(rows) for rows in self.rows)
+        self.generators = [torch.Generator().manual_seed(seed) for seed in seeds]
+
+    def __getstate__(self) -> dict:
+        # torch generators do not pickle; their states do (checkpoints pickle B's partner).
+        return {**self.__dict__, "generators": [g.get_state() for g in self.generators]}
+
+    def __setstate__(self, state: dict) -> None:
+        generators = [torch.Generator() for _ in state["generators"]]
+        for generator, saved in zip(generators, state.pop("generators")):
+            generator.set_state(saved)
+        self.__dict__.update(state, generators=generators)
+
+    @torch.no_grad()
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        blocks = obs.new_zeros((len(self.rows), self.width, obs.shape[-1]))
+        for j, rows in enumerate(self.rows):
+            blocks[j, :len(rows)] = obs[rows]
+        mean, log_std = self.net(blocks)
+        actions = np.empty((len(obs), mean.shape[-1]), dtype=np.float32)
+        for j, (rows, generator) in enumerate(zip(self.rows, self.generators)):
+            noise = torch.randn((len(rows), mean.shape[-1]), generator=generator)  # Actor.sample's draw
+            actions[rows] = (mean[j, :len(rows)] + log_std[j, :len(rows)].exp() * noise).numpy()
+        return actions
+
+
 class LeagueMix:
     """B's partner in a hardening round: a :class:`league.curriculum.PartnerMix` laid out for the arenas it
     first sees (16 in training, 50 in an evaluation), each pool getting its share of them and each member its
-    weight's share of its pool's (:func:`apportion`), ties drawn with ``seed``. A member keeps its arenas."""
+    weight's share of its pool's (:func:`apportion`), ties drawn with ``seed``. A member keeps its arenas; the
+    actors of one layout play as one :class:`ActorGroup`."""
 
     def __init__(self, pools: list[Pool], seed: int, duel_config: DuelConfig | None = None):
         self.pools, self.seed, self.duel_config = pools, seed, duel_config
@@ -177,17 +217,28 @@ class LeagueMix:
 
         rng = np.random.default_rng(self.seed)
         members, assignment = [], []
+        groups: dict[tuple, tuple[int, list, list, list]] = {}  # layout -> (member index, actors, seeds, rows)
         for pool, arenas in zip(self.pools, apportion([p.share for p in self.pools], n, rng)):
             for member, count in zip(pool.members, apportion(pool.weights, arenas, rng)):
-                if count:
+                if not count:
+                    continue
+                seed = int(rng.integers(2**31))
+                if isinstance(member, str):
                     assignment += [len(members)] * int(count)
-                    members.append(self._policy(member, int(rng.integers(2**31))))
+                    members.append(make_policy(member, seed, self.duel_config))
+                    continue
+                key = tuple(sorted(member.layout().items()))
+                if key not in groups:
+                    groups[key] = (len(members), [], [], [])
+                    members.append(None)
+                index, actors, seeds, rows = groups[key]
+                assignment += [index] * int(count)
+                rows += [len(actors)] * int(count)  # the group's rows come in arena order
+                actors.append(member)
+                seeds.append(seed)
+        for index, actors, seeds, rows in groups.values():
+            members[index] = ActorGroup(actors, seeds, np.array(rows))
         return PartnerMix(members, np.array(assignment, dtype=np.intp))
-
-    def _policy(self, member, seed: int):
-        if isinstance(member, str):
-            return make_policy(member, seed, self.duel_config)
-        return ActorPolicy(copy.deepcopy(member), seed=seed)
 
     def _mix(self, n: int):
         if self.mix is None:
@@ -315,6 +366,7 @@ def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str
 def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0: Actor, start_episodes: int,
                      quiet: bool, duel_config: DuelConfig, on_iteration) -> Path:
     cfg = config.hardening
+    torch.set_num_threads(config.train.torch_threads)  # rounds.csv's evaluations run before any sub-run sets it
     check_manifest(out, manifest_text(config, seed, start, weights_digest(b0)))
     bs = [b0]  # B_0, B_1, ...
     save_policy(out / "b_00.pt", b0, duel_config, kind="snapshot", stage=STAGE, iteration=0, episodes=start_episodes)

@@ -7,6 +7,7 @@ so that the rounds' bookkeeping is what is tested, not what they learn.
 import csv
 import pickle
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from duel2d.config import ConfigError
 from duel2d.scripted import Bouncing, Still
 from league.curriculum import CurriculumConfig, LeagueConfig, train_league
 from league.harden import (
+    ActorGroup,
     HardeningConfig,
     LeagueMix,
     Pool,
@@ -31,6 +33,7 @@ from league.policy import read_policy_file, save_policy
 from study.cli import main
 from study.grid import PRESETS
 
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 DC = DuelConfig(max_cycles=200)  # short episodes: a round takes seconds
 TINY = TrainConfig(num_envs=8, num_steps=32, minibatch=64, epochs=1, hidden_units=16, hidden_layers=2,
                    eval_every=10, eval_episodes=8)
@@ -170,17 +173,34 @@ def test_pfsp_weights_follow_the_exploiters_win_rates():
     np.testing.assert_array_equal(exploiter_weights([0.0, 0.0], "pfsp", 2.0), [1, 1])  # nothing to prefer
 
 
-def members_by_source(mix, actors):
-    """Arenas per source: the index of the actor a member copies, or the scripted partner's class name."""
+def arenas_by_source(mix, actors):
+    """Arenas per source: the index of the actor a member plays, or the scripted partner's class name."""
     counts = {}
     for m, member in enumerate(mix.members):
-        if isinstance(member, ActorPolicy):
-            key = next(i for i, a in enumerate(actors)
-                       if all(torch.equal(p, q) for p, q in zip(member.actor.parameters(), a.parameters())))
+        if isinstance(member, ActorGroup):
+            for j, rows in enumerate(member.rows):
+                played = member.net.export(j)
+                key = next(i for i, a in enumerate(actors)
+                           if all(torch.equal(p, q) for p, q in zip(played.parameters(), a.parameters())))
+                counts[key] = counts.get(key, 0) + len(rows)
         else:
             key = type(member).__name__
-        counts[key] = counts.get(key, 0) + int(np.sum(mix.assignment == m))
+            counts[key] = counts.get(key, 0) + int(np.sum(mix.assignment == m))
     return counts
+
+
+def test_an_actor_group_plays_each_row_as_its_actor_alone():
+    torch.manual_seed(0)
+    actors = [Actor(28, 2, 8, 1), Actor(28, 2, 8, 1)]
+    group = ActorGroup(actors, [5, 6], np.array([0, 1, 0]))
+    alone = [ActorPolicy(actors[0], seed=5), ActorPolicy(actors[1], seed=6)]
+    for _ in range(3):
+        obs = np.random.default_rng(0).normal(size=(3, 28)).astype(np.float32)
+        actions = group(obs)
+        np.testing.assert_allclose(actions[[0, 2]], alone[0](obs[[0, 2]]), atol=1e-6)
+        np.testing.assert_allclose(actions[[1]], alone[1](obs[[1]]), atol=1e-6)
+    resumed = pickle.loads(pickle.dumps(group))  # checkpoints pickle B's partner, generators included
+    np.testing.assert_array_equal(resumed(obs), group(obs))
 
 
 def test_the_mixture_gives_each_pool_its_share_and_each_exploiter_its_weight():
@@ -191,7 +211,7 @@ def test_the_mixture_gives_each_pool_its_share_and_each_exploiter_its_weight():
     mix = LeagueMix(pools, seed=0, duel_config=DC)
     actions = mix(np.zeros((16, 28), dtype=np.float32))
     assert actions.shape == (16, 2)
-    counts = members_by_source(mix.mix, exploiters + past)
+    counts = arenas_by_source(mix.mix, exploiters + past)
     # 12 exploiter arenas: 9 and 3 by the weights 0.9 and 0.3, none for the exploiter that never won.
     assert (counts.get(0), counts.get(1), counts.get(2)) == (9, 3, None)
     assert (counts[3], counts[4], counts["Still"], counts["Bouncing"]) == (1, 1, 1, 1)
@@ -200,7 +220,7 @@ def test_the_mixture_gives_each_pool_its_share_and_each_exploiter_its_weight():
     # An evaluation's 50 arenas: 38, 6 and 6; uniform weights share the exploiters' 38 evenly.
     uniform = LeagueMix([Pool(0.75, exploiters, np.ones(3)), *pools[1:]], seed=1, duel_config=DC)
     uniform.reset(np.ones(50, dtype=bool))
-    counts = members_by_source(uniform.mix, exploiters + past)
+    counts = arenas_by_source(uniform.mix, exploiters + past)
     assert sorted(counts[i] for i in range(3)) == [12, 13, 13]
     assert (counts[3] + counts[4], counts["Still"] + counts["Bouncing"]) == (6, 6)
     assert isinstance(pickle.loads(pickle.dumps(uniform)).mix.members[-1], (Still, Bouncing))  # checkpoints pickle it
@@ -290,8 +310,8 @@ def test_bad_starts_are_refused_in_one_line(tmp_path, capsys):
 
 
 def test_exploiters_take_the_paper_presets_hyperparameters():
-    exploiter = LeagueConfig.from_toml("configs/league.toml").exploiter
-    assert exploiter == EgoConfig.from_toml("configs/ego.toml").train.replace(precision=PRESETS["paper"].precision)
+    exploiter = LeagueConfig.from_toml(CONFIGS / "league.toml").exploiter
+    assert exploiter == EgoConfig.from_toml(CONFIGS / "ego.toml").train.replace(precision=PRESETS["paper"].precision)
     assert LeagueConfig.from_toml(None).exploiter == exploiter  # the built-in default is the same
 
 
