@@ -486,7 +486,7 @@ def plot_rounds(csv_path: Path, png_path: Path) -> None:
         rows = list(csv.DictReader(fh))
     figure = Figure(figsize=(11, 4))
     FigureCanvasAgg(figure)
-    left, right = figure.subplots(1, 2, sharey=True)
+    left, right = figure.subplots(1, 2, sharex=True, sharey=True)
     measured = [r for r in rows if r["exploiter_win_rate"]]
     x = [int(r["round"]) - 1 for r in measured]  # round k's exploiters measure B_{k-1}
     if measured:
@@ -505,10 +505,12 @@ def plot_rounds(csv_path: Path, png_path: Path) -> None:
         right.plot(xb, [float(r[f"vs_{partner}_loss_rate"]) for r in trained], "x--", color=colour, alpha=0.6,
                    label=f"loss rate vs {partner}")
     right.set_title("B_k (seat b) against the start (B_0) and the scripted partners")
+    last = max(x + xb)
     for ax in (left, right):
         ax.set_xlabel("k (B_k: B after hardening round k)")
+        ax.set_xticks(range(last + 1))
+        ax.set_xlim(-0.25, last + 0.25)
         ax.set_ylim(0, 1)
-        ax.xaxis.get_major_locator().set_params(integer=True)
         ax.legend(fontsize=7)
     left.set_ylabel("final rate")
     figure.tight_layout()
