@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import hashlib
 import io
 import math
 import sys
@@ -46,7 +45,7 @@ import torch
 
 from agents.config import TrainConfig, differing_keys
 from agents.methods import RunSpec, make_learner
-from agents.networks import Actor, ActorPolicy
+from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import progress_enabled
 from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
 from agents.stacked import StackedActor
@@ -261,15 +260,6 @@ class LeagueMix:
 class Exploiter:
     actor: Actor
     rates: dict[str, float]   # final win, loss and draw rate against the B it trained against
-
-
-def weights_digest(actor: Actor) -> str:
-    """SHA-256 of an actor's layout and weights: the same network, whatever file it came from."""
-    digest = hashlib.sha256(repr(sorted(actor.layout().items())).encode())
-    for key, tensor in sorted(actor.state_dict().items()):
-        digest.update(key.encode())
-        digest.update(tensor.detach().contiguous().numpy().tobytes())
-    return digest.hexdigest()
 
 
 def start_actor(start: Path, b_hp: TrainConfig, duel_config: DuelConfig) -> tuple[Actor, int]:

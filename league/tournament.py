@@ -27,11 +27,12 @@ from scipy.optimize import minimize
 from scipy.special import expit, log_expit
 
 from agents.cli import count, seed_arg
+from agents.networks import weights_digest
 from agents.progress import StatusLine
 from agents.rundir import RunDirError, writable_dir
 from duel2d.match import play_episodes
 from duel2d.physics import DuelConfig
-from league.harden import HARDENING_DIR, weights_digest
+from league.harden import HARDENING_DIR
 
 ELO_SCALE = 400.0 / math.log(10.0)  # Elo points per unit of log-odds
 SNAPSHOT_PATTERN = re.compile(r"snapshot_(\d+)\.pt$")
