@@ -43,9 +43,8 @@ def compare(a: str, b: str, episodes: int | None = None) -> str:
             vb = [float(measure(_upto(runs_b[s].columns, column, episodes))) for s in seeds]
             test = stats.paired_test(vb, va)
             p = f"{test.p_value:.4g}" if test.reason is None else f"n/a ({test.reason})"
-            d_z = f"{test.d_z:.2f}" if np.isfinite(test.d_z) else "n/a"
             lines.append(f"| `{group}` | {name} | {len(seeds)} | {np.mean(va):.3f} | {np.mean(vb):.3f} | "
-                         f"{test.mean_diff:+.3f} | {p} | {d_z} |")
+                         f"{test.mean_diff:+.3f} | {p} | {stats.format_dz(test)} |")
     return "\n".join(lines)
 
 

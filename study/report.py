@@ -243,11 +243,11 @@ def render_paired(title: str, tests: dict, groups: list[str], baseline: str) -> 
         if test is None or reason is not None:
             diff = _f(test.mean_diff, "+.3f") if test is not None else "n/a"
             out.append(f"| `{group}` | {len(paired)} | {diff} | n/a | n/a | "
-                       f"{_dz(test.d_z) if test is not None else 'n/a'} | skipped |")
+                       f"{stats.format_dz(test)} | skipped |")
             notes.append(f"`{group}`: {reason}")
             continue
         out.append(f"| `{group}` | {test.n} | {_f(test.mean_diff, '+.3f')} | {test.statistic:g} | "
-                   f"{test.p_value:.4g} | {_dz(test.d_z)} | {test.stars} |")
+                   f"{test.p_value:.4g} | {stats.format_dz(test)} | {test.stars} |")
         if test.nonzero < test.n:
             notes.append(f"`{group}`: {test.n - test.nonzero} zero difference(s) dropped by the test "
                          f"(ranks over {test.nonzero} pairs)")
@@ -255,7 +255,8 @@ def render_paired(title: str, tests: dict, groups: list[str], baseline: str) -> 
         notes.append(f"no `{baseline}` runs: nothing to test against")
     out += ["", f"Differences: method - {baseline}, per seed. `scipy.stats.wilcoxon(d, alternative='two-sided')` "
                 "(exact distribution for small samples; zero differences dropped); d_z = mean(d) / SD(d), "
-                "ddof = 1; * p < 0.05, ** p < 0.01."]
+                "ddof = 1, undefined where SD(d) is zero up to rounding (<= 1e-12 max(1, |mean(d)|)); "
+                "* p < 0.05, ** p < 0.01."]
     return out + ([""] + [f"- {line}" for line in notes] if notes else [])
 
 
@@ -390,9 +391,9 @@ def measure_rows(groups: list[str], table: dict[str, dict[str, dict[int, float]]
                 spec = "+,.0f" if episodes else "+.3f"
                 if test is None or reason is not None:
                     cells += [_f(test.mean_diff, spec) if test is not None else "n/a", "n/a",
-                              _dz(test.d_z) if test is not None else "n/a", "skipped"]
+                              stats.format_dz(test), "skipped"]
                 else:
-                    cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", _dz(test.d_z), test.stars]
+                    cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", stats.format_dz(test), test.stars]
             out.append("| " + " | ".join(cells) + " |")
     return out
 
@@ -609,12 +610,6 @@ def render_wall_time(study: Study) -> list[str]:
 
 def _f(x: float, spec: str = ".3f") -> str:
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
-
-
-def _dz(x: float) -> str:
-    if math.isinf(x):
-        return "+inf" if x > 0 else "-inf"
-    return _f(x, ".2f")
 
 
 def _seeds(seeds: list[int]) -> str:

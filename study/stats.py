@@ -9,7 +9,11 @@ Everything but Cohen's d_z comes from numpy and scipy.stats:
   (``scipy.stats.wilcoxon``, its defaults: zero differences dropped, ``zero_method="wilcox"``,
   the exact distribution for small samples) on the seed-paired final win rates, and
   Cohen's d_z = mean(d) / SD(d) (``ddof=1``) on the paired differences d = method - baseline,
-  the one formula written here by hand.
+  the one formula written here by hand. d_z is undefined (nan, printed "undefined") when
+  SD(d) <= 1e-12 * max(1, |mean(d)|): differences equal but for float rounding would
+  otherwise give a d_z of 1e14 or more. The measures compared (rates, J_hat, episode counts)
+  are of order 1 or larger and resolved no finer than 1/500 (a 10-point mean of 50-game
+  rates), so that bound sits far below any real spread and far above float64's rounding.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from scipy import stats
 
 CONFIDENCE = 0.95
 FINAL_POINTS = 10
+SD_ROUNDING = 1e-12   # an SD at most this (times max(1, |mean|)) is zero but for rounding
 
 
 def final_value(points: Sequence[float], last: int = FINAL_POINTS) -> float:
@@ -71,14 +76,15 @@ def summarize(values: Sequence[float], confidence: float = CONFIDENCE) -> Summar
 
 
 def cohens_dz(differences: Sequence[float]) -> float:
-    """Cohen's d_z = mean(d) / SD(d), ddof=1; +-inf when every difference is the same non-zero
-    value, nan when all are zero or there are fewer than two."""
+    """Cohen's d_z = mean(d) / SD(d), ddof=1; nan (undefined) below two differences or when SD(d)
+    is zero or within rounding of zero (see :data:`SD_ROUNDING`)."""
     d = np.asarray(differences, dtype=float)
     if d.size < 2:
         return math.nan
-    if np.all(d == d[0]):  # SD 0 (but for rounding in the mean)
-        return math.nan if d[0] == 0.0 else math.copysign(math.inf, d[0])
-    return float(d.mean()) / float(d.std(ddof=1))
+    mean, sd = float(d.mean()), float(d.std(ddof=1))
+    if sd <= SD_ROUNDING * max(1.0, abs(mean)):
+        return math.nan
+    return mean / sd
 
 
 def stars(p: float) -> str:
@@ -123,3 +129,11 @@ def paired_test(method: Sequence[float], baseline: Sequence[float]) -> PairedTes
                           "every paired difference is zero: no test possible (and d_z undefined)")
     result = stats.wilcoxon(d, alternative="two-sided")
     return PairedTest(n, mean_diff, float(result.statistic), float(result.pvalue), d_z, nonzero, None)
+
+
+def format_dz(test: PairedTest | None) -> str:
+    """A table cell for a test's d_z: ``undefined`` where two or more pairs have an SD of zero (up
+    to rounding), ``n/a`` where there is no test."""
+    if test is None or test.n < 2:
+        return "n/a"
+    return "undefined" if math.isnan(test.d_z) else f"{test.d_z:.2f}"

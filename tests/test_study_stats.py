@@ -121,9 +121,17 @@ def test_fewer_than_two_pairs_give_a_reason():
     assert math.isnan(test.p_value)
 
 
-def test_equal_nonzero_differences_give_infinite_dz():
-    assert stats.cohens_dz([0.1, 0.1, 0.1]) == math.inf
-    assert stats.cohens_dz([-0.1, -0.1]) == -math.inf
+def test_dz_is_undefined_where_the_sd_is_zero_up_to_rounding():
+    assert math.isnan(stats.cohens_dz([0.1, 0.1, 0.1]))
+    assert math.isnan(stats.cohens_dz([-0.1, -0.1]))
+    # draw rates whose differences are equal but for float rounding: SD ~1e-17, once a d_z of ~1e15
+    differences = [0.1 - 0.0, 0.3 - 0.2, 0.9 - 0.8]
+    assert len(set(differences)) > 1
+    assert math.isnan(stats.cohens_dz(differences))
+    test = stats.paired_test([0.1, 0.3, 0.9], [0.0, 0.2, 0.8])
+    assert math.isnan(test.d_z) and stats.format_dz(test) == "undefined"
+    assert stats.format_dz(stats.paired_test([0.5], [0.3])) == "n/a"
+    assert stats.cohens_dz([0.1, 0.1 + 1e-6]) == pytest.approx(0.1 / (1e-6 / math.sqrt(2)), rel=1e-4)
 
 
 def test_stars_thresholds():
