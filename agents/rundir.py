@@ -11,8 +11,15 @@
 - ``.run.lock``: held (``flock``) by the one process that writes the run.
 
 What a finished, intact run is, is decided here once, from the files a published study
-keeps (``config.toml`` and the CSVs, never the checkpoint), and both the sweep and the
-report ask :meth:`RunDir.status`. A damaged file is named with what is wrong and what to do.
+keeps (``config.toml`` and the CSVs), and both the sweep and the report ask
+:meth:`RunDir.status`. A damaged file is named, with its line, with what is wrong and what
+to do. Damage is: an unreadable or non-finite cell, a rate outside [0, 1], win, loss and draw
+rates that do not sum to 1, evaluation points out of order, and a last row cut short. The
+one row cut short that is not damage is the half row a kill mid-append leaves in a run that
+will resume: the trainer appends rows, then checkpoints, and a resume rewrites each CSV to
+the rows its checkpoint knows, which cuts that row. Only the sweep, which is about to resume
+the run, opens the checkpoint to tell; the report does not (see :meth:`RunDir.status`), so to
+the report any row cut short is damage.
 
 Every file is written whole or not at all (a tmp file, then ``os.replace``), so a kill
 never leaves half a file. Checkpoints and opponent files are ``torch.save`` archives: zip
@@ -40,6 +47,8 @@ from agents.config import differing_keys
 CONFIG_FILE, EVAL_FILE, TRAIN_FILE = "config.toml", "eval.csv", "train.csv"
 CHECKPOINT_FILE, ERROR_FILE, LOCK_FILE = "checkpoint.pt", "error.txt", ".run.lock"
 EVAL_COLUMNS = ("episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta")
+RATE_COLUMNS = ("win_rate", "loss_rate", "draw_rate")
+RATE_SUM_TOLERANCE = 1e-6   # rates of whole-episode counts, printed at full precision: their sums are off by ~1e-16
 
 
 class RunDirError(ValueError):
@@ -176,9 +185,16 @@ class RunStatus:
     note: str = ""
 
 
-def read_csv_columns(path: Path, required: tuple[str, ...], finite: bool) -> dict[str, np.ndarray]:
+def read_csv_columns(path: Path, required: tuple[str, ...], finite: bool,
+                     resume_rows: int | None = None) -> dict[str, np.ndarray]:
     """A CSV's columns as float arrays; DamagedFileError for a missing column, an unreadable row,
-    or (``finite``) a non-finite cell. A last row cut short by a kill mid-write is dropped."""
+    or (``finite``) a non-finite cell.
+
+    A last row cut short is damage too, but for one case: ``resume_rows``, the rows a resume
+    from the run's checkpoint keeps, is given and the cut row lies beyond them; then it is
+    the half row a kill mid-append leaves, the resume rewrites the file without it, and it is
+    dropped here.
+    """
     with path.open(newline="") as fh:
         rows = list(csv.reader(fh))
     if not rows:
@@ -189,13 +205,17 @@ def read_csv_columns(path: Path, required: tuple[str, ...], finite: bool) -> dic
         raise DamagedFileError(f"{path}: not a {path.name} (no column {', '.join(missing)}; columns: "
                                f"{', '.join(header) or 'none'})")
     body = rows[1:]
-    if body and len(body[-1]) != len(header):
-        body = body[:-1]  # the half row a kill mid-append leaves; the resume rewrites it
+    if body and len(body[-1]) < len(header) and resume_rows is not None and len(body) - 1 >= resume_rows:
+        body = body[:-1]
     values = np.empty((len(body), len(header)))
     for i, row in enumerate(body, start=2):
         try:
             if len(row) != len(header):
-                raise ValueError(f"{len(row)} cells, the header has {len(header)}")
+                cut = ""
+                if i == len(body) + 1 and len(row) < len(header):
+                    cut = (": cut short" if resume_rows is None else
+                           f": cut short, within the {resume_rows} rows the run's checkpoint keeps")
+                raise ValueError(f"{len(row)} cells, the header has {len(header)}{cut}")
             values[i - 2] = [float(cell) for cell in row]
         except ValueError as err:
             raise DamagedFileError(f"{path}, line {i}: unreadable row ({err})") from None
@@ -203,6 +223,24 @@ def read_csv_columns(path: Path, required: tuple[str, ...], finite: bool) -> dic
             bad = [header[j] for j in np.flatnonzero(~np.isfinite(values[i - 2]))]
             raise DamagedFileError(f"{path}, line {i}: non-finite {', '.join(bad)}")
     return {name: values[:, j] for j, name in enumerate(header)}
+
+
+def check_rates(path: Path, columns: dict[str, np.ndarray]) -> None:
+    """DamagedFileError at the first row with a rate outside [0, 1], or whose win, loss and draw
+    rates do not sum to 1 (within :data:`RATE_SUM_TOLERANCE`): every evaluation episode ends in
+    exactly one of the three."""
+    rates = np.stack([columns[name] for name in RATE_COLUMNS], axis=1)
+    outside = np.flatnonzero(((rates < 0) | (rates > 1)).any(axis=1))
+    sums = rates.sum(axis=1)
+    unsummed = np.flatnonzero(np.abs(sums - 1) > RATE_SUM_TOLERANCE)
+    first = min([*outside[:1], *unsummed[:1]], default=None)
+    if first is None:
+        return
+    if first in outside:
+        bad = ", ".join(f"{name} {rates[first, j]:g}" for j, name in enumerate(RATE_COLUMNS)
+                        if not 0 <= rates[first, j] <= 1)
+        raise DamagedFileError(f"{path}, line {first + 2}: {bad} outside [0, 1]")
+    raise DamagedFileError(f"{path}, line {first + 2}: win, loss and draw rates sum to {sums[first]:.6g}, not 1")
 
 
 class RunDir:
@@ -248,10 +286,13 @@ class RunDir:
             return None
         return np.arange(0, episodes // every * every + 1, every, dtype=float)
 
-    def read_eval(self, episodes: int | None = None, eval_every: int | None = None) -> dict[str, np.ndarray]:
-        """eval.csv's columns, checked: finite cells, evaluation points 0, e, 2e, ... in order, none
-        past the run's length. Run length and e come from config.toml, else from the arguments."""
-        columns = read_csv_columns(self.eval_path, EVAL_COLUMNS, finite=True)
+    def read_eval(self, episodes: int | None = None, eval_every: int | None = None,
+                  resume_rows: int | None = None) -> dict[str, np.ndarray]:
+        """eval.csv's columns, checked: finite cells, rates in [0, 1] that sum to 1, evaluation points
+        0, e, 2e, ... in order, none past the run's length. Run length and e come from config.toml,
+        else from the arguments; ``resume_rows``: see :func:`read_csv_columns`."""
+        columns = read_csv_columns(self.eval_path, EVAL_COLUMNS, finite=True, resume_rows=resume_rows)
+        check_rates(self.eval_path, columns)
         found = columns["episode"]
         planned = self._planned(found, episodes, eval_every)
         if planned is None:  # the spacing of the rows is all there is to check against
@@ -267,18 +308,35 @@ class RunDir:
                                    f"episode {planned[i]:g} belongs (a repeated or missing row?)")
         return columns
 
-    def read_train(self) -> dict[str, np.ndarray]:
-        """train.csv's columns (NaN allowed: a statistic with no data that iteration), iterations 1, 2, ..."""
-        columns = read_csv_columns(self.train_path, ("iteration",), finite=False)
+    def read_train(self, resume_rows: int | None = None) -> dict[str, np.ndarray]:
+        """train.csv's columns (NaN allowed: a statistic with no data that iteration), iterations 1, 2, ...;
+        ``resume_rows``: see :func:`read_csv_columns`."""
+        columns = read_csv_columns(self.train_path, ("iteration",), finite=False, resume_rows=resume_rows)
         if not np.array_equal(columns["iteration"], np.arange(1, columns["iteration"].size + 1)):
             raise DamagedFileError(f"{self.train_path}: iterations are not 1, 2, ... in order (a repeated row?)")
         return columns
+
+    def resume_rows(self) -> tuple[int, int]:
+        """(eval.csv rows, train.csv rows) that a resume from the checkpoint keeps; DamagedFileError
+        for a checkpoint that is damaged or holds no such counts."""
+        saved = load_checkpoint(self.checkpoint_path, weights_only=False)
+        rows = (saved.get("eval_rows"), saved.get("train_rows")) if isinstance(saved, dict) else (None, None)
+        if not all(isinstance(n, int) and n >= 0 for n in rows):
+            raise DamagedFileError(f"{self.checkpoint_path}: no row counts of eval.csv and train.csv; delete "
+                                   f"{self.path} to start that run from nothing")
+        return rows
 
     def status(self, config_text: str | None = None, *, episodes: int | None = None,
                eval_every: int | None = None) -> RunStatus:
         """Whether the run is new, partial, done, damaged, or (``config_text`` given) of another
         config. ``episodes`` and ``eval_every`` stand in for a config.toml the run lacks; a run of
-        unknown length counts as done."""
+        unknown length counts as done.
+
+        With ``config_text`` (a sweep, about to resume the run) and a checkpoint, the checkpoint
+        is opened, as the resume will open it: a row the resume cuts is no damage, and CSVs with
+        fewer rows than the checkpoint knows are. Without (the report), the checkpoint is never
+        opened: a published study has none, and it is a pickle, which could run code.
+        """
         if not self.config_path.exists() and not self.eval_path.exists():
             return RunStatus("new")
         try:
@@ -286,14 +344,20 @@ class RunDir:
                 differences = differing_keys(self.read_config(), tomllib.loads(config_text))
                 if differences:
                     return RunStatus("other", note="a run of another config: " + "; ".join(differences))
-            found = self.read_eval(episodes, eval_every)["episode"]
-            if self.train_path.exists():
-                self.read_train()
+            resume = self.resume_rows() if config_text is not None and self.checkpoint_path.exists() else None
+            eval_rows, train_rows = resume or (None, None)
+            found = self.read_eval(episodes, eval_every, eval_rows)["episode"]
+            train = self.read_train(train_rows) if self.train_path.exists() else None
             planned = self._planned(found, episodes, eval_every)
         except FileNotFoundError as err:
             return RunStatus("damaged", note=f"{self.path / Path(err.filename).name} is missing")
         except (OSError, DamagedFileError) as err:
             return RunStatus("damaged", note=str(err))
+        if resume is not None:
+            for path, have, known in ((self.eval_path, found.size, resume[0]),
+                                      (self.train_path, 0 if train is None else train["iteration"].size, resume[1])):
+                if have < known:
+                    return RunStatus("damaged", note=f"{path} has {have} rows, its checkpoint expects {known}")
         done = found.size > 0 and (planned is None or found.size == planned.size)
         return RunStatus("done" if done else "partial", int(found[-1]) if found.size else 0)
 

@@ -103,7 +103,7 @@ def cohorts(tasks: list[RunTask], size: int | None) -> list[list[RunTask]]:
     groups: dict[str, list[RunTask]] = {}
     for task in tasks:
         groups.setdefault(task.group, []).append(task)
-    step = size or max(len(g) for g in groups.values())
+    step = size or max((len(g) for g in groups.values()), default=1)
     return [g[i:i + step] for g in groups.values() for i in range(0, len(g), step)]
 
 

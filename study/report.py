@@ -21,7 +21,10 @@ It writes ``REPORT.md`` and its PNG figures into the study directory:
 
 A partial study is reported as far as it goes: missing methods and seeds are named, runs
 that have not reached their last evaluation are left out of tables and figures (and
-named), and a test without at least two paired seeds is skipped with its reason.
+named), and a test without at least two paired seeds is skipped with its reason. A damaged
+run (agents/rundir.py says what damage is: a rate outside [0, 1], rates that do not sum to 1,
+a row cut short, ...) is another matter: the report refuses the study, naming each damaged
+file and line, unless ``--skip-damaged`` leaves those runs out, which the report then says.
 """
 
 from __future__ import annotations
@@ -95,7 +98,7 @@ class Study:
     runs: dict[str, dict[int, RunData]]     # group -> seed -> run
     groups: list[str]                       # expected and found, in report order
     seeds: list[int]                        # expected and found
-    notes: list[str] = field(default_factory=list)
+    damaged: dict[str, dict[int, str]] = field(default_factory=dict)   # group -> seed -> what is wrong
 
     def finished(self, group: str) -> dict[int, RunData]:
         return {s: r for s, r in sorted(self.runs.get(group, {}).items()) if r.finished}
@@ -150,15 +153,14 @@ def load_study(root: str | Path) -> Study:
                          f"(run duel2d-league sweep --out {root} first)")
     study_episodes = meta.get("episodes") if isinstance(meta.get("episodes"), int) else None
     runs: dict[str, dict[int, RunData]] = {}
-    notes: list[str] = []
+    damaged: dict[str, dict[int, str]] = {}
     beta_max = dict(meta.get("beta_max", {}))
     for path in csvs:
         group, seed = path.parent.parent.name, int(SEED_DIR.match(path.parent.name).group(1))
         run_dir = RunDir(path.parent)
         status = run_dir.status(episodes=study_episodes)  # the sweep's own test of a finished, intact run
         if status.kind == "damaged":
-            where = status.note.replace(f"{run_dir.path}{os.sep}", "")
-            notes.append(f"`{group}/seed{seed:02d}` left out, damaged: {where}")
+            damaged.setdefault(group, {})[seed] = status.note.replace(f"{run_dir.path}{os.sep}", "")
             continue
         columns = run_dir.read_eval(study_episodes)
         extra, wall_s = _from_train(run_dir, columns["episode"])
@@ -183,9 +185,11 @@ def load_study(root: str | Path) -> Study:
             beta_max.setdefault(group, DEFAULT_BETA_MAX if beta is None else beta)
     meta["beta_max"] = beta_max
     expected = [g for g in meta.get("methods", []) if isinstance(g, str)]
-    groups = expected + sorted((g for g in runs if g not in expected), key=_group_order)
-    seeds = sorted({s for s in meta.get("seeds", []) if isinstance(s, int)} | {s for g in runs.values() for s in g})
-    return Study(root, meta, runs, groups, seeds, notes)
+    found = set(runs) | set(damaged)
+    groups = expected + sorted((g for g in found if g not in expected), key=_group_order)
+    seeds = sorted({s for s in meta.get("seeds", []) if isinstance(s, int)}
+                   | {s for g in (*runs.values(), *damaged.values()) for s in g})
+    return Study(root, meta, runs, groups, seeds, damaged=damaged)
 
 
 # --- tables ----------------------------------------------------------------------------
@@ -612,30 +616,42 @@ def _f(x: float, spec: str = ".3f") -> str:
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
 
 
+def plural(n: int, noun: str) -> str:
+    """``1 run``, ``2 runs``."""
+    return f"{n:,} {noun}{'' if n == 1 else 's'}"
+
+
 def _seeds(seeds: list[int]) -> str:
     return ", ".join(str(s) for s in seeds) if seeds else "none"
 
 
 def coverage(study: Study) -> tuple[list[str], list[str]]:
-    """Markdown table rows of what each group has, and lines naming what is missing."""
+    """Markdown table rows of what each group has, and lines naming what is missing or damaged."""
     rows, missing = [], []
     expected_seeds = [s for s in study.meta.get("seeds", []) if isinstance(s, int)] or study.seeds
-    absent = [g for g in study.groups if g not in study.runs]
+    absent = [g for g in study.groups if g not in study.runs and g not in study.damaged]
     if absent:
         missing.append("Methods with no runs: " + ", ".join(f"`{g}`" for g in absent) + ".")
     for group in study.groups:
-        runs = study.runs.get(group, {})
+        runs, damaged = study.runs.get(group, {}), study.damaged.get(group, {})
         done = sorted(s for s, r in runs.items() if r.finished)
         unfinished = sorted(s for s, r in runs.items() if not r.finished)
-        lost = [s for s in expected_seeds if s not in runs]
+        lost = [s for s in expected_seeds if s not in runs and s not in damaged]
         detail = "; ".join(f"seed {s} at episode {runs[s].last_episode} of {runs[s].target}"
                            if runs[s].episodes.size else f"seed {s}: no evaluation yet" for s in unfinished)
-        rows.append(f"| `{group}` | {len(done)} | {_seeds(done)} | {detail or '-'} | {_seeds(lost) if lost else '-'} |")
-        if lost and group in study.runs:
+        rows.append(f"| `{group}` | {len(done)} | {_seeds(done)} | {detail or '-'} | "
+                    f"{_seeds(sorted(damaged)) if damaged else '-'} | {_seeds(lost) if lost else '-'} |")
+        if lost and (runs or damaged):
             missing.append(f"`{group}`: seeds {_seeds(lost)} missing.")
         if unfinished:
             missing.append(f"`{group}`: unfinished runs left out of the tables and figures ({detail}).")
+    missing += [f"`{name}` left out, damaged (`--skip-damaged`): {note}" for name, note in damaged_runs(study)]
     return rows, missing
+
+
+def damaged_runs(study: Study) -> list[tuple[str, str]]:
+    """(``group/seedNN``, what is wrong) of every damaged run, in report order."""
+    return [(f"{g}/seed{s:02d}", note) for g in study.groups for s, note in sorted(study.damaged.get(g, {}).items())]
 
 
 def short_runs(study: Study, last: int) -> list[str]:
@@ -666,11 +682,11 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     out.append(f"Written by `duel2d-league report` from each run's `eval.csv`. Final win rate of a run: the mean "
                f"of its last {last} evaluation points (docs/model.md §4); seeds are paired by seed number.")
     out += ["", "## Coverage", "",
-            "| method | finished seeds | seeds | unfinished (left out) | missing seeds |",
-            "| --- | --- | --- | --- | --- |"]
+            "| method | finished seeds | seeds | unfinished (left out) | damaged (left out) | missing seeds |",
+            "| --- | --- | --- | --- | --- | --- |"]
     rows, missing = coverage(study)
     out += rows
-    extra = missing + short_runs(study, last) + study.notes
+    extra = missing + short_runs(study, last)
     if extra:
         out += [""] + [f"- {line}" for line in extra]
     else:
@@ -708,9 +724,16 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     return "\n".join(out).rstrip() + "\n", data
 
 
-def write_report(root: str | Path, last: int = stats.FINAL_POINTS) -> dict:
-    """Write REPORT.md and the figures into the study directory; returns the tables' data."""
+def write_report(root: str | Path, last: int = stats.FINAL_POINTS, skip_damaged: bool = False) -> dict:
+    """Write REPORT.md and the figures into the study directory; returns the tables' data.
+    StudyError for a study with damaged runs, unless ``skip_damaged`` leaves them out (and the
+    report names them)."""
     study = load_study(root)
+    damaged = damaged_runs(study)
+    if damaged and not skip_damaged:
+        raise StudyError(f"{len(damaged)} damaged run{'s' if len(damaged) != 1 else ''}, nothing written: "
+                         + "; ".join(f"{name}: {note}" for name, note in damaged)
+                         + " (--skip-damaged reports the study without them)")
     figures, gaps = make_figures(study)
     text, data = render(study, last, figures, gaps)
     (study.root / REPORT_FILE).write_text(text)
@@ -728,6 +751,8 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--last", type=int, default=stats.FINAL_POINTS,
                         help=f"evaluation points averaged into a run's final win rate (default "
                              f"{stats.FINAL_POINTS}, docs/model.md §4)")
+    parser.add_argument("--skip-damaged", action="store_true",
+                        help="leave damaged runs out of the report, which names them (default: refuse the study)")
     parser.set_defaults(handler=run_report_command)
     return parser
 
@@ -737,11 +762,14 @@ def run_report_command(args: argparse.Namespace) -> int:
         print("duel2d-league report: error: --last must be at least 1", file=sys.stderr)
         return 2
     try:
-        data = write_report(args.study, args.last)
+        data = write_report(args.study, args.last, args.skip_damaged)
     except StudyError as err:
         print(f"duel2d-league report: error: {err}", file=sys.stderr)
         return 2
     study = data["study"]
-    print(f"report: wrote {study.root / REPORT_FILE} and {len(data['figures'])} figures "
-          f"({sum(len(study.finished(g)) for g in study.groups)} finished runs of {len(study.groups)} methods)")
+    for name, note in damaged_runs(study):
+        print(f"duel2d-league report: left out, damaged: {name}: {note}", file=sys.stderr)
+    finished = sum(len(study.finished(g)) for g in study.groups)
+    print(f"report: wrote {study.root / REPORT_FILE} and {plural(len(data['figures']), 'figure')} "
+          f"({plural(finished, 'finished run')} of {plural(len(study.groups), 'method')})")
     return 0

@@ -4,7 +4,6 @@ out-of-range seeds, and a finished study whose eval.csv was damaged afterwards."
 from __future__ import annotations
 
 import csv
-import os
 import re
 
 import numpy as np
@@ -152,6 +151,13 @@ def rewrite(path, edit):
     path.write_text("".join(",".join(r) + "\n" for r in edit(rows)))
 
 
+SWEEP = ["sweep", "--opponent", "stationary", "--methods", "ppo,vbrs", "--seeds", "3", "--episodes", "20", "--quiet"]
+
+
+def sweep(out, *extra):
+    return main([*SWEEP, "--config", str(out.parent / "tiny.toml"), "--out", str(out), *extra])
+
+
 def test_sweep_and_report_agree_on_a_damaged_finished_run(finished_study, capsys):
     out = finished_study
     damaged = {
@@ -162,22 +168,95 @@ def test_sweep_and_report_agree_on_a_damaged_finished_run(finished_study, capsys
         rewrite(out / name / "eval.csv", edit)
     (out / "vbrs" / "seed01" / "eval.csv").unlink()                                 # deleted
     damaged["vbrs/seed01"] = None
-    rewrite(out / "ppo" / "seed00" / "eval.csv", lambda rows: rows[:2])            # truncated: intact, unfinished
+    rewrite(out / "ppo" / "seed00" / "eval.csv", lambda rows: rows[:2])  # whole rows cut: fewer than the checkpoint's
+    damaged["ppo/seed00"] = None
     capsys.readouterr()
-    assert main(["sweep", "--opponent", "stationary", "--methods", "ppo,vbrs", "--seeds", "3", "--episodes", "20",
-                 "--config", str(out.parent / "tiny.toml"), "--out", str(out), "--quiet"]) == 1
+    assert sweep(out) == 1
     err = capsys.readouterr().err
     for name in damaged:
         assert f"NOT RUN {name}" in err
-    # The truncated run resumes from its checkpoint, which knows more rows than eval.csv has: refused too.
-    assert "FAILED ppo/seed00: DamagedFileError" in err and "checkpoint expects" in err
+    assert re.search(r"NOT RUN ppo/seed00: \S*eval.csv has 1 rows, its checkpoint expects 3", err)
     assert (out / "ppo" / "seed00" / "eval.csv").read_text().count("\n") == 2  # left as it was
-    assert main(["report", str(out)]) == 0
+    assert main(["report", str(out)]) == 2
+    assert "3 damaged runs, nothing written" in one_line_error(capsys)   # ppo/seed00 is unfinished to it
+    assert not (out / "REPORT.md").exists()
+    assert main(["report", str(out), "--skip-damaged"]) == 0
     text = (out / "REPORT.md").read_text()
-    for name in damaged:
-        assert re.search(rf"`{name}` left out, damaged: eval.csv", text), name
+    for name in set(damaged) - {"ppo/seed00"}:    # the report opens no checkpoint: to it seed00 is unfinished
+        assert re.search(rf"`{name}` left out, damaged \(`--skip-damaged`\): eval.csv", text), name
     assert "`ppo`: unfinished runs left out" in text
     assert "nan" not in text.lower().replace("nan (", "")
     table2 = text.split("## Table 2", 1)[1].split("\n## ", 1)[0]
     assert "| `ppo` | 1 |" in table2 and "| `vbrs` | 1 |" in table2
-    assert os.path.exists(out / "REPORT.md")
+
+
+def cut_mid_row(path):
+    text = path.read_text()
+    last = text.rstrip("\n").rsplit("\n", 1)[1]
+    path.write_text(text[: len(text) - 1 - len(last) // 2])
+
+
+def set_cell(path, column, value, row=-1):
+    def edit(rows):
+        rows[row][rows[0].index(column)] = value
+        return rows
+    rewrite(path, edit)
+
+
+def test_every_kind_of_damage_is_named_by_file_and_line_in_report_dry_run_and_sweep(finished_study, capsys):
+    out = finished_study
+    evals = {name: out / name / "eval.csv" for name in ("ppo/seed00", "ppo/seed01", "ppo/seed02", "vbrs/seed00",
+                                                        "vbrs/seed01")}
+    set_cell(evals["ppo/seed00"], "win_rate", "abc")
+    set_cell(evals["ppo/seed01"], "win_rate", "nan")
+    set_cell(evals["ppo/seed02"], "win_rate", "7.5")                   # once averaged in: a final win rate of 1.567
+    set_cell(evals["vbrs/seed00"], "draw_rate", "0.5", row=2)          # win + loss + draw != 1
+    cut_mid_row(evals["vbrs/seed01"])                                  # its checkpoint knows the cut row
+    expected = {"ppo/seed00": r"eval.csv, line 4: unreadable row", "ppo/seed01": r"eval.csv, line 4: non-finite win_rate",
+                "ppo/seed02": r"eval.csv, line 4: win_rate 7.5 outside \[0, 1\]",
+                "vbrs/seed00": r"eval.csv, line 3: win, loss and draw rates sum to",
+                "vbrs/seed01": r"eval.csv, line 4: unreadable row \(\d cells, the header has 8: cut short"}
+    before = {name: path.read_bytes() for name, path in evals.items()}
+    capsys.readouterr()
+
+    assert main(["report", str(out)]) == 2
+    line = one_line_error(capsys)
+    assert "5 damaged runs, nothing written" in line and "--skip-damaged" in line
+    for name, pattern in expected.items():
+        assert re.search(rf"{name}: {pattern}", line), name
+
+    assert main(["report", str(out), "--skip-damaged"]) == 0
+    captured = capsys.readouterr()
+    assert "(1 finished run of 2 methods)" in captured.out
+    for name, pattern in expected.items():
+        assert re.search(rf"left out, damaged: {name}: {pattern}", captured.err), name
+    text = (out / "REPORT.md").read_text()
+    coverage = text.split("## Coverage", 1)[1].split("\n## ", 1)[0]
+    assert "| `ppo` | 0 | none | - | 0, 1, 2 | - |" in coverage          # damaged, not "missing"
+    assert "| `vbrs` | 1 | 2 | - | 0, 1 | - |" in coverage
+    assert "at episode" not in coverage
+    for name, pattern in expected.items():
+        assert re.search(rf"`{name}` left out, damaged \(`--skip-damaged`\): {pattern}", text), name
+
+    assert sweep(out, "--dry-run") == 0
+    dry = capsys.readouterr().out
+    for name, pattern in expected.items():
+        assert re.search(rf"{name}: .* not run: \S*{pattern}", dry), name
+    assert "resume at" not in dry
+    assert re.search(r"vbrs/seed01: .*cut short, within the 3 rows the run's checkpoint keeps", dry)
+
+    assert sweep(out) == 1
+    err = capsys.readouterr().err
+    for name, pattern in expected.items():
+        assert re.search(rf"NOT RUN {name}: \S*{pattern}", err), name
+    assert {name: path.read_bytes() for name, path in evals.items()} == before   # left as they were
+
+
+def test_a_half_row_is_dropped_only_beyond_the_rows_a_resume_keeps(tmp_path):
+    from agents.rundir import DamagedFileError, read_csv_columns
+    path = tmp_path / "eval.csv"
+    path.write_text("episode,win_rate\n0,0.5\n10,0.25\n20,0.")
+    assert read_csv_columns(path, ("episode",), finite=True, resume_rows=2)["episode"].tolist() == [0, 10]
+    for resume_rows in (None, 3):    # no checkpoint to cut it; a checkpoint that keeps it
+        with pytest.raises(DamagedFileError, match=r"line 4: .*cut short"):
+            read_csv_columns(path, ("episode",), finite=True, resume_rows=resume_rows)

@@ -14,7 +14,7 @@ def test_compare_pairs_seeds_and_tests_the_differences(tmp_path, capsys):
         write_study_toml(root, ["ppo"], list(range(10)))
         for seed in range(10):
             write_run(root, "ppo", seed, PPO[seed] + shift + (0.001 * seed if shift else 0.0))
-    write_run(b, "ppo", 10, 0.9)  # a seed only B has: left unpaired
+    write_run(b, "ppo", 10, 0.85)  # a seed only B has: left unpaired
     assert main(["compare", str(a), str(b)]) == 0
     out = capsys.readouterr().out
     final = next(line for line in out.splitlines() if "final win rate" in line)
@@ -38,7 +38,7 @@ def test_compare_up_to_an_episode_sets_a_long_study_against_a_short_one(tmp_path
     write_study_toml(long, ["ppo"], list(range(10)))
     for seed in range(10):
         write_run(short, "ppo", seed, 0.5 + 0.01 * seed, last_episode=EPISODES // 2)
-        write_run(long, "ppo", seed, 0.9)
+        write_run(long, "ppo", seed, 0.88)
     assert main(["compare", str(short), str(long), "--episodes", str(EPISODES // 2)]) == 0
     rows = {line.split("|")[2].strip(): [c.strip() for c in line.strip("|").split("|")]
             for line in capsys.readouterr().out.splitlines() if line.startswith("| `ppo`")}
@@ -49,5 +49,5 @@ def test_compare_up_to_an_episode_sets_a_long_study_against_a_short_one(tmp_path
     assert main(["compare", str(short), str(long)]) == 0
     rows = {line.split("|")[2].strip(): [c.strip() for c in line.strip("|").split("|")]
             for line in capsys.readouterr().out.splitlines() if line.startswith("| `ppo`")}
-    assert float(rows["final win rate"][4]) == pytest.approx(0.9, abs=0.01)
-    assert float(rows["final J_hat"][4]) == pytest.approx(3.5, abs=0.05)
+    assert float(rows["final win rate"][4]) == pytest.approx(0.88, abs=0.01)
+    assert float(rows["final J_hat"][4]) == pytest.approx(3.4, abs=0.05)

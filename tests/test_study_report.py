@@ -30,6 +30,7 @@ PBRS = list(PPO)                                             # every difference 
 
 def write_run(root: Path, group: str, seed: int, final: float, *, last_episode: int = EPISODES,
               beta: float = 0.0) -> Path:
+    """A run whose points have loss rate 0.1 and draw rate 0.9 - win: ``final`` + 0.02 must stay <= 0.9."""
     run = root / group / f"seed{seed:02d}"
     run.mkdir(parents=True)
     episodes = list(range(0, last_episode + 1, EVERY))
@@ -214,22 +215,24 @@ def test_partial_study_names_what_is_missing_and_skips_tests(tmp_path, capsys):
         write_run(root, "ppo", seed, PPO[seed])
     for seed in (1, 2, 3):
         write_run(root, "vbrs", seed, VBRS[seed], beta=0.01)
-    write_run(root, "vbrs", 4, 0.9, last_episode=500, beta=0.01)   # half done: left out
+    write_run(root, "vbrs", 4, 0.85, last_episode=500, beta=0.01)   # half done: left out
     write_run(root, "pbrs", 0, 0.5)
     (root / "pbrs" / "seed03").mkdir()
     (root / "pbrs" / "seed03" / "eval.csv").write_text("")                # just started: no evaluation yet
     (root / "pbrs" / "seed04").mkdir()
-    (root / "pbrs" / "seed04" / "eval.csv").write_text("step,score\n1,2\n")   # not an eval.csv: left out
+    (root / "pbrs" / "seed04" / "eval.csv").write_text("step,score\n1,2\n")   # not an eval.csv: damaged
     code, _, err = run_report(root, capsys)
+    assert code == 2 and "pbrs/seed04: eval.csv: not a eval.csv" in err and "--skip-damaged" in err
+    code, _, err = main(["report", str(root), "--skip-damaged"]), *capsys.readouterr()
     assert code == 0, err
     text = (root / "REPORT.md").read_text()
     assert "Methods with no runs: `rnd`." in text
     assert "`ppo`: seeds 3, 4 missing." in text
     assert "`vbrs`: seeds 0 missing." in text
     assert "seed 4 at episode 500 of 1000" in text
-    assert "`pbrs`: seeds 1, 2, 4 missing." in text
-    assert "seed 3: no evaluation yet" in text
-    assert "`pbrs/seed04` left out, damaged: eval.csv: not a eval.csv" in text
+    assert "`pbrs`: seeds 1, 2 missing." in text
+    assert "| `pbrs` | 1 | 0 | seed 3: no evaluation yet | 4 | 1, 2 |" in text
+    assert "`pbrs/seed04` left out, damaged (`--skip-damaged`): eval.csv: not a eval.csv" in text
 
     t2 = table(text, "## Table 2")
     assert t2["vbrs"][0] == "3"                                     # seeds 1, 2, 3; not the unfinished 4
