@@ -46,6 +46,7 @@ from agents.methods import METHODS
 from agents.progress import hms
 from agents.rundir import EVAL_FILE, DamagedFileError, RunDir
 from agents.vbrs import VBRSConfig
+from duel2d.scripted import SCRIPTED
 from study import stats
 from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
 
@@ -72,6 +73,7 @@ class RunData:
     target: int | None          # training episodes the run was asked for, where known
     done: bool                  # every evaluation point of the run is there (agents/rundir.py)
     wall_s: float | None = None  # its training time so far, across resumes (train.csv), where known
+    opponent: tuple[str, str | None] = ("unknown", None)   # see opponent_of
 
     @property
     def episodes(self) -> np.ndarray:
@@ -117,12 +119,39 @@ def _from_train(run_dir: RunDir, episodes: np.ndarray) -> tuple[dict[str, np.nda
     return {"confidence": np.interp(episodes, train["episodes"], train["confidence"])}, wall_s
 
 
-def _vbrs_table(run_dir: RunDir) -> dict:
-    """The [vbrs] table of a run's config.toml, where it has one."""
-    try:
-        return run_dir.read_config().get("vbrs", {}) if run_dir.config_path.exists() else {}
-    except ValueError:
-        return {}
+def opponent_of(config: dict, meta: dict) -> tuple[str, str | None]:
+    """A run's opponent: its config.toml's ``[run] opponent`` and ``opponent_sha256`` (None where
+    the run predates that key; "" for a scripted opponent), else study.toml's opponent."""
+    run = config.get("run", {})
+    if isinstance(run.get("opponent"), str):
+        sha = run.get("opponent_sha256")
+        return run["opponent"], sha if isinstance(sha, str) else None
+    return (meta["opponent"], None) if isinstance(meta.get("opponent"), str) else ("unknown", None)
+
+
+def describe_opponent(identity: tuple[str, str | None]) -> str:
+    name, sha = identity
+    if sha:
+        return f"`{name}` (sha256 {sha})"
+    return f"`{name}`" + (" (no sha256 recorded)" if sha is None and name not in SCRIPTED else "")
+
+
+def opponents(study: Study) -> dict[tuple[str, str | None], list[str]]:
+    """Each opponent of the finished runs, the runs the tables hold, with those runs (``group/seedNN``)."""
+    found: dict[tuple[str, str | None], list[str]] = {}
+    for group in study.groups:
+        for seed, run in study.finished(group).items():
+            found.setdefault(run.opponent, []).append(f"{group}/seed{seed:02d}")
+    return found
+
+
+def check_one_opponent(study: Study) -> None:
+    """StudyError where the finished runs were trained against more than one opponent."""
+    found = opponents(study)
+    if len(found) > 1:
+        raise StudyError(f"{study.root}: the finished runs have {len(found)} opponents; refusing to mix them in "
+                         f"one table: " + "; ".join(f"{describe_opponent(o)}: {', '.join(names)}"
+                                                    for o, names in found.items()))
 
 
 def _group_order(name: str) -> tuple:
@@ -166,9 +195,10 @@ def load_study(root: str | Path) -> Study:
         extra, wall_s = _from_train(run_dir, columns["episode"])
         columns.update(extra)
         target = run_dir.run_length(study_episodes)[0]
+        config = run_dir.read_config() if run_dir.config_path.exists() else {}   # status read it: it is TOML
         runs.setdefault(group, {})[seed] = RunData(group, seed, path.parent, columns, target, status.kind == "done",
-                                                   wall_s)
-        vbrs = _vbrs_table(run_dir)
+                                                   wall_s, opponent_of(config, meta))
+        vbrs = config.get("vbrs", {})
         if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
             try:
                 method, beta = parse_group(group)
@@ -679,6 +709,10 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
             grid.append(f"{label} {meta[key]:,}" if isinstance(meta[key], int) else f"{label} `{meta[key]}`")
     out.append(f"Study `{study.root}`" + (f": {', '.join(grid)}" if grid else " (no study.toml: grid inferred "
                                                                               "from the run directories)") + ".")
+    found = opponents(study)
+    if found:
+        out.append(f"Opponent of every run in the tables: {describe_opponent(next(iter(found)))} (each run's "
+                   f"`config.toml`, else `study.toml`).")
     out.append(f"Written by `duel2d-league report` from each run's `eval.csv`. Final win rate of a run: the mean "
                f"of its last {last} evaluation points (docs/model.md §4); seeds are paired by seed number.")
     out += ["", "## Coverage", "",
@@ -729,6 +763,7 @@ def write_report(root: str | Path, last: int = stats.FINAL_POINTS, skip_damaged:
     StudyError for a study with damaged runs, unless ``skip_damaged`` leaves them out (and the
     report names them)."""
     study = load_study(root)
+    check_one_opponent(study)
     damaged = damaged_runs(study)
     if damaged and not skip_damaged:
         raise StudyError(f"{len(damaged)} damaged run{'s' if len(damaged) != 1 else ''}, nothing written: "

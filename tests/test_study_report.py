@@ -390,3 +390,34 @@ def test_wall_time_of_a_method_is_its_slowest_finished_run(tmp_path, capsys):
     assert rows["ppo"] == ["2", "1:00:00"]
     assert rows["vbrs"] == ["1", "1:30:30"]
     assert "Sum over methods: 2:30:30" in (root / "REPORT.md").read_text()
+
+
+def write_opponent(run: Path, opponent: str, sha: str | None) -> None:
+    key = "" if sha is None else f'opponent_sha256 = "{sha}"\n'
+    (run / "config.toml").write_text(f'eval_every = {EVERY}\n[run]\nopponent = "{opponent}"\n{key}'
+                                     f'episodes = {EPISODES}\n')
+
+
+def test_the_report_names_the_opponent_and_refuses_runs_of_two(tmp_path, capsys):
+    root = tmp_path / "opponents"
+    write_study_toml(root, ["ppo", "vbrs"], [0, 1])
+    runs = {(g, s): write_run(root, g, s, 0.5) for g in ("ppo", "vbrs") for s in (0, 1)}
+    for run in runs.values():
+        write_opponent(run, "b.pt", "aa11")
+    assert run_report(root, capsys)[0] == 0
+    assert "Opponent of every run in the tables: `b.pt` (sha256 aa11)" in (root / "REPORT.md").read_text()
+
+    write_opponent(runs[("vbrs", 1)], "b.pt", "bb22")              # the same name, other weights
+    code, _, err = run_report(root, capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and "2 opponents; refusing to mix them" in err
+    assert "`b.pt` (sha256 aa11): ppo/seed00, ppo/seed01, vbrs/seed00; `b.pt` (sha256 bb22): vbrs/seed01" in err
+
+    write_opponent(runs[("vbrs", 1)], "b.pt", None)                # a run from before the hash was recorded
+    code, _, err = run_report(root, capsys)
+    assert code == 2 and "`b.pt` (no sha256 recorded): vbrs/seed01" in err
+
+    for run in runs.values():
+        write_opponent(run, "stationary", "")
+    assert run_report(root, capsys)[0] == 0
+    assert "Opponent of every run in the tables: `stationary` (each" in (root / "REPORT.md").read_text()
