@@ -191,21 +191,25 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``10`` is a count (seeds 0..9); ``0,3,7`` (any comma) is a list of seeds."""
+    """``10`` is a count (seeds 0..9, at most 1,000 of them); ``0,3,7`` (any comma) is a list of
+    seeds, each in [0, 2^32 - 1] as for ``--seed`` (agents.cli.seed_arg)."""
+    from agents.cli import seed_arg   # the command line's one rule for a seed; it imports the trainer
+    from agents.methods import SEED_MAX
+    most = 1000   # a count is a request for that many runs: far past any study, a typo for a seed
+    if "," in text:
+        seeds = [seed_arg(part.strip()) for part in text.split(",") if part.strip()]
+        if not seeds:
+            raise argparse.ArgumentTypeError(f"expected a count or a comma-separated list of seeds, got {text!r}")
+        return sorted(set(seeds))
     try:
-        if "," in text:
-            seeds = [int(part) for part in text.split(",") if part.strip()]
-        else:
-            count = int(text)
-            if count < 1:
-                raise argparse.ArgumentTypeError(f"a seed count must be at least 1, got {count}")
-            seeds = list(range(count))
+        count = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a count or a comma-separated list of seeds, got {text!r}"
                                          ) from None
-    if any(s < 0 for s in seeds):
-        raise argparse.ArgumentTypeError(f"seeds must be non-negative, got {text!r}")
-    return sorted(set(seeds))
+    if not 1 <= count <= most:
+        hint = f" (the one seed {count}: write {count},)" if most < count <= SEED_MAX else ""
+        raise argparse.ArgumentTypeError(f"a seed count must be in [1, {most}], got {count}{hint}")
+    return list(range(count))
 
 
 # --- study.toml ------------------------------------------------------------------------

@@ -10,6 +10,7 @@ run directory (its ``.run.lock``), so that a stray worker never writes beside an
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import sys
 from pathlib import Path
@@ -24,6 +25,7 @@ from league.policy import load_opponent
 from study.execute import LocalBackend, RayBackend, SweepOutcome, execute, run_state
 from study.grid import (BETA_PREFIX, PRESETS, STUDY_FILE, Grid, SweepError, make_grid, merge_study, parse_seeds,
                         render_study)
+from study.report import plural
 
 DESCRIPTION = """Run the multi-seed study of docs/model.md §4: one train-ego run per (method, seed), the seeds of
 a method trained together as one cohort in one single-threaded process, into OUT/<method>/seedNN/ (the beta_max sweep of docs/model.md
@@ -79,6 +81,15 @@ def check_opponent(spec: str) -> None:
         raise SweepError(str(err)) from None
 
 
+def opponent_line(spec: str) -> str:
+    """The opponent of every run, an opponent file with the sha256 of its bytes: what tells two files
+    of one name apart (the report refuses to tabulate runs of two opponents together)."""
+    path = Path(spec)
+    if spec in SCRIPTED or not path.is_file():
+        return f"sweep: opponent {spec}"
+    return f"sweep: opponent {spec} (sha256 {hashlib.sha256(path.read_bytes()).hexdigest()})"
+
+
 def run_sweep(grid: Grid, out: Path, *, workers: int | None = None, ray: str | None = None,
               quiet: bool = False, cohort_size: int | None = None) -> SweepOutcome:
     """Run ``grid`` into the study directory ``out``: lock it, merge and write ``study.toml``, then
@@ -109,8 +120,9 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         grid = make_grid(args.preset, methods=methods, seeds=args.seeds, episodes=args.episodes,
                          opponent=args.opponent, config_path=args.config, env_config_path=args.env_config,
                          precision=args.precision)
+        check_opponent(args.opponent)
+        print(opponent_line(args.opponent), flush=True)
         if args.dry_run:
-            check_opponent(args.opponent)
             merge_study(out, grid)  # refuse a study of another grid here too
             tasks = grid.tasks(out)
             for task in tasks:
@@ -119,7 +131,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
                           "new": "new", "damaged": f"not run: {state.note}",
                           "other": f"refused by its worker: {state.note}"}[state.kind]
                 print(f"{task.name}: {task.run.method}, {task.run.episodes} episodes, {detail}")
-            print(f"sweep: {len(tasks)} runs ({len(grid.groups)} methods x {len(grid.seeds)} seeds) -> {out}")
+            print(f"sweep: {plural(len(tasks), 'run')} ({plural(len(grid.groups), 'method')} x "
+                  f"{plural(len(grid.seeds), 'seed')}) -> {out}")
             return 0
         outcome = run_sweep(grid, out, workers=args.workers, ray=args.ray, quiet=args.quiet,
                             cohort_size=args.cohort_size)
@@ -152,8 +165,8 @@ def summarize(outcome: SweepOutcome, total: int, out: Path) -> int:
     if failed:
         print(f"sweep: failed runs: {', '.join(r.name for r in failed)} (each run's traceback: its error.txt)",
               file=sys.stderr)
-    line = (f"sweep: {total} run{'s' if total != 1 else ''} in {hms(outcome.wall_s)}: {trained} trained, {len(outcome.skipped)} skipped "
-            f"(already done), {len(failed)} failed")
+    line = (f"sweep: {plural(total, 'run')} in {hms(outcome.wall_s)}: {trained} trained, {len(outcome.skipped)} "
+            f"skipped (already done), {len(failed)} failed")
     if outcome.interrupted:
         line += f", {total - trained - len(outcome.skipped) - len(failed)} not finished: interrupted; rerun " \
                 f"the same command to resume"

@@ -6,7 +6,9 @@ network, 4 evaluation episodes every 10 training episodes), so that each run tak
 
 from __future__ import annotations
 
+import argparse
 import csv
+import hashlib
 import io
 import os
 import shutil
@@ -141,15 +143,44 @@ def test_parse_seeds():
     assert parse_seeds("3") == [0, 1, 2]
     assert parse_seeds("0,4,7") == [0, 4, 7]
     assert parse_seeds("5,") == [5]
-    for text in ("0", "x", "-1,2"):
-        with pytest.raises(Exception):
+    assert parse_seeds("4294967295,0") == [0, 4294967295]
+    for text in ("0", "x", "-1,2", ",", "1001", "4294967296,1"):
+        with pytest.raises(argparse.ArgumentTypeError):
             parse_seeds(text)
+
+
+@pytest.mark.parametrize("seeds, message", [
+    ("1099511627776", "a seed count must be in [1, 1000], got 1099511627776"),
+    ("4294967295", "a seed count must be in [1, 1000], got 4294967295 (the one seed 4294967295: write 4294967295,)"),
+    ("4294967296,3", "a seed must be in [0, 4294967295] (32 bits), got 4294967296"),
+])
+def test_huge_seeds_are_refused_in_one_line(tmp_path, capsys, seeds, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "--methods", "ppo", "--seeds", seeds, "--episodes", "50", "--opponent", "stationary",
+              "--out", str(tmp_path / "x"), "--dry-run"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].endswith(message)
+
+
+def test_dry_run_of_one_run_says_run_method_seed_and_names_the_opponent(tmp_path, capsys):
+    opponent = tmp_path / "b.bin"
+    opponent.write_bytes(b"weights")
+    assert main(["sweep", "--methods", "ppo", "--seeds", "1", "--episodes", "50", "--opponent", "stationary",
+                 "--out", str(tmp_path / "x"), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "sweep: opponent stationary"
+    assert lines[-1] == f"sweep: 1 run (1 method x 1 seed) -> {tmp_path / 'x'}"
+    from study.sweep import opponent_line
+    assert opponent_line(str(opponent)) == (f"sweep: opponent {opponent} (sha256 "
+                                            f"{hashlib.sha256(b'weights').hexdigest()})")
 
 
 def test_dry_run_lists_every_run(tmp_path, capsys):
     assert main(["sweep", "--opponent", "stationary", "--out", str(tmp_path / "s"), "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 81 and lines[-1].startswith("sweep: 80 runs (8 methods x 10 seeds)")
+    assert len(lines) == 82 and lines[-1].startswith("sweep: 80 runs (8 methods x 10 seeds)")
+    assert lines[0] == "sweep: opponent stationary"
     assert "vbrs-beta0.05/seed09: vbrs, 20000 episodes, new" in lines
 
 
