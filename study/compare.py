@@ -10,28 +10,92 @@ with the mean difference B - A, a two-sided Wilcoxon signed-rank test and Cohen'
 be set against a shorter one over the shorter one's span (a run's first N episodes do not
 depend on how long it goes on). It answers questions such as "does bf16 change the
 results?" (README, "Precision"), and prints a markdown table.
+
+Only studies of the same grid are compared: a difference of opponent (name and sha256),
+episode count (beyond ``--episodes``), precision or config (``study.toml``'s hyperparameters
+and arena, the paired runs' ``config.toml``) is refused, unless ``--allow-mismatch``, whose
+output then lists each difference above the table.
 """
 
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import numpy as np
 
 from agents.cli import count
 from study import stats
-from study.report import StudyError, load_study
+from study.report import (Study, StudyError, check_one_opponent, describe_opponent, load_study, opponents,
+                          refuse_damage, run_length)
 
 MEASURES = (("final win rate", "win_rate", stats.final_value), ("mean win rate over the run", "win_rate", np.mean),
             ("final draw rate", "draw_rate", stats.final_value), ("final J_hat", "j_hat", stats.final_value))
 
 
-def compare(a: str, b: str, episodes: int | None = None) -> str:
-    """The markdown table of :mod:`study.compare` for studies ``a`` and ``b``, up to ``episodes``."""
+# the keys of a run's config.toml that mismatches() weighs on their own, or that differ by design
+OWN_KEYS = {"precision", "run.seed", "run.episodes", "run.opponent", "run.opponent_sha256"}
+
+
+def _differences(a: Any, b: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """(``table.key``, value in a, value in b) of every key whose values differ."""
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return [] if a == b else [(prefix.rstrip("."), a, b)]
+    return [d for key in sorted(set(a) | set(b)) for d in _differences(a.get(key), b.get(key), f"{prefix}{key}.")]
+
+
+def _precision(study: Study) -> list[str]:
+    found = {r.config["precision"] for g in study.groups for r in study.finished(g).values()
+             if isinstance(r.config.get("precision"), str)}
+    stored = study.meta.get("hyperparameters", {}).get("precision")
+    return sorted(found or ({stored} if isinstance(stored, str) else set()))
+
+
+def mismatches(first: Study, second: Study, episodes: int | None) -> list[str]:
+    """What sets the two studies apart besides their results, each as one phrase (none: the same grid)."""
+    found = []
+    identities = [list(opponents(study)) for study in (first, second)]
+    if identities[0] != identities[1]:
+        found.append("opponent (A " + ", ".join(map(describe_opponent, identities[0])) + "; B "
+                     + ", ".join(map(describe_opponent, identities[1])) + ")")
+    lengths = [run_length(study) or study.meta.get("episodes") for study in (first, second)]
+    if episodes is None and lengths[0] != lengths[1]:
+        found.append(f"episodes per run (A {lengths[0]}, B {lengths[1]}; --episodes N compares both up to N)")
+    elif episodes is not None and any(n is not None and n < episodes for n in lengths):
+        found.append(f"episodes per run (A {lengths[0]}, B {lengths[1]}): --episodes {episodes} goes past the end")
+    precisions = [_precision(study) for study in (first, second)]
+    if precisions[0] != precisions[1]:
+        found.append(f"precision (A {', '.join(precisions[0]) or 'unknown'}, B {', '.join(precisions[1]) or 'unknown'})")
+    config = {}
+    for table in ("hyperparameters", "env"):
+        for key, va, vb in _differences(first.meta.get(table, {}), second.meta.get(table, {}), f"{table}."):
+            if key != "hyperparameters.precision":
+                config.setdefault(f"study.toml {key}", (va, vb))
+    for group in [g for g in first.groups if g in second.groups]:
+        runs_a, runs_b = first.finished(group), second.finished(group)
+        for seed in sorted(set(runs_a) & set(runs_b)):
+            for key, va, vb in _differences(runs_a[seed].config, runs_b[seed].config):
+                if key not in OWN_KEYS:
+                    config.setdefault(f"config.toml {key}", (va, vb))
+    found += [f"{key} (A {va!r}, B {vb!r})" for key, (va, vb) in config.items()]
+    return found
+
+
+def compare(a: str, b: str, episodes: int | None = None, allow_mismatch: bool = False) -> str:
+    """The markdown table of :mod:`study.compare` for studies ``a`` and ``b``, up to ``episodes``;
+    StudyError for studies of two grids unless ``allow_mismatch``."""
     first, second = load_study(a), load_study(b)
+    for study in (first, second):
+        refuse_damage(study, "nothing compared", "repair or delete them")
+        check_one_opponent(study)
+    found = mismatches(first, second, episodes)
+    if found and not allow_mismatch:
+        raise StudyError(f"{a} and {b} are not studies of the same grid: they differ in " + "; ".join(found)
+                         + " (--allow-mismatch compares them anyway)")
     span = "" if episodes is None else f"; evaluations up to episode {episodes:,}"
-    lines = [f"Paired by seed: A = `{a}`, B = `{b}`; difference B - A; Wilcoxon two-sided{span}.", "",
-             "| method | measure | pairs | mean A | mean B | mean difference | p | d_z |",
+    lines = [f"Mismatches allowed by --allow-mismatch: {'; '.join(found)}.", ""] if found else []
+    lines += [f"Paired by seed: A = `{a}`, B = `{b}`; difference B - A; Wilcoxon two-sided{span}.", "",
+              "| method | measure | pairs | mean A | mean B | mean difference | p | d_z |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for group in [g for g in first.groups if g in second.groups]:
         runs_a, runs_b = first.finished(group), second.finished(group)
@@ -59,13 +123,17 @@ def add_compare_parser(subparsers) -> None:
     parser.add_argument("a", metavar="STUDY_A", help="a study directory (the baseline)")
     parser.add_argument("b", metavar="STUDY_B", help="a study directory of the same methods and seeds")
     parser.add_argument("--episodes", type=count(1), default=None, metavar="N",
-                        help="compare the evaluations up to episode N only (default: all)")
+                        help="compare the evaluations up to episode N only (default: all); studies of other "
+                             "lengths are then the same grid if both reach N")
+    parser.add_argument("--allow-mismatch", action="store_true",
+                        help="compare studies that differ in opponent, episodes, precision or config; the output "
+                             "lists the differences")
     parser.set_defaults(handler=run_compare)
 
 
 def run_compare(args) -> int:
     try:
-        print(compare(args.a, args.b, args.episodes))
+        print(compare(args.a, args.b, args.episodes, args.allow_mismatch))
     except StudyError as err:
         print(f"duel2d-league compare: error: {err}", file=sys.stderr)
         return 2

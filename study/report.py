@@ -74,6 +74,7 @@ class RunData:
     done: bool                  # every evaluation point of the run is there (agents/rundir.py)
     wall_s: float | None = None  # its training time so far, across resumes (train.csv), where known
     opponent: tuple[str, str | None] = ("unknown", None)   # see opponent_of
+    config: dict[str, Any] = field(default_factory=dict)   # its config.toml, where it has one
 
     @property
     def episodes(self) -> np.ndarray:
@@ -197,7 +198,7 @@ def load_study(root: str | Path) -> Study:
         target = run_dir.run_length(study_episodes)[0]
         config = run_dir.read_config() if run_dir.config_path.exists() else {}   # status read it: it is TOML
         runs.setdefault(group, {})[seed] = RunData(group, seed, path.parent, columns, target, status.kind == "done",
-                                                   wall_s, opponent_of(config, meta))
+                                                   wall_s, opponent_of(config, meta), config)
         vbrs = config.get("vbrs", {})
         if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
             try:
@@ -679,6 +680,14 @@ def coverage(study: Study) -> tuple[list[str], list[str]]:
     return rows, missing
 
 
+def refuse_damage(study: Study, consequence: str, remedy: str) -> None:
+    """StudyError naming every damaged run of the study, where it has any."""
+    damaged = damaged_runs(study)
+    if damaged:
+        raise StudyError(f"{study.root}: {plural(len(damaged), 'damaged run')}, {consequence}: "
+                         + "; ".join(f"{name}: {note}" for name, note in damaged) + f" ({remedy})")
+
+
 def damaged_runs(study: Study) -> list[tuple[str, str]]:
     """(``group/seedNN``, what is wrong) of every damaged run, in report order."""
     return [(f"{g}/seed{s:02d}", note) for g in study.groups for s, note in sorted(study.damaged.get(g, {}).items())]
@@ -764,11 +773,8 @@ def write_report(root: str | Path, last: int = stats.FINAL_POINTS, skip_damaged:
     report names them)."""
     study = load_study(root)
     check_one_opponent(study)
-    damaged = damaged_runs(study)
-    if damaged and not skip_damaged:
-        raise StudyError(f"{len(damaged)} damaged run{'s' if len(damaged) != 1 else ''}, nothing written: "
-                         + "; ".join(f"{name}: {note}" for name, note in damaged)
-                         + " (--skip-damaged reports the study without them)")
+    if not skip_damaged:
+        refuse_damage(study, "nothing written", "--skip-damaged reports the study without them")
     figures, gaps = make_figures(study)
     text, data = render(study, last, figures, gaps)
     (study.root / REPORT_FILE).write_text(text)

@@ -46,8 +46,37 @@ def test_compare_up_to_an_episode_sets_a_long_study_against_a_short_one(tmp_path
     assert float(rows["final win rate"][4]) == 0.0
     assert float(rows["final J_hat"][4]) == pytest.approx(-1.0)
     assert float(rows["final draw rate"][4]) == pytest.approx(0.9)  # write_run: draws = 0.9 - win
-    assert main(["compare", str(short), str(long)]) == 0
+    assert main(["compare", str(short), str(long)]) == 2
+    assert "episodes per run (A 500, B 1000; --episodes N compares both up to N)" in capsys.readouterr().err
+    assert main(["compare", str(short), str(long), "--episodes", str(EPISODES)]) == 2
+    assert "--episodes 1000 goes past the end" in capsys.readouterr().err
+    assert main(["compare", str(short), str(long), "--allow-mismatch"]) == 0
     rows = {line.split("|")[2].strip(): [c.strip() for c in line.strip("|").split("|")]
             for line in capsys.readouterr().out.splitlines() if line.startswith("| `ppo`")}
     assert float(rows["final win rate"][4]) == pytest.approx(0.88, abs=0.01)
     assert float(rows["final J_hat"][4]) == pytest.approx(3.4, abs=0.05)
+
+
+def test_compare_refuses_studies_of_two_grids_unless_told_and_then_says_how_they_differ(tmp_path, capsys):
+    # 100 episodes against `stationary` beside a long study against another opponent, in bf16: once
+    # compared without a word (and a d_z of 231)
+    a, b = tmp_path / "a", tmp_path / "b"
+    for root, opponent, precision in ((a, "stationary", "fp32"), (b, "league.pt", "bf16")):
+        write_study_toml(root, ["ppo"], [0, 1])
+        for seed in (0, 1):
+            run = write_run(root, "ppo", seed, PPO[seed] + (0.2 if root == b else 0.0))
+            (run / "config.toml").write_text(f'precision = "{precision}"\neval_every = 50\nent_coef = '
+                                             f'{0.005 if root == a else 0.01}\n[run]\nopponent = "{opponent}"\n'
+                                             f'seed = {seed}\nepisodes = {EPISODES}\n')
+    assert main(["compare", str(a), str(b)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not studies of the same grid" in err and "--allow-mismatch" in err
+    for phrase in ("opponent (A `stationary`; B `league.pt` (no sha256 recorded))", "precision (A fp32, B bf16)",
+                   "config.toml ent_coef (A 0.005, B 0.01)"):
+        assert phrase in err
+    assert main(["compare", str(a), str(b), "--allow-mismatch"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("Mismatches allowed by --allow-mismatch: opponent (A `stationary`")
+    assert "precision (A fp32, B bf16)" in out.splitlines()[0]
+    draw = next(line for line in out.splitlines() if "final draw rate" in line)
+    assert draw.rstrip().endswith("| undefined |")    # every draw-rate difference -0.2, up to rounding
