@@ -193,7 +193,8 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
 def parse_seeds(text: str) -> list[int]:
     """``10`` is a count (seeds 0..9, at most 1,000 of them); ``0,3,7`` (any comma) is a list of
     seeds, each in [0, 2^32 - 1] as for ``--seed`` (agents.cli.seed_arg)."""
-    from agents.cli import seed_arg   # the command line's one rule for a seed; it imports the trainer
+    # the command line's one rule for a seed; imported here, as agents.cli imports the trainer
+    from agents.cli import seed_arg
     from agents.methods import SEED_MAX
     most = 1000   # a count is a request for that many runs: far past any study, a typo for a seed
     if "," in text:
