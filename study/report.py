@@ -17,7 +17,9 @@ It writes ``REPORT.md`` and its PNG figures into the study directory:
 - the wall time of each method's runs;
 - figures: win-rate curves (mean and 95% t-interval band over seeds) against training
   episodes, zooms of the first and last 4,000 episodes (a fifth of the run when runs are
-  shorter than the paper's 20,000), beta of dynamic VBRS, the beta_max sweep, J_hat.
+  shorter than the paper's 20,000, at least three evaluation points), beta of dynamic VBRS,
+  the beta_max sweep, J_hat. Table 4's and the schedule's "first episodes" are the first
+  zoom's window, so that tables and figures speak of the same episodes.
 
 A partial study is reported as far as it goes: missing methods and seeds are named, runs
 that have not reached their last evaluation are left out of tables and figures (and
@@ -378,15 +380,10 @@ def speed_measures(study: Study, window: float) -> dict[str, dict[str, dict[int,
     return table
 
 
-def first_window(study: Study) -> float:
-    """The early window of Table 4 and the schedule table: the first 4,000 episodes, or the
-    whole run when runs are shorter."""
-    length = run_length(study)
-    return min(float(ZOOM_EPISODES), float(length)) if length else float(ZOOM_EPISODES)
-
-
 def render_table4(study: Study) -> list[str]:
-    window = first_window(study)
+    zoom = early_window(study)
+    window = zoom.width
+    scaled = " (the early zoom figure's window; its caption says why)" if zoom.first_note else ""
     table = speed_measures(study, window)
     if not table:
         return ["", "## Table 4: learning speed", "", "No finished runs."]
@@ -394,7 +391,7 @@ def render_table4(study: Study) -> list[str]:
               "auc_all": "mean win rate, whole run",
               **{f"to_{t:g}": f"episodes to a win rate of {t:g}" for t in SPEED_THRESHOLDS}}
     out = ["", "## Table 4: learning speed", "",
-           f"Per run: the mean of its win rates over the evaluation points in the first {window:,.0f} episodes "
+           f"Per run: the mean of its win rates over the evaluation points in the first {window:,.0f} episodes{scaled} "
            "and over the whole run (the area under its win-rate curve), and the episodes until its win rate first "
            "reached 0.5, 0.8 and 0.95 (a run that never did counts as its length; the column `not reached` "
            f"counts those runs). Each method against `{BASELINE}` as in Table 3: seed-paired Wilcoxon, d_z, stars.",
@@ -530,21 +527,36 @@ def run_length(study: Study) -> int:
     return max(ends, default=0)
 
 
-def zoom_window(study: Study, length: int) -> tuple[float, str]:
-    """The zooms' width: the paper's 4,000 episodes, a fifth of the run for runs shorter than
-    20,000, widened to two evaluation intervals (three points) if that is narrower; and the
-    caption's note saying which."""
-    if length >= PAPER_EPISODES:
-        return ZOOM_EPISODES, ""
-    window = length * ZOOM_EPISODES / PAPER_EPISODES
-    note = (f" Scaled: these runs have {length:,} episodes, shorter than the paper's {PAPER_EPISODES:,}, so the "
-            f"zoom shows the same fraction of the run ({ZOOM_EPISODES:,}/{PAPER_EPISODES:,} = one fifth)")
+@dataclass(frozen=True)
+class Window:
+    """The early and late windows of a study: Table 4's and the schedule table's first ``width``
+    episodes, and the zoom figures on the first and the last ``width``."""
+
+    width: float
+    length: int          # the runs' length: the late window is (length - width, length]
+    first_note: str = ""  # what the captions add for runs shorter than the paper's
+    last_note: str = ""
+
+
+def early_window(study: Study) -> Window:
+    """The paper's 4,000 of 20,000 episodes; a fifth of the run for shorter runs, widened to two
+    evaluation intervals (three points) if that is narrower, and never past the run's end."""
+    length = run_length(study)
+    if not length or length >= PAPER_EPISODES:
+        return Window(float(ZOOM_EPISODES), length)
+    fifth = length * ZOOM_EPISODES / PAPER_EPISODES
+    width = fifth
     every = min((r.eval_every for g in study.groups for r in study.finished(g).values() if r.eval_every),
                 default=None)
-    if every and window < 2 * every:
-        return 2 * every, (note + f", {window:,.0f} episodes, widened to {2 * every:,} so that it holds three "
-                                  f"evaluation points (one every {every:,} episodes).")
-    return window, note + f", {window:,.0f} episodes instead of {ZOOM_EPISODES:,}."
+    head = (f" These runs have {length:,} episodes, shorter than the paper's {PAPER_EPISODES:,}, so the window "
+            f"is the same fraction of the run ({ZOOM_EPISODES:,}/{PAPER_EPISODES:,}): its {{}} fifth, "
+            f"{fifth:,.0f} episodes")
+    tail = "."
+    if every and fifth < 2 * every:
+        width = float(min(2 * every, length))
+        tail = (f", which would hold a single evaluation point (one every {every:,} episodes); widened to "
+                f"{width:,.0f} episodes so that it holds {'three' if width == 2 * every else 'more'}.")
+    return Window(width, length, head.format("first") + tail, head.format("last") + tail)
 
 
 def dynamic_groups(study: Study) -> list[tuple[str, float]]:
@@ -555,7 +567,7 @@ def dynamic_groups(study: Study) -> list[tuple[str, float]]:
 def render_schedule(study: Study) -> list[str]:
     """How far dynamic VBRS's schedule moves beta_k off beta_max: the mean confidence c_k (train.csv)
     and the mean applied beta_k / beta_max over each run's evaluation points, averaged over runs."""
-    window = first_window(study)
+    window = early_window(study).width
     rows = []
     for group, beta_max in dynamic_groups(study):
         runs = [r for r in study.finished(group).values() if "confidence" in r.columns]
@@ -590,18 +602,20 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
 
     add(plot.draw("win_rate.png", main, "win_rate", "win rate", "Evaluation win rate", ylim=win, within=(0, 1)),
         "win_rate.png", f"Win rate of every method against training episodes ({win_band}).", "win-rate curves")
-    length = run_length(study)
-    if length:
-        window, note = zoom_window(study, length)
+    zoom = early_window(study)
+    if zoom.length:
+        width, length = zoom.width, zoom.length
+        span = "" if not zoom.first_note else f", episodes 0 to {width:,.0f} of {length:,}"
         add(plot.draw("win_rate_first.png", main, "win_rate", "win rate",
-                      f"First {window:,.0f} episodes", xlim=(0, window), ylim=win, within=(0, 1)),
-            "win_rate_first.png", f"Zoom on the first {window:,.0f} training episodes ({win_band}).{note}",
-            "zoom on the first episodes")
+                      f"First {width:,.0f} episodes", xlim=(0, width), ylim=win, within=(0, 1)),
+            "win_rate_first.png", f"Zoom on the first {width:,.0f} training episodes{span} ({win_band})."
+                                  f"{zoom.first_note}", "zoom on the first episodes")
+        span = "" if not zoom.last_note else f", episodes {length - width:,.0f} to {length:,} of {length:,}"
         add(plot.draw("win_rate_last.png", main, "win_rate", "win rate",
-                      f"Last {window:,.0f} episodes", xlim=(length - window, length), ylim=win,
+                      f"Last {width:,.0f} episodes", xlim=(length - width, length), ylim=win,
                       within=(0, 1)),
-            "win_rate_last.png", f"Zoom on the last {window:,.0f} training episodes ({win_band}).{note}",
-            "zoom on the last episodes")
+            "win_rate_last.png", f"Zoom on the last {width:,.0f} training episodes{span} ({win_band})."
+                                 f"{zoom.last_note}", "zoom on the last episodes")
     add(plot.draw("beta.png", [(g, f"{g} (beta_max {b:g})") for g, b in dynamic], "beta", "beta_k",
                   "beta of dynamic VBRS"),
         "beta.png", f"The applied coefficient beta_k of dynamic VBRS at each evaluation ({band}).",

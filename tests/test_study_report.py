@@ -194,18 +194,33 @@ def test_short_runs_scale_the_zoom_and_say_so(tmp_path, capsys):
         write_run(root, "vbrs", seed, VBRS[seed], beta=0.01)
     assert run_report(root, capsys)[0] == 0
     text = (root / "REPORT.md").read_text()
-    assert "first 200 training episodes" in text            # 4,000 of 20,000 scaled to 1,000 episodes
-    assert "Scaled: these runs have 1,000 episodes" in text
+    # 4,000 of 20,000 scaled to 1,000 episodes, each caption naming its own window
+    assert "Zoom on the first 200 training episodes, episodes 0 to 200 of 1,000" in text
+    assert "Zoom on the last 200 training episodes, episodes 800 to 1,000 of 1,000" in text
+    assert "These runs have 1,000 episodes, shorter than the paper's 20,000" in text
+    assert "its first fifth, 200 episodes." in text and "its last fifth, 200 episodes." in text
+    assert ("vbrs", "mean win rate, first 200 episodes") in measure_table(text, "## Table 4")
 
-    root = tmp_path / "shorter"
+    root = tmp_path / "shorter"    # the quickstart's length
     write_study_toml(root, ["ppo"], [0, 1], episodes=200)
     for seed in (0, 1):
         write_run(root, "ppo", seed, PPO[seed], last_episode=200)
     assert run_report(root, capsys)[0] == 0
     text = (root / "REPORT.md").read_text()
-    assert "first 100 training episodes" in text            # a fifth would be 40: one point, so 2 x 50
-    assert "40 episodes, widened to 100" in text
+    assert "Zoom on the first 100 training episodes, episodes 0 to 100 of 200" in text
+    assert "Zoom on the last 100 training episodes, episodes 100 to 200 of 200" in text
+    assert "its last fifth, 40 episodes, which would hold a single evaluation point" in text
+    assert "widened to 100 episodes so that it holds three" in text
+    assert ("ppo", "mean win rate, first 100 episodes") in measure_table(text, "## Table 4")  # not the whole run
+    assert "first 200" not in text
     assert "Every run has 5 evaluation points." in text
+
+
+def test_paper_length_runs_keep_the_first_and_last_4000_episodes(tmp_path):
+    from study.report import Study, early_window
+    runs = {"ppo": {0: type("Run", (), {"target": 20_000, "finished": True, "eval_every": 50})()}}
+    zoom = early_window(Study(tmp_path, {}, runs, ["ppo"], [0]))
+    assert (zoom.width, zoom.length, zoom.first_note, zoom.last_note) == (4000, 20_000, "", "")
 
 
 def test_partial_study_names_what_is_missing_and_skips_tests(tmp_path, capsys):
