@@ -1,8 +1,9 @@
-"""``duel2d-league quickstart``: the whole pipeline at a small budget, in a few minutes.
+"""``duel2d-league quickstart``: the whole pipeline at a small budget, in about a minute.
 
 A short opponent curriculum (stages of 300, 300 and 3 x 100 episodes), a sweep of ``ppo``
 and ``vbrs`` over 2 seeds x 200 episodes against the opponent it made, then the report.
 The same steps at full size are ``train-opponent``, ``sweep --preset paper`` and ``report``.
+Measured on an idle 2-core machine: 1 min 03 s (2 min 03 s with set-up).
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ QUICK_SWEEP = {"methods": ["ppo", "vbrs"], "seeds": [0, 1], "episodes": 200}
 
 
 def add_quickstart_parser(subparsers) -> None:
-    parser = subparsers.add_parser("quickstart", help="league, sweep and report at a small budget (minutes)",
-                                   description=__doc__.split("\n\n")[0])
+    parser = subparsers.add_parser("quickstart", help="league, sweep and report at a small budget (about a minute)",
+                                   description=" ".join(__doc__.split("\n\n")[:2]))
     parser.add_argument("--out", default="runs/quickstart", help="output directory (default runs/quickstart)")
     parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the league (default 0)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -43,7 +44,7 @@ def run_quickstart(args) -> int:
               flush=True)
         grid = make_grid("quick", opponent=str(opponent), **QUICK_SWEEP)
         code = summarize(run_sweep(grid, out / "study", quiet=args.quiet), len(grid.groups) * len(grid.seeds),
-                         out / "study")
+                         out / "study", hint=False)   # the report is its next step, and it runs it
         if code:
             return code
         write_report(out / "study")

@@ -159,7 +159,8 @@ def _with_sigterm(fn):
         signal.signal(signal.SIGTERM, previous)
 
 
-def summarize(outcome: SweepOutcome, total: int, out: Path) -> int:
+def summarize(outcome: SweepOutcome, total: int, out: Path, *, hint: bool = True) -> int:
+    """Print the sweep's last line (with ``hint``, the report as the next step); its exit code."""
     trained = sum(r.status == "done" for r in outcome.results.values())
     failed = outcome.failed
     if failed:
@@ -172,6 +173,6 @@ def summarize(outcome: SweepOutcome, total: int, out: Path) -> int:
                 f"the same command to resume"
         print(line, flush=True)
         return 130
-    line += f" -> {out}" + ("" if failed else f" (next: duel2d-league report {out})")
+    line += f" -> {out}" + ("" if failed or not hint else f" (next: duel2d-league report {out})")
     print(line, flush=True)
     return 1 if failed else 0

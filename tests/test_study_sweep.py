@@ -405,3 +405,14 @@ def test_the_paper_preset_trains_bf16_unless_told_otherwise(tmp_path):
     explicit = tmp_path / "fp32.toml"
     explicit.write_text('precision = "fp32"\n')
     assert make_grid("paper", opponent="stationary", config_path=str(explicit)).config.train.precision == "fp32"
+
+
+def test_the_last_line_hints_at_the_report_unless_the_caller_runs_it(tmp_path, capsys):
+    from study.execute import RunResult, SweepOutcome
+    from study.sweep import summarize
+    outcome = SweepOutcome({"ppo/seed00": RunResult("ppo/seed00", "done", 1.0, 50)}, [], 1.0)
+    assert summarize(outcome, 1, tmp_path) == 0
+    assert capsys.readouterr().out.strip() == f"sweep: 1 run in 0:00:01: 1 trained, 0 skipped (already done), " \
+                                              f"0 failed -> {tmp_path} (next: duel2d-league report {tmp_path})"
+    assert summarize(outcome, 1, tmp_path, hint=False) == 0     # the quickstart, which runs the report itself
+    assert "next:" not in capsys.readouterr().out
