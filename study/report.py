@@ -734,8 +734,8 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
                                                                               "from the run directories)") + ".")
     found = opponents(study)
     if found:
-        out.append(f"Opponent of every run in the tables: {describe_opponent(next(iter(found)))} (each run's "
-                   f"`config.toml`, else `study.toml`).")
+        out.append(f"Opponent of every run in the tables: {describe_opponent(next(iter(found)))}, from each "
+                   f"run's `config.toml` (else `study.toml`).")
     out.append(f"Written by `duel2d-league report` from each run's `eval.csv`. Final win rate of a run: the mean "
                f"of its last {last} evaluation points (docs/model.md §4); seeds are paired by seed number.")
     out += ["", "## Coverage", "",

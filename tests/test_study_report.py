@@ -435,4 +435,4 @@ def test_the_report_names_the_opponent_and_refuses_runs_of_two(tmp_path, capsys)
     for run in runs.values():
         write_opponent(run, "stationary", "")
     assert run_report(root, capsys)[0] == 0
-    assert "Opponent of every run in the tables: `stationary` (each" in (root / "REPORT.md").read_text()
+    assert "Opponent of every run in the tables: `stationary`, from each" in (root / "REPORT.md").read_text()
