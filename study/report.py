@@ -267,24 +267,37 @@ def vbrs_variants(groups: list[str]) -> list[str]:
     return [g for g in groups if g != VBRS_BASELINE and METHODS[parse_group(g)[0]].table == VBRS_BASELINE]
 
 
+def adjusted(tests: dict[Any, stats.PairedTest | None]) -> dict[Any, float]:
+    """Holm-adjusted p of each test of one table (nan where it was skipped), the table its family."""
+    keys = list(tests)
+    raw = [t.p_value if t is not None and t.reason is None else math.nan for t in tests.values()]
+    return dict(zip(keys, stats.holm(raw)))
+
+
+def holm_note(tests: int) -> str:
+    return (f"p (Holm): Holm's step-down adjustment over the family of this table's {plural(tests, 'test')} "
+            f"(the skipped ones not counted), which holds the chance of any false positive among them at the "
+            f"level it is read at.")
+
+
 def render_paired(title: str, tests: dict, groups: list[str], baseline: str) -> list[str]:
     """A Table 3: each group's seed-paired test against ``baseline``, skipped ones with why."""
     out = ["", f"## {title}", "",
-           "| method | pairs | mean difference | W | p (two-sided) | d_z | sig. |",
-           "| --- | --- | --- | --- | --- | --- | --- |"]
+           "| method | pairs | mean difference | W | p (two-sided) | p (Holm) | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     notes = []
-    for group in groups:
-        if group == baseline or group not in tests:
-            continue
+    shown = [g for g in groups if g != baseline and g in tests]
+    holm = adjusted({g: tests[g][1] for g in shown})
+    for group in shown:
         paired, test, reason = tests[group]
         if test is None or reason is not None:
             diff = _f(test.mean_diff, "+.3f") if test is not None else "n/a"
-            out.append(f"| `{group}` | {len(paired)} | {diff} | n/a | n/a | "
+            out.append(f"| `{group}` | {len(paired)} | {diff} | n/a | n/a | n/a | "
                        f"{stats.format_dz(test)} | skipped |")
             notes.append(f"`{group}`: {reason}")
             continue
         out.append(f"| `{group}` | {test.n} | {_f(test.mean_diff, '+.3f')} | {test.statistic:g} | "
-                   f"{test.p_value:.4g} | {stats.format_dz(test)} | {test.stars} |")
+                   f"{test.p_value:.4g} | {holm[group]:.4g} | {stats.format_dz(test)} | {test.stars} |")
         if test.nonzero < test.n:
             notes.append(f"`{group}`: {test.n - test.nonzero} zero difference(s) dropped by the test "
                          f"(ranks over {test.nonzero} pairs)")
@@ -293,7 +306,7 @@ def render_paired(title: str, tests: dict, groups: list[str], baseline: str) -> 
     out += ["", f"Differences: method - {baseline}, per seed. `scipy.stats.wilcoxon(d, alternative='two-sided')` "
                 "(exact distribution for small samples; zero differences dropped); d_z = mean(d) / SD(d), "
                 "ddof = 1, undefined where SD(d) is zero up to rounding (<= 1e-12 max(1, |mean(d)|)); "
-                "* p < 0.05, ** p < 0.01."]
+                "* p < 0.05, ** p < 0.01 (raw p). " + holm_note(len([p for p in holm.values() if math.isfinite(p)]))]
     return out + ([""] + [f"- {line}" for line in notes] if notes else [])
 
 
@@ -395,17 +408,19 @@ def render_table4(study: Study) -> list[str]:
            "and over the whole run (the area under its win-rate curve), and the episodes until its win rate first "
            "reached 0.5, 0.8 and 0.95 (a run that never did counts as its length; the column `not reached` "
            f"counts those runs). Each method against `{BASELINE}` as in Table 3: seed-paired Wilcoxon, d_z, stars.",
-           "", "| method | measure | seeds | mean | not reached | difference to ppo | p | d_z | sig. |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    return out + measure_rows(study.groups, table, labels, not_reached=True)
+           "", "| method | measure | seeds | mean | not reached | difference to ppo | p | p (Holm) | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows, tests = measure_rows(study.groups, table, labels, not_reached=True)
+    return out + rows + ["", holm_note(tests) + " Stars on the raw p."]
 
 
 def measure_rows(groups: list[str], table: dict[str, dict[str, dict[int, float]]], labels: dict[str, str],
-                 not_reached: bool = False) -> list[str]:
+                 not_reached: bool = False) -> tuple[list[str], int]:
     """Table rows of per-run measures (measure -> group -> seed), each method against ``ppo`` as in
-    Table 3; with ``not_reached``, a column that counts the runs ``missed_X`` of each ``to_X``
-    (episodes to a threshold), "-" for other measures."""
-    out = []
+    Table 3, with Holm's adjustment over every test of the table, and how many tests that is; with
+    ``not_reached``, a column that counts the runs ``missed_X`` of each ``to_X`` (episodes to a
+    threshold), "-" for other measures."""
+    cells_of, tests = {}, {}
     for group in groups:
         for key, label in labels.items():
             by_seed = table[key][group]
@@ -416,18 +431,24 @@ def measure_rows(groups: list[str], table: dict[str, dict[str, dict[int, float]]
             cells = [f"`{group}`", label, str(len(by_seed)), _f(mean, ",.0f" if episodes else ".3f")]
             if not_reached:
                 cells.append(str(int(sum(table[f"missed_{key[3:]}"][group].values()))) if episodes else "-")
-            if group == BASELINE:
-                cells += ["-", "-", "-", ""]
-            else:
-                paired, test, reason = table3({group: by_seed, BASELINE: table[key].get(BASELINE, {})})[group]
-                spec = "+,.0f" if episodes else "+.3f"
-                if test is None or reason is not None:
-                    cells += [_f(test.mean_diff, spec) if test is not None else "n/a", "n/a",
-                              stats.format_dz(test), "skipped"]
-                else:
-                    cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", stats.format_dz(test), test.stars]
-            out.append("| " + " | ".join(cells) + " |")
-    return out
+            cells_of[group, key] = cells
+            if group != BASELINE:
+                tests[group, key] = table3({group: by_seed, BASELINE: table[key].get(BASELINE, {})})[group][1]
+    holm = adjusted(tests)
+    out = []
+    for (group, key), cells in cells_of.items():
+        test = tests.get((group, key))
+        spec = "+,.0f" if key.startswith("to_") else "+.3f"
+        if group == BASELINE:
+            cells += ["-", "-", "-", "-", ""]
+        elif test is None or test.reason is not None:
+            cells += [_f(test.mean_diff, spec) if test is not None else "n/a", "n/a", "n/a",
+                      stats.format_dz(test), "skipped"]
+        else:
+            cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", f"{holm[group, key]:.4g}",
+                      stats.format_dz(test), test.stars]
+        out.append("| " + " | ".join(cells) + " |")
+    return out, sum(math.isfinite(p) for p in holm.values())
 
 
 def render_table5(study: Study, last: int) -> list[str]:
@@ -438,9 +459,10 @@ def render_table5(study: Study, last: int) -> list[str]:
            f"Per run: the mean of its last {last} evaluation points, as for the final win rate. J_hat is the mean "
            "discounted return under the preset reward r (docs/model.md §4). Each method against "
            f"`{BASELINE}` as in Table 3.",
-           "", "| method | measure | seeds | mean | difference to ppo | p | d_z | sig. |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    return out + measure_rows(study.groups, table, {"draw_rate": "final draw rate", "j_hat": "final J_hat"})
+           "", "| method | measure | seeds | mean | difference to ppo | p | p (Holm) | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows, tests = measure_rows(study.groups, table, {"draw_rate": "final draw rate", "j_hat": "final J_hat"})
+    return out + rows + ["", holm_note(tests) + " Stars on the raw p."]
 
 
 # --- figures ---------------------------------------------------------------------------

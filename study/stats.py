@@ -9,7 +9,8 @@ Everything but Cohen's d_z comes from numpy and scipy.stats:
   (``scipy.stats.wilcoxon``, its defaults: zero differences dropped, ``zero_method="wilcox"``,
   the exact distribution for small samples) on the seed-paired final win rates, and
   Cohen's d_z = mean(d) / SD(d) (``ddof=1``) on the paired differences d = method - baseline,
-  the one formula written here by hand. d_z is undefined (nan, printed "undefined") when
+  the one formula written here by hand, as is Holm's step-down adjustment of a table's
+  p-values (scipy.stats has none). d_z is undefined (nan, printed "undefined") when
   SD(d) <= 1e-12 * max(1, |mean(d)|): differences equal but for float rounding would
   otherwise give a d_z of 1e14 or more. The measures compared (rates, J_hat, episode counts)
   are of order 1 or larger and resolved no finer than 1/500 (a 10-point mean of 50-game
@@ -137,3 +138,18 @@ def format_dz(test: PairedTest | None) -> str:
     if test is None or test.n < 2:
         return "n/a"
     return "undefined" if math.isnan(test.d_z) else f"{test.d_z:.2f}"
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjustment of a family of p-values (nan: no test, left out of the family
+    and kept nan): the i-th smallest of m becomes max over j <= i of min(1, (m - j + 1) p_(j))."""
+    p = np.asarray(p_values, dtype=float)
+    adjusted = np.full(p.shape, math.nan)
+    tested = np.flatnonzero(np.isfinite(p))
+    order = tested[np.argsort(p[tested], kind="stable")]
+    m = order.size
+    running = 0.0
+    for rank, index in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[index]))
+        adjusted[index] = running
+    return adjusted.tolist()

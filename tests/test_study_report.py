@@ -125,7 +125,7 @@ def test_full_study_tables_and_figures(full_study, capsys):
 
     t3 = table(text, "## Table 3")
     assert "ppo" not in t3
-    pairs, diff, w, p, dz, sig = t3["vbrs"]
+    pairs, diff, w, p, holm, dz, sig = t3["vbrs"]
     differences = [VBRS[s] - PPO[s] for s in range(10)]
     mean_d, sd_d, _, _ = hand_summary(differences)
     assert pairs == "10"
@@ -135,7 +135,12 @@ def test_full_study_tables_and_figures(full_study, capsys):
     assert number(dz) == pytest.approx(mean_d / sd_d, abs=6e-3)
     assert sig == "**"
 
-    pairs, diff, w, p, dz, sig = t3["bsrs"]
+    # Holm over Table 3's three tests (pbrs is skipped): 2/1024 twice (vbrs, vbrs-beta0.002), then 134/1024
+    assert number(holm) == pytest.approx(3 * 2 / 1024, rel=1e-3)
+    assert number(t3["vbrs-beta0.002"][4]) == pytest.approx(3 * 2 / 1024, rel=1e-3)
+    assert "over the family of this table's 3 tests" in text.split("## Table 3", 1)[1].split("## Table 3b", 1)[0]
+    pairs, diff, w, p, holm, dz, sig = t3["bsrs"]
+    assert number(holm) == pytest.approx(134 / 1024, rel=1e-3)
     mean_d, sd_d, _, _ = hand_summary(BSRS_DIFF)
     assert number(w) == 12
     assert number(p) == pytest.approx(134 / 1024, rel=1e-3)   # 134 of the 1024 sign patterns: see test_study_stats
@@ -147,7 +152,8 @@ def test_full_study_tables_and_figures(full_study, capsys):
 
     t3b = table(text, "## Table 3b")   # the VBRS variants against dynamic vbrs, not against ppo
     assert set(t3b) == {"vbrs-beta0.002"}
-    pairs, diff, w, p, dz, sig = t3b["vbrs-beta0.002"]
+    pairs, diff, w, p, holm, dz, sig = t3b["vbrs-beta0.002"]
+    assert holm == p                                              # a family of one
     differences = [PPO[s] + 0.01 - VBRS[s] for s in range(10)]   # all negative, all distinct
     mean_d, sd_d, _, _ = hand_summary(differences)
     assert (pairs, number(w), sig) == ("10", 0, "**")
@@ -157,14 +163,14 @@ def test_full_study_tables_and_figures(full_study, capsys):
 
     t5 = measure_table(text, "## Table 5")
     # write_run makes each point's J_hat 5 x win - 1 and its draw rate 0.9 - win
-    _, _, seeds, mean, diff, p, dz, sig = t5[("vbrs", "final J_hat")]
+    _, _, seeds, mean, diff, p, holm, dz, sig = t5[("vbrs", "final J_hat")]
     assert number(mean) == pytest.approx(5 * sum(VBRS) / 10 - 1, abs=6e-4)
     assert number(diff) == pytest.approx(5 * sum(VBRS[s] - PPO[s] for s in range(10)) / 10, abs=6e-4)
     assert (number(p), sig) == (pytest.approx(2 / 1024, rel=1e-3), "**")
-    _, _, seeds, mean, diff, p, dz, sig = t5[("vbrs", "final draw rate")]
+    _, _, seeds, mean, diff, p, holm, dz, sig = t5[("vbrs", "final draw rate")]
     assert number(mean) == pytest.approx(0.9 - sum(VBRS) / 10, abs=6e-4)
     assert number(diff) == pytest.approx(-sum(VBRS[s] - PPO[s] for s in range(10)) / 10, abs=6e-4)
-    assert t5[("ppo", "final J_hat")][4:] == ["-", "-", "-", ""]
+    assert t5[("ppo", "final J_hat")][4:] == ["-", "-", "-", "-", ""]
 
     for name in FIGURES:
         path = full_study / name

@@ -149,3 +149,12 @@ def test_final_value_is_the_mean_of_the_last_ten_points():
     assert stats.final_value(rates, last=2) == pytest.approx(0.95)
     with pytest.raises(ValueError):
         stats.final_value([])
+
+
+def test_holm_by_hand():
+    # sorted 0.01, 0.02, 0.03, 0.5 (m = 4): 0.04, 0.06, 0.06 (held up by the running max), 0.5
+    adjusted = stats.holm([0.03, 0.5, 0.01, math.nan, 0.02])
+    assert adjusted[:3] == pytest.approx([0.06, 0.5, 0.04]) and adjusted[4] == pytest.approx(0.06)
+    assert math.isnan(adjusted[3])                 # untested: outside the family
+    assert stats.holm([0.6, 0.7]) == pytest.approx([1.0, 1.0])   # capped at 1
+    assert stats.holm([]) == []
