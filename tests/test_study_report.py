@@ -321,26 +321,36 @@ def write_curve(root: Path, group: str, seed: int, wins: list[float]) -> None:
 
 def test_table4_learning_speed_by_hand(tmp_path, capsys):
     root = tmp_path / "speed"
-    episodes = 5 * EVERY  # evaluation points at 0, 50, ..., 250
-    write_study_toml(root, ["ppo", "vbrs"], [0, 1, 2], episodes=episodes)
-    ppo = {0: [0, 0.2, 0.4, 0.6, 0.9, 0.9], 1: [0, 0.1, 0.3, 0.5, 0.7, 0.85], 2: [0, 0.0, 0.2, 0.4, 0.6, 0.7]}
-    vbrs = {0: [0, 0.6, 0.9, 1.0, 1.0, 1.0], 1: [0, 0.5, 0.85, 0.96, 1.0, 1.0], 2: [0, 0.4, 0.8, 0.9, 0.95, 1.0]}
+    episodes = 9 * EVERY  # evaluation points at 0, 50, ..., 450
+    write_study_toml(root, ["ppo", "pbrs", "vbrs"], [0, 1, 2], episodes=episodes)
+    ppo = {0: [0, .2, .4, .6, .8, 1, 1, 1, 1, 1], 1: [0, .2, .4, .6, .8, 1, 1, 1, 1, 1], 2: [0, 0, .2, .4, .6, .8, 1, 1, 1, 1]}
+    # trailing 5-point means of ppo seeds 0, 1 from point 4 (episode 200): .4, .6, .76, .88, .96, 1;
+    # seed 2's: .24, .4, .6, .76, .88, .96. So to 0.5: 250, 250, 300; to 0.8: 350, 350, 400; to 0.95: 400, 400, 450
+    pbrs = {s: [0.8] * 10 for s in range(3)}                        # mean 0.8 exactly (up to rounding) from point 4
+    vbrs = {s: [0, 1, 0, 1, 0, 0, 0, 0, 0, 0] for s in range(3)}    # single points at 1: noise, not "reached"
     for seed in range(3):
         write_curve(root, "ppo", seed, ppo[seed])
+        write_curve(root, "pbrs", seed, pbrs[seed])
         write_curve(root, "vbrs", seed, vbrs[seed])
     code, _, err = run_report(root, capsys)
     assert code == 0, err
     text = (root / "REPORT.md").read_text()
+    assert "trailing 5-point moving mean of its win rate (that point and the 4 before it, i.e. 250 episodes)" in text
     rows = measure_table(text, "## Table 4")
+
+    def to(group, threshold):
+        cells = rows[(group, f"episodes to a win rate of {threshold}")]
+        return float(cells[3].replace(",", "")), int(cells[4])
+
+    assert to("ppo", 0.5) == (pytest.approx(800 / 3, abs=0.5), 0)
+    assert to("ppo", 0.8) == (pytest.approx(1100 / 3, abs=0.5), 0)
+    assert to("ppo", 0.95) == (pytest.approx(1250 / 3, abs=0.5), 0)
+    assert to("pbrs", 0.8) == (200, 0) and to("pbrs", 0.95) == (episodes, 3)
+    assert to("vbrs", 0.5) == (episodes, 3)                          # the first single 0.5 would say 50
     whole = rows[("vbrs", "mean win rate, whole run")]
-    assert float(whole[3]) == pytest.approx(sum(sum(v) / 6 for v in vbrs.values()) / 3, abs=6e-4)
-    to_095 = rows[("ppo", "episodes to a win rate of 0.95")]
-    assert to_095[4] == "3" and float(to_095[3].replace(",", "")) == episodes   # never reached: the run's length
-    vbrs_08 = rows[("vbrs", "episodes to a win rate of 0.8")]
-    assert float(vbrs_08[3].replace(",", "")) == pytest.approx(100, abs=0.5)
-    ppo_08 = [200, 250, 250]                                                       # 0.9 at 200; 0.85 at 250; never
-    assert float(vbrs_08[5].replace(",", "")) == pytest.approx(100 - sum(ppo_08) / 3, abs=0.5)
-    assert vbrs_08[4] == "0" and rows[("ppo", "episodes to a win rate of 0.8")][4] == "1"
+    assert float(whole[3]) == pytest.approx(0.2, abs=6e-4)
+    vbrs_05 = rows[("vbrs", "episodes to a win rate of 0.5")]
+    assert float(vbrs_05[5].replace(",", "")) == pytest.approx(episodes - 800 / 3, abs=0.5)
 
 
 def test_win_rate_bands_are_clipped_to_the_unit_interval(tmp_path, capsys, monkeypatch):
