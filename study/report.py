@@ -585,14 +585,16 @@ def early_window(study: Study) -> Window:
     width = fifth
     every = min((r.eval_every for g in study.groups for r in study.finished(g).values() if r.eval_every),
                 default=None)
+    widen = bool(every) and fifth < 2 * every
     head = (f" These runs have {length:,} episodes, shorter than the paper's {PAPER_EPISODES:,}, so the window "
-            f"is the same fraction of the run ({ZOOM_EPISODES:,}/{PAPER_EPISODES:,}): its {{}} fifth, "
-            f"{fifth:,.0f} episodes")
+            f"{'would be' if widen else 'is'} the same fraction of the run ({ZOOM_EPISODES:,}/{PAPER_EPISODES:,}): "
+            f"its {{}} fifth, {fifth:,.0f} episodes")
     tail = "."
-    if every and fifth < 2 * every:
+    if widen:
         width = float(min(2 * every, length))
-        tail = (f", which would hold a single evaluation point (one every {every:,} episodes); widened to "
-                f"{width:,.0f} episodes so that it holds {'three' if width == 2 * every else 'more'}.")
+        reach = "so that it holds three" if width == 2 * every else "the whole run"
+        tail = (f", which hold a single evaluation point (one every {every:,} episodes); it is widened to "
+                f"{width:,.0f} episodes, {reach}.")
     return Window(width, length, head.format("first") + tail, head.format("last") + tail)
 
 

@@ -215,8 +215,8 @@ def test_short_runs_scale_the_zoom_and_say_so(tmp_path, capsys):
     text = (root / "REPORT.md").read_text()
     assert "Zoom on the first 100 training episodes, episodes 0 to 100 of 200" in text
     assert "Zoom on the last 100 training episodes, episodes 100 to 200 of 200" in text
-    assert "its last fifth, 40 episodes, which would hold a single evaluation point" in text
-    assert "widened to 100 episodes so that it holds three" in text
+    assert "would be the same fraction of the run (4,000/20,000): its last fifth, 40 episodes, which hold a single" in text
+    assert "it is widened to 100 episodes, so that it holds three." in text
     assert ("ppo", "mean win rate, first 100 episodes") in measure_table(text, "## Table 4")  # not the whole run
     assert "first 200" not in text
     assert "Every run has 5 evaluation points." in text
