@@ -196,7 +196,8 @@ def read_csv_columns(path: Path, required: tuple[str, ...], finite: bool,
     dropped here.
     """
     with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
+        text = fh.read()
+    rows = list(csv.reader(io.StringIO(text)))
     if not rows:
         return {name: np.zeros(0) for name in required}
     header = rows[0]
@@ -205,17 +206,22 @@ def read_csv_columns(path: Path, required: tuple[str, ...], finite: bool,
         raise DamagedFileError(f"{path}: not a {path.name} (no column {', '.join(missing)}; columns: "
                                f"{', '.join(header) or 'none'})")
     body = rows[1:]
-    if body and len(body[-1]) < len(header) and resume_rows is not None and len(body) - 1 >= resume_rows:
-        body = body[:-1]
+    # csv.writer ends every row it writes with its line end: a row without one was cut, in its last cell perhaps
+    half = bool(body) and (len(body[-1]) < len(header) or not text.endswith("\n"))
+    if half and resume_rows is not None and len(body) - 1 >= resume_rows:
+        body, half = body[:-1], False
+    cut = ": cut short" + ("" if resume_rows is None else f", within the {resume_rows} rows the run's checkpoint keeps")
+
+    def cut_short(line: int) -> str:
+        return cut if half and line == len(body) + 1 else ""
+
     values = np.empty((len(body), len(header)))
     for i, row in enumerate(body, start=2):
         try:
             if len(row) != len(header):
-                cut = ""
-                if i == len(body) + 1 and len(row) < len(header):
-                    cut = (": cut short" if resume_rows is None else
-                           f": cut short, within the {resume_rows} rows the run's checkpoint keeps")
-                raise ValueError(f"{len(row)} cells, the header has {len(header)}{cut}")
+                raise ValueError(f"{len(row)} cells, the header has {len(header)}{cut_short(i)}")
+            if cut_short(i):
+                raise ValueError(f"no line end{cut_short(i)}")
             values[i - 2] = [float(cell) for cell in row]
         except ValueError as err:
             raise DamagedFileError(f"{path}, line {i}: unreadable row ({err})") from None

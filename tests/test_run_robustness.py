@@ -255,8 +255,12 @@ def test_every_kind_of_damage_is_named_by_file_and_line_in_report_dry_run_and_sw
 def test_a_half_row_is_dropped_only_beyond_the_rows_a_resume_keeps(tmp_path):
     from agents.rundir import DamagedFileError, read_csv_columns
     path = tmp_path / "eval.csv"
-    path.write_text("episode,win_rate\n0,0.5\n10,0.25\n20,0.")
+    path.write_text("episode,win_rate\n0,0.5\n10,0.25\n2")
     assert read_csv_columns(path, ("episode",), finite=True, resume_rows=2)["episode"].tolist() == [0, 10]
     for resume_rows in (None, 3):    # no checkpoint to cut it; a checkpoint that keeps it
         with pytest.raises(DamagedFileError, match=r"line 4: .*cut short"):
             read_csv_columns(path, ("episode",), finite=True, resume_rows=resume_rows)
+    path.write_text("episode,win_rate\n0,0.5\n10,0.2")    # cut in its last cell: every cell there, no line end
+    with pytest.raises(DamagedFileError, match=r"line 3: unreadable row \(no line end: cut short\)"):
+        read_csv_columns(path, ("episode",), finite=True)
+    assert read_csv_columns(path, ("episode",), finite=True, resume_rows=1)["episode"].tolist() == [0]

@@ -387,7 +387,9 @@ def test_confidence_of_dynamic_vbrs_is_drawn_from_train_csv(tmp_path, capsys):
     mean_c = (0.51 + sum(0.5 + 50 * k / 2500 for k in range(1, 21))) / 21
     beta_max, runs, first, whole, share = table(text, "## The dynamic schedule")["vbrs"]
     assert (beta_max, runs) == ("0.01", "2")
-    assert number(first) == number(whole) == pytest.approx(mean_c, abs=6e-4)   # the run is shorter than 4,000
+    assert number(whole) == pytest.approx(mean_c, abs=6e-4)
+    # the first fifth of 1,000 episodes, as Table 4 and the zoom: episodes 0 to 200
+    assert number(first) == pytest.approx((0.51 + sum(0.5 + 50 * k / 2500 for k in range(1, 5))) / 5, abs=6e-4)
     assert number(share) == pytest.approx(10 / 21, abs=6e-4)   # write_run's beta: beta_max * i / 21, i = 0..20
 
 
