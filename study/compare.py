@@ -20,11 +20,14 @@ output then lists each difference above the table.
 from __future__ import annotations
 
 import sys
+import tomllib
 from typing import Any
 
 import numpy as np
 
 from agents.cli import count
+from duel2d.config import toml_value
+from duel2d.physics import DuelConfig
 from study import stats
 from study.report import (Study, StudyError, check_one_opponent, describe_opponent, load_study, opponents,
                           refuse_damage, run_length)
@@ -42,6 +45,14 @@ def _differences(a: Any, b: Any, prefix: str = "") -> list[tuple[str, Any, Any]]
     if not (isinstance(a, dict) and isinstance(b, dict)):
         return [] if a == b else [(prefix.rstrip("."), a, b)]
     return [d for key in sorted(set(a) | set(b)) for d in _differences(a.get(key), b.get(key), f"{prefix}{key}.")]
+
+
+def _arena(changes: dict[str, Any] | None) -> dict[str, Any]:
+    """The whole arena, as TOML reads it back, from the keys that differ from configs/duel2d.toml's
+    (study.toml's [env]) or from the whole table (a run's [env], which it has only where the arena
+    is not the default one)."""
+    default = tomllib.loads("\n".join(f"{k} = {toml_value(v)}" for k, v in DuelConfig().to_dict().items()))
+    return {**default, **(changes or {})}
 
 
 def _precision(study: Study) -> list[str]:
@@ -67,14 +78,17 @@ def mismatches(first: Study, second: Study, episodes: int | None) -> list[str]:
     if precisions[0] != precisions[1]:
         found.append(f"precision (A {', '.join(precisions[0]) or 'unknown'}, B {', '.join(precisions[1]) or 'unknown'})")
     config = {}
-    for table in ("hyperparameters", "env"):
-        for key, va, vb in _differences(first.meta.get(table, {}), second.meta.get(table, {}), f"{table}."):
-            if key != "hyperparameters.precision":
-                config.setdefault(f"study.toml {key}", (va, vb))
+    for key, va, vb in _differences(first.meta.get("hyperparameters", {}), second.meta.get("hyperparameters", {}),
+                                    "hyperparameters."):
+        if key != "hyperparameters.precision":
+            config.setdefault(f"study.toml {key}", (va, vb))
+    for key, va, vb in _differences(_arena(first.meta.get("env")), _arena(second.meta.get("env")), "env."):
+        config.setdefault(f"study.toml {key}", (va, vb))
     for group in [g for g in first.groups if g in second.groups]:
         runs_a, runs_b = first.finished(group), second.finished(group)
         for seed in sorted(set(runs_a) & set(runs_b)):
-            for key, va, vb in _differences(runs_a[seed].config, runs_b[seed].config):
+            configs = [{**run.config, "env": _arena(run.config.get("env"))} for run in (runs_a[seed], runs_b[seed])]
+            for key, va, vb in _differences(*configs):
                 if key not in OWN_KEYS:
                     config.setdefault(f"config.toml {key}", (va, vb))
     found += [f"{key} (A {va!r}, B {vb!r})" for key, (va, vb) in config.items()]

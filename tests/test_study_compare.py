@@ -80,3 +80,17 @@ def test_compare_refuses_studies_of_two_grids_unless_told_and_then_says_how_they
     assert "precision (A fp32, B bf16)" in out.splitlines()[0]
     draw = next(line for line in out.splitlines() if "final draw rate" in line)
     assert draw.rstrip().endswith("| undefined |")    # every draw-rate difference -0.2, up to rounding
+
+
+def test_an_arena_of_other_reward_weights_is_a_mismatch_named_key_by_key(tmp_path, capsys):
+    from duel2d.physics import DuelConfig
+    a, b = tmp_path / "a", tmp_path / "b"
+    for root in (a, b):
+        write_study_toml(root, ["ppo"], [0, 1])
+        for seed in (0, 1):
+            write_run(root, "ppo", seed, PPO[seed])
+    with (b / "study.toml").open("a") as fh:
+        fh.write("[env]\nk_ang = 0.1\n")          # study.toml's [env]: the keys that differ from the default arena
+    assert main(["compare", str(a), str(b)]) == 2
+    err = capsys.readouterr().err
+    assert f"they differ in study.toml env.k_ang (A {DuelConfig().k_ang!r}, B 0.1) (--allow" in err
