@@ -17,11 +17,16 @@ It writes ``REPORT.md`` and its PNG figures into the study directory:
 - the wall time of each method's runs;
 - figures: win-rate curves (mean and 95% t-interval band over seeds) against training
   episodes, zooms of the first and last 4,000 episodes (a fifth of the run when runs are
-  shorter than the paper's 20,000), beta of dynamic VBRS, the beta_max sweep, J_hat.
+  shorter than the paper's 20,000, at least three evaluation points), beta of dynamic VBRS,
+  the beta_max sweep, J_hat. Table 4's and the schedule's "first episodes" are the first
+  zoom's window, so that tables and figures speak of the same episodes.
 
 A partial study is reported as far as it goes: missing methods and seeds are named, runs
 that have not reached their last evaluation are left out of tables and figures (and
-named), and a test without at least two paired seeds is skipped with its reason.
+named), and a test without at least two paired seeds is skipped with its reason. A damaged
+run (agents/rundir.py says what damage is: a rate outside [0, 1], rates that do not sum to 1,
+a row cut short, ...) is another matter: the report refuses the study, naming each damaged
+file and line, unless ``--skip-damaged`` leaves those runs out, which the report then says.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ from agents.methods import METHODS
 from agents.progress import hms
 from agents.rundir import EVAL_FILE, DamagedFileError, RunDir
 from agents.vbrs import VBRSConfig
+from duel2d.scripted import SCRIPTED
 from study import stats
 from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
 
@@ -69,6 +75,8 @@ class RunData:
     target: int | None          # training episodes the run was asked for, where known
     done: bool                  # every evaluation point of the run is there (agents/rundir.py)
     wall_s: float | None = None  # its training time so far, across resumes (train.csv), where known
+    opponent: tuple[str, str | None] = ("unknown", None)   # see opponent_of
+    config: dict[str, Any] = field(default_factory=dict)   # its config.toml, where it has one
 
     @property
     def episodes(self) -> np.ndarray:
@@ -95,7 +103,7 @@ class Study:
     runs: dict[str, dict[int, RunData]]     # group -> seed -> run
     groups: list[str]                       # expected and found, in report order
     seeds: list[int]                        # expected and found
-    notes: list[str] = field(default_factory=list)
+    damaged: dict[str, dict[int, str]] = field(default_factory=dict)   # group -> seed -> what is wrong
 
     def finished(self, group: str) -> dict[int, RunData]:
         return {s: r for s, r in sorted(self.runs.get(group, {}).items()) if r.finished}
@@ -114,12 +122,39 @@ def _from_train(run_dir: RunDir, episodes: np.ndarray) -> tuple[dict[str, np.nda
     return {"confidence": np.interp(episodes, train["episodes"], train["confidence"])}, wall_s
 
 
-def _vbrs_table(run_dir: RunDir) -> dict:
-    """The [vbrs] table of a run's config.toml, where it has one."""
-    try:
-        return run_dir.read_config().get("vbrs", {}) if run_dir.config_path.exists() else {}
-    except ValueError:
-        return {}
+def opponent_of(config: dict, meta: dict) -> tuple[str, str | None]:
+    """A run's opponent: its config.toml's ``[run] opponent`` and ``opponent_sha256`` (None where
+    the run predates that key; "" for a scripted opponent), else study.toml's opponent."""
+    run = config.get("run", {})
+    if isinstance(run.get("opponent"), str):
+        sha = run.get("opponent_sha256")
+        return run["opponent"], sha if isinstance(sha, str) else None
+    return (meta["opponent"], None) if isinstance(meta.get("opponent"), str) else ("unknown", None)
+
+
+def describe_opponent(identity: tuple[str, str | None]) -> str:
+    name, sha = identity
+    if sha:
+        return f"`{name}` (sha256 {sha})"
+    return f"`{name}`" + (" (no sha256 recorded)" if sha is None and name not in SCRIPTED else "")
+
+
+def opponents(study: Study) -> dict[tuple[str, str | None], list[str]]:
+    """Each opponent of the finished runs, the runs the tables hold, with those runs (``group/seedNN``)."""
+    found: dict[tuple[str, str | None], list[str]] = {}
+    for group in study.groups:
+        for seed, run in study.finished(group).items():
+            found.setdefault(run.opponent, []).append(f"{group}/seed{seed:02d}")
+    return found
+
+
+def check_one_opponent(study: Study) -> None:
+    """StudyError where the finished runs were trained against more than one opponent."""
+    found = opponents(study)
+    if len(found) > 1:
+        raise StudyError(f"{study.root}: the finished runs have {len(found)} opponents; refusing to mix them in "
+                         f"one table: " + "; ".join(f"{describe_opponent(o)}: {', '.join(names)}"
+                                                    for o, names in found.items()))
 
 
 def _group_order(name: str) -> tuple:
@@ -150,23 +185,23 @@ def load_study(root: str | Path) -> Study:
                          f"(run duel2d-league sweep --out {root} first)")
     study_episodes = meta.get("episodes") if isinstance(meta.get("episodes"), int) else None
     runs: dict[str, dict[int, RunData]] = {}
-    notes: list[str] = []
+    damaged: dict[str, dict[int, str]] = {}
     beta_max = dict(meta.get("beta_max", {}))
     for path in csvs:
         group, seed = path.parent.parent.name, int(SEED_DIR.match(path.parent.name).group(1))
         run_dir = RunDir(path.parent)
         status = run_dir.status(episodes=study_episodes)  # the sweep's own test of a finished, intact run
         if status.kind == "damaged":
-            where = status.note.replace(f"{run_dir.path}{os.sep}", "")
-            notes.append(f"`{group}/seed{seed:02d}` left out, damaged: {where}")
+            damaged.setdefault(group, {})[seed] = status.note.replace(f"{run_dir.path}{os.sep}", "")
             continue
         columns = run_dir.read_eval(study_episodes)
         extra, wall_s = _from_train(run_dir, columns["episode"])
         columns.update(extra)
         target = run_dir.run_length(study_episodes)[0]
+        config = run_dir.read_config() if run_dir.config_path.exists() else {}   # status read it: it is TOML
         runs.setdefault(group, {})[seed] = RunData(group, seed, path.parent, columns, target, status.kind == "done",
-                                                   wall_s)
-        vbrs = _vbrs_table(run_dir)
+                                                   wall_s, opponent_of(config, meta), config)
+        vbrs = config.get("vbrs", {})
         if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
             try:
                 method, beta = parse_group(group)
@@ -183,9 +218,11 @@ def load_study(root: str | Path) -> Study:
             beta_max.setdefault(group, DEFAULT_BETA_MAX if beta is None else beta)
     meta["beta_max"] = beta_max
     expected = [g for g in meta.get("methods", []) if isinstance(g, str)]
-    groups = expected + sorted((g for g in runs if g not in expected), key=_group_order)
-    seeds = sorted({s for s in meta.get("seeds", []) if isinstance(s, int)} | {s for g in runs.values() for s in g})
-    return Study(root, meta, runs, groups, seeds, notes)
+    found = set(runs) | set(damaged)
+    groups = expected + sorted((g for g in found if g not in expected), key=_group_order)
+    seeds = sorted({s for s in meta.get("seeds", []) if isinstance(s, int)}
+                   | {s for g in (*runs.values(), *damaged.values()) for s in g})
+    return Study(root, meta, runs, groups, seeds, damaged=damaged)
 
 
 # --- tables ----------------------------------------------------------------------------
@@ -230,24 +267,37 @@ def vbrs_variants(groups: list[str]) -> list[str]:
     return [g for g in groups if g != VBRS_BASELINE and METHODS[parse_group(g)[0]].table == VBRS_BASELINE]
 
 
+def adjusted(tests: dict[Any, stats.PairedTest | None]) -> dict[Any, float]:
+    """Holm-adjusted p of each test of one table (nan where it was skipped), the table its family."""
+    keys = list(tests)
+    raw = [t.p_value if t is not None and t.reason is None else math.nan for t in tests.values()]
+    return dict(zip(keys, stats.holm(raw)))
+
+
+def holm_note(tests: int) -> str:
+    return (f"p (Holm): Holm's step-down adjustment over the family of this table's {plural(tests, 'test')} "
+            f"(the skipped ones not counted), which holds the chance of any false positive among them at the "
+            f"level it is read at.")
+
+
 def render_paired(title: str, tests: dict, groups: list[str], baseline: str) -> list[str]:
     """A Table 3: each group's seed-paired test against ``baseline``, skipped ones with why."""
     out = ["", f"## {title}", "",
-           "| method | pairs | mean difference | W | p (two-sided) | d_z | sig. |",
-           "| --- | --- | --- | --- | --- | --- | --- |"]
+           "| method | pairs | mean difference | W | p (two-sided) | p (Holm) | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     notes = []
-    for group in groups:
-        if group == baseline or group not in tests:
-            continue
+    shown = [g for g in groups if g != baseline and g in tests]
+    holm = adjusted({g: tests[g][1] for g in shown})
+    for group in shown:
         paired, test, reason = tests[group]
         if test is None or reason is not None:
             diff = _f(test.mean_diff, "+.3f") if test is not None else "n/a"
-            out.append(f"| `{group}` | {len(paired)} | {diff} | n/a | n/a | "
-                       f"{_dz(test.d_z) if test is not None else 'n/a'} | skipped |")
+            out.append(f"| `{group}` | {len(paired)} | {diff} | n/a | n/a | n/a | "
+                       f"{stats.format_dz(test)} | skipped |")
             notes.append(f"`{group}`: {reason}")
             continue
         out.append(f"| `{group}` | {test.n} | {_f(test.mean_diff, '+.3f')} | {test.statistic:g} | "
-                   f"{test.p_value:.4g} | {_dz(test.d_z)} | {test.stars} |")
+                   f"{test.p_value:.4g} | {holm[group]:.4g} | {stats.format_dz(test)} | {test.stars} |")
         if test.nonzero < test.n:
             notes.append(f"`{group}`: {test.n - test.nonzero} zero difference(s) dropped by the test "
                          f"(ranks over {test.nonzero} pairs)")
@@ -255,7 +305,8 @@ def render_paired(title: str, tests: dict, groups: list[str], baseline: str) -> 
         notes.append(f"no `{baseline}` runs: nothing to test against")
     out += ["", f"Differences: method - {baseline}, per seed. `scipy.stats.wilcoxon(d, alternative='two-sided')` "
                 "(exact distribution for small samples; zero differences dropped); d_z = mean(d) / SD(d), "
-                "ddof = 1; * p < 0.05, ** p < 0.01."]
+                "ddof = 1, undefined where SD(d) is zero up to rounding (<= 1e-12 max(1, |mean(d)|)); "
+                "* p < 0.05, ** p < 0.01 (raw p). " + holm_note(len([p for p in holm.values() if math.isfinite(p)]))]
     return out + ([""] + [f"- {line}" for line in notes] if notes else [])
 
 
@@ -316,20 +367,33 @@ def render_aggregate(rates: dict[str, dict[int, float]]) -> list[str]:
 # --- learning speed (Table 4) ------------------------------------------------------------
 
 SPEED_THRESHOLDS = (0.5, 0.8, 0.95)
+SPEED_POINTS = 5   # the moving mean of "episodes to X": a point and the 4 before it, 250 episodes at e = 50
+# The moving mean of rates that reach X exactly may land a rounding error below it (0.95 as a sum of
+# five rates / 5); rates of 50-game evaluations differ by 1/250 in such a mean, far above this.
+SPEED_ROUNDING = 1e-9
 
 
 def learning_speed(run: RunData, window: float) -> dict[str, float]:
     """A run's learning-speed measures: the mean win rate over the evaluation points within the
     first ``window`` episodes and over the whole run (areas under the win-rate curve), and the
-    episodes until the win rate first reaches each threshold (the run's length if never)."""
+    episodes to each threshold X: the first evaluation point at which the mean win rate of that
+    point and the ``SPEED_POINTS - 1`` before it is at or above X (the run's length if none is).
+    One 50-game evaluation at X would be noise as much as skill; five in a row are steadier."""
     episodes, wins = run.episodes, run.columns["win_rate"]
     measures = {"auc_first": float(wins[episodes <= window].mean()), "auc_all": float(wins.mean())}
     length = float(run.target if run.target is not None else run.last_episode)
+    trailing = np.convolve(wins, np.ones(SPEED_POINTS) / SPEED_POINTS, mode="valid")  # [k]: points k..k+4
     for threshold in SPEED_THRESHOLDS:
-        reached = np.flatnonzero(wins >= threshold)
-        measures[f"to_{threshold:g}"] = float(episodes[reached[0]]) if reached.size else length
+        reached = np.flatnonzero(trailing >= threshold - SPEED_ROUNDING)
+        measures[f"to_{threshold:g}"] = float(episodes[reached[0] + SPEED_POINTS - 1]) if reached.size else length
         measures[f"missed_{threshold:g}"] = float(not reached.size)
     return measures
+
+
+def _span(study: Study, intervals: int) -> str:
+    """``, i.e. 250 episodes`` for ``intervals`` evaluation intervals of the study's runs, where one spacing is known."""
+    every = {r.eval_every for g in study.groups for r in study.finished(g).values() if r.eval_every}
+    return f", i.e. {(intervals + 1) * every.pop():,} episodes" if len(every) == 1 else ""
 
 
 def speed_measures(study: Study, window: float) -> dict[str, dict[str, dict[int, float]]]:
@@ -342,15 +406,10 @@ def speed_measures(study: Study, window: float) -> dict[str, dict[str, dict[int,
     return table
 
 
-def first_window(study: Study) -> float:
-    """The early window of Table 4 and the schedule table: the first 4,000 episodes, or the
-    whole run when runs are shorter."""
-    length = run_length(study)
-    return min(float(ZOOM_EPISODES), float(length)) if length else float(ZOOM_EPISODES)
-
-
 def render_table4(study: Study) -> list[str]:
-    window = first_window(study)
+    zoom = early_window(study)
+    window = zoom.width
+    scaled = " (the early zoom figure's window; its caption says why)" if zoom.first_note else ""
     table = speed_measures(study, window)
     if not table:
         return ["", "## Table 4: learning speed", "", "No finished runs."]
@@ -358,21 +417,25 @@ def render_table4(study: Study) -> list[str]:
               "auc_all": "mean win rate, whole run",
               **{f"to_{t:g}": f"episodes to a win rate of {t:g}" for t in SPEED_THRESHOLDS}}
     out = ["", "## Table 4: learning speed", "",
-           f"Per run: the mean of its win rates over the evaluation points in the first {window:,.0f} episodes "
-           "and over the whole run (the area under its win-rate curve), and the episodes until its win rate first "
-           "reached 0.5, 0.8 and 0.95 (a run that never did counts as its length; the column `not reached` "
-           f"counts those runs). Each method against `{BASELINE}` as in Table 3: seed-paired Wilcoxon, d_z, stars.",
-           "", "| method | measure | seeds | mean | not reached | difference to ppo | p | d_z | sig. |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    return out + measure_rows(study.groups, table, labels, not_reached=True)
+           f"Per run: the mean of its win rates over the evaluation points in the first {window:,.0f} episodes{scaled} "
+           "and over the whole run (the area under its win-rate curve), and its episodes to a win rate of 0.5, 0.8 "
+           f"and 0.95: the first evaluation point at which the trailing {SPEED_POINTS}-point moving mean of its win "
+           f"rate (that point and the {SPEED_POINTS - 1} before it{_span(study, SPEED_POINTS - 1)}) is at or above "
+           "the threshold, steadier than a single evaluation (a run that never got there counts as its length; "
+           f"the column `not reached` counts those runs). Each method against `{BASELINE}` as in Table 3: seed-paired Wilcoxon, d_z, stars.",
+           "", "| method | measure | seeds | mean | not reached | difference to ppo | p | p (Holm) | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows, tests = measure_rows(study.groups, table, labels, not_reached=True)
+    return out + rows + ["", holm_note(tests) + " Stars on the raw p."]
 
 
 def measure_rows(groups: list[str], table: dict[str, dict[str, dict[int, float]]], labels: dict[str, str],
-                 not_reached: bool = False) -> list[str]:
+                 not_reached: bool = False) -> tuple[list[str], int]:
     """Table rows of per-run measures (measure -> group -> seed), each method against ``ppo`` as in
-    Table 3; with ``not_reached``, a column that counts the runs ``missed_X`` of each ``to_X``
-    (episodes to a threshold), "-" for other measures."""
-    out = []
+    Table 3, with Holm's adjustment over every test of the table, and how many tests that is; with
+    ``not_reached``, a column that counts the runs ``missed_X`` of each ``to_X`` (episodes to a
+    threshold), "-" for other measures."""
+    cells_of, tests = {}, {}
     for group in groups:
         for key, label in labels.items():
             by_seed = table[key][group]
@@ -383,18 +446,24 @@ def measure_rows(groups: list[str], table: dict[str, dict[str, dict[int, float]]
             cells = [f"`{group}`", label, str(len(by_seed)), _f(mean, ",.0f" if episodes else ".3f")]
             if not_reached:
                 cells.append(str(int(sum(table[f"missed_{key[3:]}"][group].values()))) if episodes else "-")
-            if group == BASELINE:
-                cells += ["-", "-", "-", ""]
-            else:
-                paired, test, reason = table3({group: by_seed, BASELINE: table[key].get(BASELINE, {})})[group]
-                spec = "+,.0f" if episodes else "+.3f"
-                if test is None or reason is not None:
-                    cells += [_f(test.mean_diff, spec) if test is not None else "n/a", "n/a",
-                              _dz(test.d_z) if test is not None else "n/a", "skipped"]
-                else:
-                    cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", _dz(test.d_z), test.stars]
-            out.append("| " + " | ".join(cells) + " |")
-    return out
+            cells_of[group, key] = cells
+            if group != BASELINE:
+                tests[group, key] = table3({group: by_seed, BASELINE: table[key].get(BASELINE, {})})[group][1]
+    holm = adjusted(tests)
+    out = []
+    for (group, key), cells in cells_of.items():
+        test = tests.get((group, key))
+        spec = "+,.0f" if key.startswith("to_") else "+.3f"
+        if group == BASELINE:
+            cells += ["-", "-", "-", "-", ""]
+        elif test is None or test.reason is not None:
+            cells += [_f(test.mean_diff, spec) if test is not None else "n/a", "n/a", "n/a",
+                      stats.format_dz(test), "skipped"]
+        else:
+            cells += [_f(test.mean_diff, spec), f"{test.p_value:.4g}", f"{holm[group, key]:.4g}",
+                      stats.format_dz(test), test.stars]
+        out.append("| " + " | ".join(cells) + " |")
+    return out, sum(math.isfinite(p) for p in holm.values())
 
 
 def render_table5(study: Study, last: int) -> list[str]:
@@ -405,9 +474,10 @@ def render_table5(study: Study, last: int) -> list[str]:
            f"Per run: the mean of its last {last} evaluation points, as for the final win rate. J_hat is the mean "
            "discounted return under the preset reward r (docs/model.md §4). Each method against "
            f"`{BASELINE}` as in Table 3.",
-           "", "| method | measure | seeds | mean | difference to ppo | p | d_z | sig. |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    return out + measure_rows(study.groups, table, {"draw_rate": "final draw rate", "j_hat": "final J_hat"})
+           "", "| method | measure | seeds | mean | difference to ppo | p | p (Holm) | d_z | sig. |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows, tests = measure_rows(study.groups, table, {"draw_rate": "final draw rate", "j_hat": "final J_hat"})
+    return out + rows + ["", holm_note(tests) + " Stars on the raw p."]
 
 
 # --- figures ---------------------------------------------------------------------------
@@ -494,21 +564,38 @@ def run_length(study: Study) -> int:
     return max(ends, default=0)
 
 
-def zoom_window(study: Study, length: int) -> tuple[float, str]:
-    """The zooms' width: the paper's 4,000 episodes, a fifth of the run for runs shorter than
-    20,000, widened to two evaluation intervals (three points) if that is narrower; and the
-    caption's note saying which."""
-    if length >= PAPER_EPISODES:
-        return ZOOM_EPISODES, ""
-    window = length * ZOOM_EPISODES / PAPER_EPISODES
-    note = (f" Scaled: these runs have {length:,} episodes, shorter than the paper's {PAPER_EPISODES:,}, so the "
-            f"zoom shows the same fraction of the run ({ZOOM_EPISODES:,}/{PAPER_EPISODES:,} = one fifth)")
+@dataclass(frozen=True)
+class Window:
+    """The early and late windows of a study: Table 4's and the schedule table's first ``width``
+    episodes, and the zoom figures on the first and the last ``width``."""
+
+    width: float
+    length: int          # the runs' length: the late window is (length - width, length]
+    first_note: str = ""  # what the captions add for runs shorter than the paper's
+    last_note: str = ""
+
+
+def early_window(study: Study) -> Window:
+    """The paper's 4,000 of 20,000 episodes; a fifth of the run for shorter runs, widened to two
+    evaluation intervals (three points) if that is narrower, and never past the run's end."""
+    length = run_length(study)
+    if not length or length >= PAPER_EPISODES:
+        return Window(float(ZOOM_EPISODES), length)
+    fifth = length * ZOOM_EPISODES / PAPER_EPISODES
+    width = fifth
     every = min((r.eval_every for g in study.groups for r in study.finished(g).values() if r.eval_every),
                 default=None)
-    if every and window < 2 * every:
-        return 2 * every, (note + f", {window:,.0f} episodes, widened to {2 * every:,} so that it holds three "
-                                  f"evaluation points (one every {every:,} episodes).")
-    return window, note + f", {window:,.0f} episodes instead of {ZOOM_EPISODES:,}."
+    widen = bool(every) and fifth < 2 * every
+    head = (f" These runs have {length:,} episodes, shorter than the paper's {PAPER_EPISODES:,}, so the window "
+            f"{'would be' if widen else 'is'} the same fraction of the run ({ZOOM_EPISODES:,}/{PAPER_EPISODES:,}): "
+            f"its {{}} fifth, {fifth:,.0f} episodes")
+    tail = "."
+    if widen:
+        width = float(min(2 * every, length))
+        reach = "so that it holds three" if width == 2 * every else "the whole run"
+        tail = (f", which hold a single evaluation point (one every {every:,} episodes); it is widened to "
+                f"{width:,.0f} episodes, {reach}.")
+    return Window(width, length, head.format("first") + tail, head.format("last") + tail)
 
 
 def dynamic_groups(study: Study) -> list[tuple[str, float]]:
@@ -519,7 +606,7 @@ def dynamic_groups(study: Study) -> list[tuple[str, float]]:
 def render_schedule(study: Study) -> list[str]:
     """How far dynamic VBRS's schedule moves beta_k off beta_max: the mean confidence c_k (train.csv)
     and the mean applied beta_k / beta_max over each run's evaluation points, averaged over runs."""
-    window = first_window(study)
+    window = early_window(study).width
     rows = []
     for group, beta_max in dynamic_groups(study):
         runs = [r for r in study.finished(group).values() if "confidence" in r.columns]
@@ -554,18 +641,20 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
 
     add(plot.draw("win_rate.png", main, "win_rate", "win rate", "Evaluation win rate", ylim=win, within=(0, 1)),
         "win_rate.png", f"Win rate of every method against training episodes ({win_band}).", "win-rate curves")
-    length = run_length(study)
-    if length:
-        window, note = zoom_window(study, length)
+    zoom = early_window(study)
+    if zoom.length:
+        width, length = zoom.width, zoom.length
+        span = "" if not zoom.first_note else f", episodes 0 to {width:,.0f} of {length:,}"
         add(plot.draw("win_rate_first.png", main, "win_rate", "win rate",
-                      f"First {window:,.0f} episodes", xlim=(0, window), ylim=win, within=(0, 1)),
-            "win_rate_first.png", f"Zoom on the first {window:,.0f} training episodes ({win_band}).{note}",
-            "zoom on the first episodes")
+                      f"First {width:,.0f} episodes", xlim=(0, width), ylim=win, within=(0, 1)),
+            "win_rate_first.png", f"Zoom on the first {width:,.0f} training episodes{span} ({win_band})."
+                                  f"{zoom.first_note}", "zoom on the first episodes")
+        span = "" if not zoom.last_note else f", episodes {length - width:,.0f} to {length:,} of {length:,}"
         add(plot.draw("win_rate_last.png", main, "win_rate", "win rate",
-                      f"Last {window:,.0f} episodes", xlim=(length - window, length), ylim=win,
+                      f"Last {width:,.0f} episodes", xlim=(length - width, length), ylim=win,
                       within=(0, 1)),
-            "win_rate_last.png", f"Zoom on the last {window:,.0f} training episodes ({win_band}).{note}",
-            "zoom on the last episodes")
+            "win_rate_last.png", f"Zoom on the last {width:,.0f} training episodes{span} ({win_band})."
+                                 f"{zoom.last_note}", "zoom on the last episodes")
     add(plot.draw("beta.png", [(g, f"{g} (beta_max {b:g})") for g, b in dynamic], "beta", "beta_k",
                   "beta of dynamic VBRS"),
         "beta.png", f"The applied coefficient beta_k of dynamic VBRS at each evaluation ({band}).",
@@ -611,10 +700,9 @@ def _f(x: float, spec: str = ".3f") -> str:
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
 
 
-def _dz(x: float) -> str:
-    if math.isinf(x):
-        return "+inf" if x > 0 else "-inf"
-    return _f(x, ".2f")
+def plural(n: int, noun: str) -> str:
+    """``1 run``, ``2 runs``."""
+    return f"{n:,} {noun}{'' if n == 1 else 's'}"
 
 
 def _seeds(seeds: list[int]) -> str:
@@ -622,25 +710,40 @@ def _seeds(seeds: list[int]) -> str:
 
 
 def coverage(study: Study) -> tuple[list[str], list[str]]:
-    """Markdown table rows of what each group has, and lines naming what is missing."""
+    """Markdown table rows of what each group has, and lines naming what is missing or damaged."""
     rows, missing = [], []
     expected_seeds = [s for s in study.meta.get("seeds", []) if isinstance(s, int)] or study.seeds
-    absent = [g for g in study.groups if g not in study.runs]
+    absent = [g for g in study.groups if g not in study.runs and g not in study.damaged]
     if absent:
         missing.append("Methods with no runs: " + ", ".join(f"`{g}`" for g in absent) + ".")
     for group in study.groups:
-        runs = study.runs.get(group, {})
+        runs, damaged = study.runs.get(group, {}), study.damaged.get(group, {})
         done = sorted(s for s, r in runs.items() if r.finished)
         unfinished = sorted(s for s, r in runs.items() if not r.finished)
-        lost = [s for s in expected_seeds if s not in runs]
+        lost = [s for s in expected_seeds if s not in runs and s not in damaged]
         detail = "; ".join(f"seed {s} at episode {runs[s].last_episode} of {runs[s].target}"
                            if runs[s].episodes.size else f"seed {s}: no evaluation yet" for s in unfinished)
-        rows.append(f"| `{group}` | {len(done)} | {_seeds(done)} | {detail or '-'} | {_seeds(lost) if lost else '-'} |")
-        if lost and group in study.runs:
+        rows.append(f"| `{group}` | {len(done)} | {_seeds(done)} | {detail or '-'} | "
+                    f"{_seeds(sorted(damaged)) if damaged else '-'} | {_seeds(lost) if lost else '-'} |")
+        if lost and (runs or damaged):
             missing.append(f"`{group}`: seeds {_seeds(lost)} missing.")
         if unfinished:
             missing.append(f"`{group}`: unfinished runs left out of the tables and figures ({detail}).")
+    missing += [f"`{name}` left out, damaged (`--skip-damaged`): {note}" for name, note in damaged_runs(study)]
     return rows, missing
+
+
+def refuse_damage(study: Study, consequence: str, remedy: str) -> None:
+    """StudyError naming every damaged run of the study, where it has any."""
+    damaged = damaged_runs(study)
+    if damaged:
+        raise StudyError(f"{study.root}: {plural(len(damaged), 'damaged run')}, {consequence}: "
+                         + "; ".join(f"{name}: {note}" for name, note in damaged) + f" ({remedy})")
+
+
+def damaged_runs(study: Study) -> list[tuple[str, str]]:
+    """(``group/seedNN``, what is wrong) of every damaged run, in report order."""
+    return [(f"{g}/seed{s:02d}", note) for g in study.groups for s, note in sorted(study.damaged.get(g, {}).items())]
 
 
 def short_runs(study: Study, last: int) -> list[str]:
@@ -668,14 +771,18 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
             grid.append(f"{label} {meta[key]:,}" if isinstance(meta[key], int) else f"{label} `{meta[key]}`")
     out.append(f"Study `{study.root}`" + (f": {', '.join(grid)}" if grid else " (no study.toml: grid inferred "
                                                                               "from the run directories)") + ".")
+    found = opponents(study)
+    if found:
+        out.append(f"Opponent of every run in the tables: {describe_opponent(next(iter(found)))}, from each "
+                   f"run's `config.toml` (else `study.toml`).")
     out.append(f"Written by `duel2d-league report` from each run's `eval.csv`. Final win rate of a run: the mean "
                f"of its last {last} evaluation points (docs/model.md §4); seeds are paired by seed number.")
     out += ["", "## Coverage", "",
-            "| method | finished seeds | seeds | unfinished (left out) | missing seeds |",
-            "| --- | --- | --- | --- | --- |"]
+            "| method | finished seeds | seeds | unfinished (left out) | damaged (left out) | missing seeds |",
+            "| --- | --- | --- | --- | --- | --- |"]
     rows, missing = coverage(study)
     out += rows
-    extra = missing + short_runs(study, last) + study.notes
+    extra = missing + short_runs(study, last)
     if extra:
         out += [""] + [f"- {line}" for line in extra]
     else:
@@ -713,9 +820,14 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     return "\n".join(out).rstrip() + "\n", data
 
 
-def write_report(root: str | Path, last: int = stats.FINAL_POINTS) -> dict:
-    """Write REPORT.md and the figures into the study directory; returns the tables' data."""
+def write_report(root: str | Path, last: int = stats.FINAL_POINTS, skip_damaged: bool = False) -> dict:
+    """Write REPORT.md and the figures into the study directory; returns the tables' data.
+    StudyError for a study with damaged runs, unless ``skip_damaged`` leaves them out (and the
+    report names them)."""
     study = load_study(root)
+    check_one_opponent(study)
+    if not skip_damaged:
+        refuse_damage(study, "nothing written", "--skip-damaged reports the study without them")
     figures, gaps = make_figures(study)
     text, data = render(study, last, figures, gaps)
     (study.root / REPORT_FILE).write_text(text)
@@ -733,6 +845,8 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--last", type=int, default=stats.FINAL_POINTS,
                         help=f"evaluation points averaged into a run's final win rate (default "
                              f"{stats.FINAL_POINTS}, docs/model.md §4)")
+    parser.add_argument("--skip-damaged", action="store_true",
+                        help="leave damaged runs out of the report, which names them (default: refuse the study)")
     parser.set_defaults(handler=run_report_command)
     return parser
 
@@ -742,11 +856,14 @@ def run_report_command(args: argparse.Namespace) -> int:
         print("duel2d-league report: error: --last must be at least 1", file=sys.stderr)
         return 2
     try:
-        data = write_report(args.study, args.last)
+        data = write_report(args.study, args.last, args.skip_damaged)
     except StudyError as err:
         print(f"duel2d-league report: error: {err}", file=sys.stderr)
         return 2
     study = data["study"]
-    print(f"report: wrote {study.root / REPORT_FILE} and {len(data['figures'])} figures "
-          f"({sum(len(study.finished(g)) for g in study.groups)} finished runs of {len(study.groups)} methods)")
+    for name, note in damaged_runs(study):
+        print(f"duel2d-league report: left out, damaged: {name}: {note}", file=sys.stderr)
+    finished = sum(len(study.finished(g)) for g in study.groups)
+    print(f"report: wrote {study.root / REPORT_FILE} and {plural(len(data['figures']), 'figure')} "
+          f"({plural(finished, 'finished run')} of {plural(len(study.groups), 'method')})")
     return 0

@@ -30,6 +30,7 @@ PBRS = list(PPO)                                             # every difference 
 
 def write_run(root: Path, group: str, seed: int, final: float, *, last_episode: int = EPISODES,
               beta: float = 0.0) -> Path:
+    """A run whose points have loss rate 0.1 and draw rate 0.9 - win: ``final`` + 0.02 must stay <= 0.9."""
     run = root / group / f"seed{seed:02d}"
     run.mkdir(parents=True)
     episodes = list(range(0, last_episode + 1, EVERY))
@@ -124,7 +125,7 @@ def test_full_study_tables_and_figures(full_study, capsys):
 
     t3 = table(text, "## Table 3")
     assert "ppo" not in t3
-    pairs, diff, w, p, dz, sig = t3["vbrs"]
+    pairs, diff, w, p, holm, dz, sig = t3["vbrs"]
     differences = [VBRS[s] - PPO[s] for s in range(10)]
     mean_d, sd_d, _, _ = hand_summary(differences)
     assert pairs == "10"
@@ -134,7 +135,12 @@ def test_full_study_tables_and_figures(full_study, capsys):
     assert number(dz) == pytest.approx(mean_d / sd_d, abs=6e-3)
     assert sig == "**"
 
-    pairs, diff, w, p, dz, sig = t3["bsrs"]
+    # Holm over Table 3's three tests (pbrs is skipped): 2/1024 twice (vbrs, vbrs-beta0.002), then 134/1024
+    assert number(holm) == pytest.approx(3 * 2 / 1024, rel=1e-3)
+    assert number(t3["vbrs-beta0.002"][4]) == pytest.approx(3 * 2 / 1024, rel=1e-3)
+    assert "over the family of this table's 3 tests" in text.split("## Table 3", 1)[1].split("## Table 3b", 1)[0]
+    pairs, diff, w, p, holm, dz, sig = t3["bsrs"]
+    assert number(holm) == pytest.approx(134 / 1024, rel=1e-3)
     mean_d, sd_d, _, _ = hand_summary(BSRS_DIFF)
     assert number(w) == 12
     assert number(p) == pytest.approx(134 / 1024, rel=1e-3)   # 134 of the 1024 sign patterns: see test_study_stats
@@ -146,7 +152,8 @@ def test_full_study_tables_and_figures(full_study, capsys):
 
     t3b = table(text, "## Table 3b")   # the VBRS variants against dynamic vbrs, not against ppo
     assert set(t3b) == {"vbrs-beta0.002"}
-    pairs, diff, w, p, dz, sig = t3b["vbrs-beta0.002"]
+    pairs, diff, w, p, holm, dz, sig = t3b["vbrs-beta0.002"]
+    assert holm == p                                              # a family of one
     differences = [PPO[s] + 0.01 - VBRS[s] for s in range(10)]   # all negative, all distinct
     mean_d, sd_d, _, _ = hand_summary(differences)
     assert (pairs, number(w), sig) == ("10", 0, "**")
@@ -156,14 +163,14 @@ def test_full_study_tables_and_figures(full_study, capsys):
 
     t5 = measure_table(text, "## Table 5")
     # write_run makes each point's J_hat 5 x win - 1 and its draw rate 0.9 - win
-    _, _, seeds, mean, diff, p, dz, sig = t5[("vbrs", "final J_hat")]
+    _, _, seeds, mean, diff, p, holm, dz, sig = t5[("vbrs", "final J_hat")]
     assert number(mean) == pytest.approx(5 * sum(VBRS) / 10 - 1, abs=6e-4)
     assert number(diff) == pytest.approx(5 * sum(VBRS[s] - PPO[s] for s in range(10)) / 10, abs=6e-4)
     assert (number(p), sig) == (pytest.approx(2 / 1024, rel=1e-3), "**")
-    _, _, seeds, mean, diff, p, dz, sig = t5[("vbrs", "final draw rate")]
+    _, _, seeds, mean, diff, p, holm, dz, sig = t5[("vbrs", "final draw rate")]
     assert number(mean) == pytest.approx(0.9 - sum(VBRS) / 10, abs=6e-4)
     assert number(diff) == pytest.approx(-sum(VBRS[s] - PPO[s] for s in range(10)) / 10, abs=6e-4)
-    assert t5[("ppo", "final J_hat")][4:] == ["-", "-", "-", ""]
+    assert t5[("ppo", "final J_hat")][4:] == ["-", "-", "-", "-", ""]
 
     for name in FIGURES:
         path = full_study / name
@@ -193,18 +200,33 @@ def test_short_runs_scale_the_zoom_and_say_so(tmp_path, capsys):
         write_run(root, "vbrs", seed, VBRS[seed], beta=0.01)
     assert run_report(root, capsys)[0] == 0
     text = (root / "REPORT.md").read_text()
-    assert "first 200 training episodes" in text            # 4,000 of 20,000 scaled to 1,000 episodes
-    assert "Scaled: these runs have 1,000 episodes" in text
+    # 4,000 of 20,000 scaled to 1,000 episodes, each caption naming its own window
+    assert "Zoom on the first 200 training episodes, episodes 0 to 200 of 1,000" in text
+    assert "Zoom on the last 200 training episodes, episodes 800 to 1,000 of 1,000" in text
+    assert "These runs have 1,000 episodes, shorter than the paper's 20,000" in text
+    assert "its first fifth, 200 episodes." in text and "its last fifth, 200 episodes." in text
+    assert ("vbrs", "mean win rate, first 200 episodes") in measure_table(text, "## Table 4")
 
-    root = tmp_path / "shorter"
+    root = tmp_path / "shorter"    # the quickstart's length
     write_study_toml(root, ["ppo"], [0, 1], episodes=200)
     for seed in (0, 1):
         write_run(root, "ppo", seed, PPO[seed], last_episode=200)
     assert run_report(root, capsys)[0] == 0
     text = (root / "REPORT.md").read_text()
-    assert "first 100 training episodes" in text            # a fifth would be 40: one point, so 2 x 50
-    assert "40 episodes, widened to 100" in text
+    assert "Zoom on the first 100 training episodes, episodes 0 to 100 of 200" in text
+    assert "Zoom on the last 100 training episodes, episodes 100 to 200 of 200" in text
+    assert "would be the same fraction of the run (4,000/20,000): its last fifth, 40 episodes, which hold a single" in text
+    assert "it is widened to 100 episodes, so that it holds three." in text
+    assert ("ppo", "mean win rate, first 100 episodes") in measure_table(text, "## Table 4")  # not the whole run
+    assert "first 200" not in text
     assert "Every run has 5 evaluation points." in text
+
+
+def test_paper_length_runs_keep_the_first_and_last_4000_episodes(tmp_path):
+    from study.report import Study, early_window
+    runs = {"ppo": {0: type("Run", (), {"target": 20_000, "finished": True, "eval_every": 50})()}}
+    zoom = early_window(Study(tmp_path, {}, runs, ["ppo"], [0]))
+    assert (zoom.width, zoom.length, zoom.first_note, zoom.last_note) == (4000, 20_000, "", "")
 
 
 def test_partial_study_names_what_is_missing_and_skips_tests(tmp_path, capsys):
@@ -214,22 +236,24 @@ def test_partial_study_names_what_is_missing_and_skips_tests(tmp_path, capsys):
         write_run(root, "ppo", seed, PPO[seed])
     for seed in (1, 2, 3):
         write_run(root, "vbrs", seed, VBRS[seed], beta=0.01)
-    write_run(root, "vbrs", 4, 0.9, last_episode=500, beta=0.01)   # half done: left out
+    write_run(root, "vbrs", 4, 0.85, last_episode=500, beta=0.01)   # half done: left out
     write_run(root, "pbrs", 0, 0.5)
     (root / "pbrs" / "seed03").mkdir()
     (root / "pbrs" / "seed03" / "eval.csv").write_text("")                # just started: no evaluation yet
     (root / "pbrs" / "seed04").mkdir()
-    (root / "pbrs" / "seed04" / "eval.csv").write_text("step,score\n1,2\n")   # not an eval.csv: left out
+    (root / "pbrs" / "seed04" / "eval.csv").write_text("step,score\n1,2\n")   # not an eval.csv: damaged
     code, _, err = run_report(root, capsys)
+    assert code == 2 and "pbrs/seed04: eval.csv: not a eval.csv" in err and "--skip-damaged" in err
+    code, _, err = main(["report", str(root), "--skip-damaged"]), *capsys.readouterr()
     assert code == 0, err
     text = (root / "REPORT.md").read_text()
     assert "Methods with no runs: `rnd`." in text
     assert "`ppo`: seeds 3, 4 missing." in text
     assert "`vbrs`: seeds 0 missing." in text
     assert "seed 4 at episode 500 of 1000" in text
-    assert "`pbrs`: seeds 1, 2, 4 missing." in text
-    assert "seed 3: no evaluation yet" in text
-    assert "`pbrs/seed04` left out, damaged: eval.csv: not a eval.csv" in text
+    assert "`pbrs`: seeds 1, 2 missing." in text
+    assert "| `pbrs` | 1 | 0 | seed 3: no evaluation yet | 4 | 1, 2 |" in text
+    assert "`pbrs/seed04` left out, damaged (`--skip-damaged`): eval.csv: not a eval.csv" in text
 
     t2 = table(text, "## Table 2")
     assert t2["vbrs"][0] == "3"                                     # seeds 1, 2, 3; not the unfinished 4
@@ -297,26 +321,36 @@ def write_curve(root: Path, group: str, seed: int, wins: list[float]) -> None:
 
 def test_table4_learning_speed_by_hand(tmp_path, capsys):
     root = tmp_path / "speed"
-    episodes = 5 * EVERY  # evaluation points at 0, 50, ..., 250
-    write_study_toml(root, ["ppo", "vbrs"], [0, 1, 2], episodes=episodes)
-    ppo = {0: [0, 0.2, 0.4, 0.6, 0.9, 0.9], 1: [0, 0.1, 0.3, 0.5, 0.7, 0.85], 2: [0, 0.0, 0.2, 0.4, 0.6, 0.7]}
-    vbrs = {0: [0, 0.6, 0.9, 1.0, 1.0, 1.0], 1: [0, 0.5, 0.85, 0.96, 1.0, 1.0], 2: [0, 0.4, 0.8, 0.9, 0.95, 1.0]}
+    episodes = 9 * EVERY  # evaluation points at 0, 50, ..., 450
+    write_study_toml(root, ["ppo", "pbrs", "vbrs"], [0, 1, 2], episodes=episodes)
+    ppo = {0: [0, .2, .4, .6, .8, 1, 1, 1, 1, 1], 1: [0, .2, .4, .6, .8, 1, 1, 1, 1, 1], 2: [0, 0, .2, .4, .6, .8, 1, 1, 1, 1]}
+    # trailing 5-point means of ppo seeds 0, 1 from point 4 (episode 200): .4, .6, .76, .88, .96, 1;
+    # seed 2's: .24, .4, .6, .76, .88, .96. So to 0.5: 250, 250, 300; to 0.8: 350, 350, 400; to 0.95: 400, 400, 450
+    pbrs = {s: [0.8] * 10 for s in range(3)}                        # mean 0.8 exactly (up to rounding) from point 4
+    vbrs = {s: [0, 1, 0, 1, 0, 0, 0, 0, 0, 0] for s in range(3)}    # single points at 1: noise, not "reached"
     for seed in range(3):
         write_curve(root, "ppo", seed, ppo[seed])
+        write_curve(root, "pbrs", seed, pbrs[seed])
         write_curve(root, "vbrs", seed, vbrs[seed])
     code, _, err = run_report(root, capsys)
     assert code == 0, err
     text = (root / "REPORT.md").read_text()
+    assert "trailing 5-point moving mean of its win rate (that point and the 4 before it, i.e. 250 episodes)" in text
     rows = measure_table(text, "## Table 4")
+
+    def to(group, threshold):
+        cells = rows[(group, f"episodes to a win rate of {threshold}")]
+        return float(cells[3].replace(",", "")), int(cells[4])
+
+    assert to("ppo", 0.5) == (pytest.approx(800 / 3, abs=0.5), 0)
+    assert to("ppo", 0.8) == (pytest.approx(1100 / 3, abs=0.5), 0)
+    assert to("ppo", 0.95) == (pytest.approx(1250 / 3, abs=0.5), 0)
+    assert to("pbrs", 0.8) == (200, 0) and to("pbrs", 0.95) == (episodes, 3)
+    assert to("vbrs", 0.5) == (episodes, 3)                          # the first single 0.5 would say 50
     whole = rows[("vbrs", "mean win rate, whole run")]
-    assert float(whole[3]) == pytest.approx(sum(sum(v) / 6 for v in vbrs.values()) / 3, abs=6e-4)
-    to_095 = rows[("ppo", "episodes to a win rate of 0.95")]
-    assert to_095[4] == "3" and float(to_095[3].replace(",", "")) == episodes   # never reached: the run's length
-    vbrs_08 = rows[("vbrs", "episodes to a win rate of 0.8")]
-    assert float(vbrs_08[3].replace(",", "")) == pytest.approx(100, abs=0.5)
-    ppo_08 = [200, 250, 250]                                                       # 0.9 at 200; 0.85 at 250; never
-    assert float(vbrs_08[5].replace(",", "")) == pytest.approx(100 - sum(ppo_08) / 3, abs=0.5)
-    assert vbrs_08[4] == "0" and rows[("ppo", "episodes to a win rate of 0.8")][4] == "1"
+    assert float(whole[3]) == pytest.approx(0.2, abs=6e-4)
+    vbrs_05 = rows[("vbrs", "episodes to a win rate of 0.5")]
+    assert float(vbrs_05[5].replace(",", "")) == pytest.approx(episodes - 800 / 3, abs=0.5)
 
 
 def test_win_rate_bands_are_clipped_to_the_unit_interval(tmp_path, capsys, monkeypatch):
@@ -353,7 +387,9 @@ def test_confidence_of_dynamic_vbrs_is_drawn_from_train_csv(tmp_path, capsys):
     mean_c = (0.51 + sum(0.5 + 50 * k / 2500 for k in range(1, 21))) / 21
     beta_max, runs, first, whole, share = table(text, "## The dynamic schedule")["vbrs"]
     assert (beta_max, runs) == ("0.01", "2")
-    assert number(first) == number(whole) == pytest.approx(mean_c, abs=6e-4)   # the run is shorter than 4,000
+    assert number(whole) == pytest.approx(mean_c, abs=6e-4)
+    # the first fifth of 1,000 episodes, as Table 4 and the zoom: episodes 0 to 200
+    assert number(first) == pytest.approx((0.51 + sum(0.5 + 50 * k / 2500 for k in range(1, 5))) / 5, abs=6e-4)
     assert number(share) == pytest.approx(10 / 21, abs=6e-4)   # write_run's beta: beta_max * i / 21, i = 0..20
 
 
@@ -387,3 +423,34 @@ def test_wall_time_of_a_method_is_its_slowest_finished_run(tmp_path, capsys):
     assert rows["ppo"] == ["2", "1:00:00"]
     assert rows["vbrs"] == ["1", "1:30:30"]
     assert "Sum over methods: 2:30:30" in (root / "REPORT.md").read_text()
+
+
+def write_opponent(run: Path, opponent: str, sha: str | None) -> None:
+    key = "" if sha is None else f'opponent_sha256 = "{sha}"\n'
+    (run / "config.toml").write_text(f'eval_every = {EVERY}\n[run]\nopponent = "{opponent}"\n{key}'
+                                     f'episodes = {EPISODES}\n')
+
+
+def test_the_report_names_the_opponent_and_refuses_runs_of_two(tmp_path, capsys):
+    root = tmp_path / "opponents"
+    write_study_toml(root, ["ppo", "vbrs"], [0, 1])
+    runs = {(g, s): write_run(root, g, s, 0.5) for g in ("ppo", "vbrs") for s in (0, 1)}
+    for run in runs.values():
+        write_opponent(run, "b.pt", "aa11")
+    assert run_report(root, capsys)[0] == 0
+    assert "Opponent of every run in the tables: `b.pt` (sha256 aa11)" in (root / "REPORT.md").read_text()
+
+    write_opponent(runs[("vbrs", 1)], "b.pt", "bb22")              # the same name, other weights
+    code, _, err = run_report(root, capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and "2 opponents; refusing to mix them" in err
+    assert "`b.pt` (sha256 aa11): ppo/seed00, ppo/seed01, vbrs/seed00; `b.pt` (sha256 bb22): vbrs/seed01" in err
+
+    write_opponent(runs[("vbrs", 1)], "b.pt", None)                # a run from before the hash was recorded
+    code, _, err = run_report(root, capsys)
+    assert code == 2 and "`b.pt` (no sha256 recorded): vbrs/seed01" in err
+
+    for run in runs.values():
+        write_opponent(run, "stationary", "")
+    assert run_report(root, capsys)[0] == 0
+    assert "Opponent of every run in the tables: `stationary`, from each" in (root / "REPORT.md").read_text()
