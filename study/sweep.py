@@ -10,7 +10,6 @@ run directory (its ``.run.lock``), so that a stray worker never writes beside an
 from __future__ import annotations
 
 import argparse
-import hashlib
 import os
 import sys
 from pathlib import Path
@@ -19,9 +18,8 @@ from agents.cli import count
 from agents.methods import METHODS
 from agents.progress import hms
 from agents.rundir import DirLock, RunDirError, atomic_write, writable_dir
-from agents.train import TrainError, opponent_factory
+from agents.train import TrainError
 from duel2d.scripted import SCRIPTED
-from league.policy import load_opponent
 from study.execute import LocalBackend, RayBackend, SweepOutcome, execute, run_state
 from study.grid import (BETA_PREFIX, PRESETS, STUDY_FILE, Grid, SweepError, make_grid, merge_study, parse_seeds,
                         render_study)
@@ -73,28 +71,18 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-def check_opponent(spec: str) -> None:
-    """Refuse a missing or wrong opponent now, before anything is written (agents.train's rules)."""
-    try:
-        opponent_factory(spec, load_file=load_opponent)
-    except TrainError as err:
-        raise SweepError(str(err)) from None
-
-
-def opponent_line(spec: str) -> str:
-    """The opponent of every run, an opponent file with the sha256 of its bytes: what tells two files
-    of one name apart (the report refuses to tabulate runs of two opponents together)."""
-    path = Path(spec)
-    if spec in SCRIPTED or not path.is_file():
-        return f"sweep: opponent {spec}"
-    return f"sweep: opponent {spec} (sha256 {hashlib.sha256(path.read_bytes()).hexdigest()})"
+def opponent_line(grid: Grid) -> str:
+    """The opponent of every run, an opponent file with the sha256 of its weights, which each run's
+    config.toml records too (the report refuses to tabulate runs of two opponents together)."""
+    if not grid.opponent_sha256:
+        return f"sweep: opponent {grid.opponent}"
+    return f"sweep: opponent {grid.opponent} (weights sha256 {grid.opponent_sha256})"
 
 
 def run_sweep(grid: Grid, out: Path, *, workers: int | None = None, ray: str | None = None,
               quiet: bool = False, cohort_size: int | None = None) -> SweepOutcome:
     """Run ``grid`` into the study directory ``out``: lock it, merge and write ``study.toml``, then
     execute every run that is not done; SweepError (or RunDirError) for a request that cannot run."""
-    check_opponent(grid.opponent)
     tasks = grid.tasks(out)
     writable_dir(out)
     with DirLock(out / ".sweep.lock", f"study {out}"):
@@ -120,8 +108,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         grid = make_grid(args.preset, methods=methods, seeds=args.seeds, episodes=args.episodes,
                          opponent=args.opponent, config_path=args.config, env_config_path=args.env_config,
                          precision=args.precision)
-        check_opponent(args.opponent)
-        print(opponent_line(args.opponent), flush=True)
+        print(opponent_line(grid), flush=True)
         if args.dry_run:
             merge_study(out, grid)  # refuse a study of another grid here too
             tasks = grid.tasks(out)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import io
 import os
 import shutil
@@ -22,6 +21,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from agents.networks import Actor, weights_digest
+from duel2d.physics import DuelConfig
+from league.policy import load_policy, save_policy
 from study import execute as sweep
 from study.cli import main
 from agents.rundir import RunStatus as RunState
@@ -164,16 +166,18 @@ def test_huge_seeds_are_refused_in_one_line(tmp_path, capsys, seeds, message):
 
 
 def test_dry_run_of_one_run_says_run_method_seed_and_names_the_opponent(tmp_path, capsys):
-    opponent = tmp_path / "b.bin"
-    opponent.write_bytes(b"weights")
+    torch.manual_seed(0)
+    opponent = save_policy(tmp_path / "b.pt", Actor(28, 2, 16, 2), DuelConfig(), kind="opponent", stage=3,
+                           iteration=1, episodes=1)
     assert main(["sweep", "--methods", "ppo", "--seeds", "1", "--episodes", "50", "--opponent", "stationary",
                  "--out", str(tmp_path / "x"), "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == "sweep: opponent stationary"
     assert lines[-1] == f"sweep: 1 run (1 method x 1 seed) -> {tmp_path / 'x'}"
-    from study.sweep import opponent_line
-    assert opponent_line(str(opponent)) == (f"sweep: opponent {opponent} (sha256 "
-                                            f"{hashlib.sha256(b'weights').hexdigest()})")
+    assert main(["sweep", "--methods", "ppo", "--seeds", "1", "--episodes", "50", "--opponent", str(opponent),
+                 "--out", str(tmp_path / "y"), "--dry-run"]) == 0
+    digest = weights_digest(load_policy(opponent).actor)
+    assert capsys.readouterr().out.splitlines()[0] == f"sweep: opponent {opponent} (weights sha256 {digest})"
 
 
 def test_dry_run_lists_every_run(tmp_path, capsys):
