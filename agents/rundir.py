@@ -167,12 +167,16 @@ class CsvLog:
         """Keep the header and the first ``rows`` rows, those the checkpoint knows (0: an empty file)."""
         lines: list[list[str]] = []
         if rows:
-            if self.path.exists():
-                with self.path.open(newline="") as fh:
-                    lines = list(csv.reader(fh))[:rows + 1]
+            remedy = f"delete {self.path.parent} to start that run from nothing"
+            text_lines = self.path.read_text().splitlines(keepends=True)[:rows + 1] if self.path.exists() else []
+            lines = list(csv.reader(text_lines))
             if len(lines) < rows + 1:
                 raise DamagedFileError(f"{self.path} has {max(len(lines) - 1, 0)} rows, its checkpoint expects "
-                                       f"{rows}; delete {self.path.parent} to start that run from nothing")
+                                       f"{rows}; {remedy}")
+            for number, (raw, cells) in enumerate(zip(text_lines, lines), start=1):
+                if not raw.endswith("\n") or len(cells) != len(lines[0]):  # cut short after it was checkpointed
+                    raise DamagedFileError(f"{self.path}, line {number}: a row cut short, which its checkpoint "
+                                           f"recorded whole; {remedy}")
         self.rows = rows
         self.columns = lines[0] if lines else None
         text = io.StringIO(newline="")

@@ -245,3 +245,17 @@ def test_a_run_from_before_identities_resumes_against_a_scripted_opponent_only(t
     assert cli(*base, "--opponent", "random", "--out", str(tmp_path / "scripted")) == 0
     assert cli(*base, "--opponent", str(opp), "--out", str(tmp_path / "file")) == 2
     assert "run.opponent_sha256 (stored None" in capsys.readouterr().err
+
+
+def test_a_row_cut_short_after_its_checkpoint_is_refused_on_resume(tiny, tmp_path, capsys):
+    hp = EgoConfig.from_toml(tiny).train
+    out = tmp_path / "run"
+    with pytest.raises(Killed):
+        train_ego(RunSpec(method="ppo", opponent="random", episodes=40), hp, None, out, quiet=True,
+                  on_iteration=kill_after(2))
+    text = (out / "eval.csv").read_text()
+    (out / "eval.csv").write_text(text[:-5])  # the last row the checkpoint knows, cut in its last cell
+    args = ("--method", "ppo", "--opponent", "random", "--episodes", "40", "--config", str(tiny), "--out", str(out))
+    assert cli(*args) == 2
+    err = capsys.readouterr().err
+    assert "eval.csv, line" in err and "cut short" in err and len(err.strip().splitlines()) == 1
