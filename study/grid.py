@@ -15,7 +15,9 @@ per group and seed, ``OUT/<group>/seedNN/`` (agents/rundir.py).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +34,9 @@ from league.policy import load_opponent
 MAIN_METHODS = ("ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "bsrs")   # the order of the paper's tables
 BETA_MAX_SWEEP = (0.002, 0.01, 0.05)                                  # docs/model.md §2.4, Figure 5
 BETA_PREFIX = "vbrs-beta"
+ABLATION = re.compile(r"^(?P<method>.+)-(?P<key>[a-z_][a-z0-9_]*)=(?P<value>[^=]+)$")  # vbrs-l0=0.1
+# docs/model.md §4.1: the hard study, the paper's five groups and three labelled ablations of dynamic VBRS.
+HARD_METHODS = ("ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "vbrs-l0=0.1", "vbrs-l0=0.03", "vbrs-beta0=beta_max")
 STUDY_FILE = "study.toml"
 
 
@@ -51,6 +56,10 @@ PRESETS = {
     "paper": Preset(MAIN_METHODS, 10, 20_000, BETA_MAX_SWEEP,
                     "docs/model.md §2.6 and §4: six methods x 10 seeds x 20,000 episodes, and the beta_max sweep, "
                     "bf16 networks", precision="bf16"),
+    "hard": Preset(HARD_METHODS, 10, 20_000, (),
+                   "docs/model.md §4.1: the paper's five methods and three labelled VBRS ablations (L_0 = 0.1, "
+                   "0.03; beta_0 = beta_max) x 10 seeds x 20,000 episodes, bf16 networks, against the hardened "
+                   "opponent", precision="bf16"),
     # Sized on this project's 2-core machine: the 24 runs took 11.5 minutes against `stationary`
     # with other jobs sharing the machine (54 s per 200-episode run on average), and 7 min 47 s
     # against the default league's opponent.pt on an otherwise idle machine (38 s median).
@@ -71,10 +80,53 @@ def beta_group(beta_max: float) -> str:
     return f"{BETA_PREFIX}{beta_max:g}"
 
 
+def ablation(name: str) -> tuple[str, str, float | str] | None:
+    """``(method, key, value)`` of an ablation group ``<method>-<key>=<value>``: the method with one key
+    of its table set to a number, or to the value of another key (``vbrs-beta0=beta_max``); None
+    for another name. SweepError for a key the method's table does not have."""
+    match = ABLATION.match(name)
+    if match is None or match["method"] not in METHODS:
+        return None
+    method, key, text = match["method"], match["key"], match["value"]
+    table = METHODS[method].config
+    keys = [] if table is None else [f.name for f in dataclasses.fields(table)]
+    if key not in keys:
+        raise SweepError(f"group {name!r}: {method} has no key {key!r}" + (f" (its keys: {', '.join(keys)})"
+                                                                          if keys else " (it has no table)"))
+    if text in keys:
+        return method, key, text
+    try:
+        return method, key, float(text)
+    except ValueError:
+        raise SweepError(f"group {name!r}: {text!r} is neither a number nor a key of [{METHODS[method].table}]"
+                         ) from None
+
+
+def method_table(group: str, config: EgoConfig) -> TomlConfig | None:
+    """The method table a group's runs use: the config's, with the beta_max of a ``vbrs-beta<v>`` group
+    or the key of an ablation group set."""
+    method, beta = parse_group(group)
+    table = config.method_config(method)
+    varied = ablation(group)
+    if beta is not None:
+        table = table.replace(beta_max=beta)
+    elif varied is not None:
+        _, key, value = varied
+        try:
+            table = table.replace(**{key: getattr(table, value) if isinstance(value, str) else value})
+        except ConfigError as err:
+            raise SweepError(f"group {group!r}: {err}") from None
+    return table
+
+
 def parse_group(name: str) -> tuple[str, float | None]:
-    """``(method, beta_max)`` of a group name; beta_max is None for a plain method."""
+    """``(method, beta_max)`` of a group name; beta_max is None for a plain method or an ablation
+    group (whose table sets it, ``method_table``)."""
     if name in METHODS:
         return name, None
+    varied = ablation(name)
+    if varied is not None:
+        return varied[0], None
     if name.startswith(BETA_PREFIX):
         try:
             value = float(name[len(BETA_PREFIX):])
@@ -82,8 +134,9 @@ def parse_group(name: str) -> tuple[str, float | None]:
             value = math.nan
         if math.isfinite(value) and value >= 0:
             return "vbrs", value
-    raise SweepError(f"unknown method {name!r}: choose from {', '.join(METHODS)} or "
-                     f"{BETA_PREFIX}<beta_max> (dynamic VBRS with that beta_max, e.g. {beta_group(0.002)})")
+    raise SweepError(f"unknown method {name!r}: choose from {', '.join(METHODS)}, "
+                     f"{BETA_PREFIX}<beta_max> (dynamic VBRS with that beta_max, e.g. {beta_group(0.002)}) or "
+                     f"<method>-<key>=<value> (one key of the method's table set, e.g. vbrs-l0=0.1)")
 
 
 def canonical_groups(names: Iterable[str], vbrs_beta_max: float) -> list[str]:
@@ -92,8 +145,13 @@ def canonical_groups(names: Iterable[str], vbrs_beta_max: float) -> list[str]:
     groups: list[str] = []
     for name in names:
         method, beta = parse_group(name)
-        group = "vbrs" if beta is not None and beta == vbrs_beta_max else (
-            beta_group(beta) if beta is not None else method)
+        varied = ablation(name)
+        if varied is not None:
+            _, key, value = varied
+            group = f"{method}-{key}={value if isinstance(value, str) else format(value, 'g')}"
+        else:
+            group = "vbrs" if beta is not None and beta == vbrs_beta_max else (
+                beta_group(beta) if beta is not None else method)
         if group not in groups:
             groups.append(group)
     return groups
@@ -140,10 +198,8 @@ class Grid:
         opponent = self.opponent if self.opponent in SCRIPTED else str(Path(self.opponent).resolve())
         tasks = []
         for group in self.groups:
-            method, beta = parse_group(group)
-            method_cfg = self.config.method_config(method)
-            if beta is not None:
-                method_cfg = method_cfg.replace(beta_max=beta)
+            method, _ = parse_group(group)
+            method_cfg = method_table(group, self.config)
             for seed in self.seeds:
                 run = RunSpec(method=method, opponent=self.opponent, seed=seed, episodes=self.episodes,
                               opponent_sha256=self.opponent_sha256)
@@ -188,9 +244,8 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
                 spec.episodes if episodes is None else episodes, opponent, config_path, config,
                 env_config_path=env_config_path, duel_config=duel_config, opponent_sha256=identity)
     for group in groups:
-        method, beta = parse_group(group)
-        if method == "vbrs":
-            grid.beta_max[group] = vbrs_beta if beta is None else beta
+        if parse_group(group)[0] == "vbrs":
+            grid.beta_max[group] = method_table(group, config).beta_max
     try:
         grid.tasks(Path("."))  # every method table accepts its beta_max, every RunSpec its values
     except ConfigError as err:

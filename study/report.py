@@ -50,7 +50,7 @@ from agents.rundir import EVAL_FILE, DamagedFileError, RunDir
 from agents.vbrs import VBRSConfig
 from duel2d.scripted import SCRIPTED
 from study import stats
-from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
+from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, ablation, parse_group
 
 SEED_DIR = re.compile(r"^seed(\d+)$")
 BASELINE = "ppo"
@@ -135,7 +135,7 @@ def opponent_of(config: dict, meta: dict) -> tuple[str, str | None]:
 def describe_opponent(identity: tuple[str, str | None]) -> str:
     name, sha = identity
     if sha:
-        return f"`{name}` (sha256 {sha})"
+        return f"`{name}` (weights sha256 {sha})"
     return f"`{name}`" + (" (no sha256 recorded)" if sha is None and name not in SCRIPTED else "")
 
 
@@ -631,6 +631,8 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
     plot = Plotter(study)
     main = [(g, g) for g in study.groups if g in MAIN_METHODS]
     dynamic = dynamic_groups(study)
+    sweep = [(g, b) for g, b in dynamic if ablation(g) is None]
+    ablations = [(g, g) for g in study.groups if ablation(g) is not None]
     win = (-0.02, 1.02)
     figures, missing = [], []
     band = "mean over seeds, band: 95% t-interval"
@@ -659,10 +661,15 @@ def make_figures(study: Study) -> tuple[list[Figure], list[str]]:
                   "beta of dynamic VBRS"),
         "beta.png", f"The applied coefficient beta_k of dynamic VBRS at each evaluation ({band}).",
         "beta of dynamic VBRS")
-    add(plot.draw("beta_max_sweep.png", [(g, f"beta_max = {b:g}") for g, b in dynamic], "win_rate", "win rate",
+    if ablations:
+        add(plot.draw("ablations.png", [(VBRS_BASELINE, VBRS_BASELINE)] * (VBRS_BASELINE in study.groups)
+                      + ablations, "win_rate", "win rate", "Ablations of dynamic VBRS", ylim=win, within=(0, 1)),
+            "ablations.png", f"Win rate of each ablation group (`<method>-<key>=<value>`: one key of the "
+                             f"method's table set) beside dynamic `vbrs` ({win_band}).", "ablations")
+    add(plot.draw("beta_max_sweep.png", [(g, f"beta_max = {b:g}") for g, b in sweep], "win_rate", "win rate",
                   "beta_max sweep (dynamic VBRS)", ylim=win, within=(0, 1)),
         "beta_max_sweep.png", f"Win rate of dynamic VBRS for each beta_max of the sweep ({win_band}); "
-                              f"beta_max = {dict(dynamic).get('vbrs', 0.01):g} is the plain `vbrs` run.",
+                              f"beta_max = {dict(sweep).get('vbrs', 0.01):g} is the plain `vbrs` run.",
         "beta_max sweep")
     add(plot.draw("confidence.png", [(g, f"{g} (beta_max {b:g})") for g, b in dynamic], "confidence", "c_k",
                   "Confidence c_k = exp(-Lbar_k / L_0) of dynamic VBRS", ylim=(-0.02, 1.02), within=(0, 1)),

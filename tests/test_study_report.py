@@ -438,13 +438,13 @@ def test_the_report_names_the_opponent_and_refuses_runs_of_two(tmp_path, capsys)
     for run in runs.values():
         write_opponent(run, "b.pt", "aa11")
     assert run_report(root, capsys)[0] == 0
-    assert "Opponent of every run in the tables: `b.pt` (sha256 aa11)" in (root / "REPORT.md").read_text()
+    assert "Opponent of every run in the tables: `b.pt` (weights sha256 aa11)" in (root / "REPORT.md").read_text()
 
     write_opponent(runs[("vbrs", 1)], "b.pt", "bb22")              # the same name, other weights
     code, _, err = run_report(root, capsys)
     assert code == 2
     assert err.count("\n") == 1 and "2 opponents; refusing to mix them" in err
-    assert "`b.pt` (sha256 aa11): ppo/seed00, ppo/seed01, vbrs/seed00; `b.pt` (sha256 bb22): vbrs/seed01" in err
+    assert "`b.pt` (weights sha256 aa11): ppo/seed00, ppo/seed01, vbrs/seed00; `b.pt` (weights sha256 bb22): vbrs/seed01" in err
 
     write_opponent(runs[("vbrs", 1)], "b.pt", None)                # a run from before the hash was recorded
     code, _, err = run_report(root, capsys)
@@ -454,3 +454,21 @@ def test_the_report_names_the_opponent_and_refuses_runs_of_two(tmp_path, capsys)
         write_opponent(run, "stationary", "")
     assert run_report(root, capsys)[0] == 0
     assert "Opponent of every run in the tables: `stationary`, from each" in (root / "REPORT.md").read_text()
+
+
+def test_ablation_groups_sit_beside_vbrs_in_table_3b_and_their_own_figure(tmp_path):
+    root = tmp_path / "study"
+    groups = ["ppo", "vbrs", "vbrs-l0=0.1", "vbrs-beta0=beta_max"]
+    write_study_toml(root, groups, list(range(10)))
+    for seed in range(10):
+        write_run(root, "ppo", seed, PPO[seed])
+        write_run(root, "vbrs", seed, VBRS[seed])
+        write_run(root, "vbrs-l0=0.1", seed, PPO[seed])              # every seed below its vbrs pair
+        write_run(root, "vbrs-beta0=beta_max", seed, BSRS[seed])
+    assert main(["report", str(root)]) == 0
+    text = (root / "REPORT.md").read_text()
+    against_vbrs = table(text, "## Table 3b")
+    assert set(against_vbrs) == {"vbrs-l0=0.1", "vbrs-beta0=beta_max"}
+    assert number(against_vbrs["vbrs-l0=0.1"][1]) == pytest.approx(-(0.10 + 0.004 * 4.5), abs=1e-3)
+    assert (root / "ablations.png").exists() and "ablations.png" in text
+    assert set(table(text, "## Table 3: ")) == {"vbrs", "vbrs-l0=0.1", "vbrs-beta0=beta_max"}

@@ -420,3 +420,21 @@ def test_the_last_line_hints_at_the_report_unless_the_caller_runs_it(tmp_path, c
                                               f"0 failed -> {tmp_path} (next: duel2d-league report {tmp_path})"
     assert summarize(outcome, 1, tmp_path, hint=False) == 0     # the quickstart, which runs the report itself
     assert "next:" not in capsys.readouterr().out
+
+
+def test_an_ablation_group_sets_one_key_of_its_methods_table():
+    grid = make_grid("hard", opponent="stationary")
+    assert grid.groups == ["ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "vbrs-l0=0.1", "vbrs-l0=0.03",
+                           "vbrs-beta0=beta_max"]
+    assert (grid.seeds, grid.episodes, grid.config.train.precision) == (list(range(10)), 20_000, "bf16")
+    tables = {t.group: t.method_cfg for t in grid.tasks(Path("/study"))}
+    default = tables["vbrs"]
+    assert tables["vbrs-l0=0.1"] == default.replace(l0=0.1)
+    assert tables["vbrs-l0=0.03"] == default.replace(l0=0.03)
+    assert tables["vbrs-beta0=beta_max"] == default.replace(beta0=default.beta_max)
+    assert all(t.run.method == "vbrs" for t in grid.tasks(Path("/study")) if "=" in t.group)
+    assert make_grid("paper", methods=["vbrs-l0=0.10"], opponent="stationary").groups == ["vbrs-l0=0.1"]
+    for bad, why in (("vbrs-gamma=0.5", "has no key 'gamma'"), ("vbrs-l0=abc", "neither a number"),
+                     ("ppo-l0=0.1", "it has no table"), ("vbrs-l0=-1", "out of range")):
+        with pytest.raises(SweepError, match=why):
+            make_grid("paper", methods=[bad], opponent="stationary")
