@@ -60,12 +60,11 @@ PRESETS = {
                    "docs/model.md §4.1: the paper's five methods and three labelled VBRS ablations (L_0 = 0.1, "
                    "0.03; beta_0 = beta_max) x 10 seeds x 20,000 episodes, bf16 networks, against the hardened "
                    "opponent", precision="bf16"),
-    # Sized on this project's 2-core machine: the 24 runs took 11.5 minutes against `stationary`
-    # with other jobs sharing the machine (54 s per 200-episode run on average), and 7 min 47 s
-    # against the default league's opponent.pt on an otherwise idle machine (38 s median).
+    # Timed on this project's 2-core machine with cohorts: 2 min 27 s against `stationary` when idle,
+    # 8 min 16 s beside two other jobs.
     "quick": Preset(MAIN_METHODS, 3, 200, BETA_MAX_SWEEP,
-                    "the same grid at 3 seeds x 200 episodes (about 8-12 minutes on 2 cores): a smoke test "
-                    "of the pipeline, not a result"),
+                    "the same grid at 3 seeds x 200 episodes (about 2.5 minutes on an idle 2-core machine): a "
+                    "smoke test of the pipeline, not a result"),
 }
 
 
