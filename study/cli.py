@@ -17,6 +17,7 @@ from league.play import add_play_parser
 from league.policy import load_opponent
 from league.tournament import add_tournament_parser
 from study.compare import add_compare_parser
+from study.crossplay import add_crossplay_parser
 from study.quickstart import add_quickstart_parser
 from study.report import add_report_parser
 from study.sweep import add_sweep_parser
@@ -33,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(subparsers)
     add_report_parser(subparsers)
     add_compare_parser(subparsers)
+    add_crossplay_parser(subparsers)
     return parser
 
 

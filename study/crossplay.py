@@ -1,0 +1,393 @@
+"""``duel2d-league crossplay STUDY``: a study's final policies against a field of opponents they never trained against.
+
+A win rate against the one opponent a policy trained on cannot show that a method steers it
+toward strategically advantageous behaviour; games against unseen opponents can. Every
+finished run of the study (``<group>/seedNN``, as ``duel2d-league report`` reads the study)
+plays its final ``actor.pt`` in seat a against each member of the field in seat b:
+
+- the field: the opponent files of ``--field`` (a file, or a directory whose ``*.pt``
+  opponent files, and those of its ``hardening/``, are all taken, as the tournament collects
+  a league's players; a train-ego run directory plays its ``actor.pt``), then the scripted
+  policies of :data:`duel2d.scripted.SCRIPTED` unless ``--no-scripted``; a network that
+  appears twice (the same ``weights_digest``) plays once, under its first name;
+- a run never meets its own training opponent: a field member whose weights digest is the
+  run's ``[run] opponent_sha256``, or whose scripted name is its ``[run] opponent``, is left
+  out for that run (a run from before the digest was recorded is matched by the opponent's
+  path instead);
+- seeds: field member j (0-based, in field order) is played in arenas ``seed + 100003 j + i``,
+  i < ``episodes``, by every run alike. The run's policy samples its actions with the torch
+  seed ``SeedSequence([seed, j, s, 0])`` and the opponent (a network's torch generator, a
+  scripted policy's numpy generator) with ``SeedSequence([seed, j, s, 1])``, s the run's seed
+  number: runs of every method with the same seed number meet each opponent in the same arenas
+  with the same sampling seeds, the common random numbers that the seed-paired tests pair.
+  All runs play an opponent in one batch, each run's games exactly those it would play alone.
+
+It writes into ``--out`` (default ``STUDY/crossplay/``):
+
+- ``crossplay.csv``: one row per run and field member it played (group, seed, opponent, games,
+  wins, losses, draws; a left-out pairing has no row), written atomically;
+- ``CROSSPLAY.md``: per method, the mean over its seeds of each run's field win rate (its wins
+  over all its field games) with a 95% t-interval, each method against ``ppo`` (seed-paired
+  two-sided Wilcoxon, Holm over the table's tests), the same for the field loss rate, and what
+  each run played and was spared;
+- ``crossplay.png``: method (rows) x field member (columns), the mean win rate over the method's
+  runs that played it; cells that some or all of its runs were spared are marked.
+
+Runs without ``actor.pt``, unfinished, damaged or trained in another arena are skipped and
+named. Nothing is kept between invocations: rerunning recomputes every game (the same games).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from agents.cli import count, seed_arg
+from agents.networks import Actor, ActorPolicy, weights_digest
+from agents.progress import StatusLine, hms
+from agents.rollout import PolicyBlocks
+from agents.rundir import ACTOR_FILE, RunDir, RunDirError, atomic_write, writable_dir
+from duel2d.match import play_episodes
+from duel2d.physics import DuelConfig
+from duel2d.scripted import SCRIPTED, make_policy
+from league.harden import HARDENING_DIR
+from league.policy import OpponentFileError, check_env_config, load_policy
+from league.tournament import HARDENED_PATTERN, SNAPSHOT_PATTERN, player_name
+from study import stats
+from study.report import BASELINE, Study, StudyError, damaged_runs, load_study, plural, render_paired, table3
+
+CROSSPLAY_DIR = "crossplay"
+CSV_FILE, MD_FILE, PNG_FILE = "crossplay.csv", "CROSSPLAY.md", "crossplay.png"
+CSV_COLUMNS = ("group", "seed", "opponent", "games", "wins", "losses", "draws")
+OPPONENT_STRIDE = 100_003   # the tournament's: the arenas of two field members never overlap below that many games
+
+
+class CrossplayError(ValueError):
+    """A field or study that cross-play cannot use; exit code 2."""
+
+
+@dataclass(frozen=True)
+class Member:
+    """One player of the field: ``make(seed)`` builds it sampling with ``seed``."""
+
+    name: str
+    make: Callable[[int], object]
+    digest: str            # "" for a scripted policy
+    path: Path | None      # None for a scripted policy
+
+
+@dataclass(frozen=True)
+class Run:
+    group: str
+    seed: int
+    actor: Actor
+    opponent: str            # [run] opponent: a scripted name or a path
+    opponent_sha256: str | None
+
+    @property
+    def name(self) -> str:
+        return f"{self.group}/seed{self.seed:02d}"
+
+    def spared(self, member: Member) -> bool:
+        """Whether ``member`` is the opponent this run trained against."""
+        if member.path is None:
+            return member.name == self.opponent
+        if self.opponent_sha256:
+            return member.digest == self.opponent_sha256
+        # Runs from before the digest was recorded name their opponent by the path they loaded.
+        return self.opponent_sha256 is None and Path(self.opponent).resolve() == member.path.resolve()
+
+
+# --- the field and the runs --------------------------------------------------------------
+
+def league_order(path: Path) -> tuple:
+    """Snapshots, then hardened Bs, each by number, then the rest (``opponent.pt``, a copy of the last of
+    them, so that the numbered name is the one that plays)."""
+    for rank, pattern in enumerate((SNAPSHOT_PATTERN, HARDENED_PATTERN)):
+        match = pattern.search(path.name)
+        if match:
+            return rank, int(match.group(1)), path.name
+    return 2, 0, path.name
+
+
+def field_files(path: Path) -> list[Path]:
+    """The opponent files a ``--field`` argument stands for."""
+    if not path.exists():
+        raise CrossplayError(f"field: {path}: no such file or directory")
+    if path.is_file() or RunDir(path).actor_path.is_file():
+        return [path]
+    found = [p for folder in (path, path / HARDENING_DIR) if folder.is_dir()
+             for p in sorted(folder.glob("*.pt"), key=league_order) if p.is_file()]
+    if not found:
+        raise CrossplayError(f"field: {path}: no *.pt opponent files in it")
+    return found
+
+
+def collect_field(paths: list[str], scripted: bool) -> tuple[list[Member], list[str]]:
+    """The field in order and a line for each file left out as a network already in it."""
+    members, notes, by_digest = [], [], {}
+    for path in (p for arg in paths for p in field_files(Path(arg))):
+        try:
+            actor = load_policy(path).actor
+        except OpponentFileError as err:
+            raise CrossplayError(f"field: {err}") from None
+        digest = weights_digest(actor)
+        if digest in by_digest:
+            notes.append(f"{path}: the same network as `{by_digest[digest]}`, which plays once")
+            continue
+        by_digest[digest] = name = player_name(path, {m.name for m in members} | set(SCRIPTED))
+        members.append(Member(name, lambda seed, actor=actor: ActorPolicy(actor, seed=seed), digest, path))
+    if scripted:
+        members += [Member(name, lambda seed, name=name: make_policy(name, seed), "", None) for name in SCRIPTED]
+    if not members:
+        raise CrossplayError("the field is empty: give --field opponent files, or leave out --no-scripted")
+    return members, notes
+
+
+def collect_runs(study: Study) -> tuple[list[Run], list[tuple[str, str]]]:
+    """The finished runs that have a final actor, and (``group/seedNN``, why) of each run skipped."""
+    runs, skipped = [], [(name, f"damaged ({note})") for name, note in damaged_runs(study)]
+    for group in study.groups:
+        for seed, data in sorted(study.runs.get(group, {}).items()):
+            name = f"{group}/seed{seed:02d}"
+            if not data.finished:
+                skipped.append((name, "not finished"))
+                continue
+            run_dir = RunDir(data.path)
+            if not run_dir.actor_path.is_file():
+                skipped.append((name, f"no {ACTOR_FILE}"))
+                continue
+            try:
+                check_env_config({"env_config": data.config.get("env", {})}, DuelConfig(), run_dir.config_path)
+                actor = load_policy(data.path).actor
+            except OpponentFileError as err:
+                skipped.append((name, str(err)))
+                continue
+            opponent, sha = data.opponent
+            runs.append(Run(group, seed, actor, opponent, sha))
+    return runs, skipped
+
+
+# --- the games ---------------------------------------------------------------------------
+
+def sampling_seeds(seed: int, member: int, run_seed: int) -> tuple[int, int]:
+    """(the run's policy's, the opponent's) sampling seeds for run seed ``run_seed`` against field member ``member``."""
+    words = [np.random.SeedSequence([seed, member, run_seed, seat]).generate_state(1)[0] for seat in (0, 1)]
+    return int(words[0]), int(words[1])
+
+
+@dataclass(frozen=True)
+class Row:
+    group: str
+    seed: int
+    opponent: str
+    games: int
+    wins: int
+    losses: int
+    draws: int
+
+
+def play_field(runs: list[Run], field: list[Member], episodes: int, seed: int,
+               progress: Callable[[int, str], None] | None = None) -> list[Row]:
+    """Every run against every field member it did not train against, one batch per member."""
+    rows = []
+    for j, member in enumerate(field):
+        players = [run for run in runs if not run.spared(member)]
+        if players:
+            seeds = [sampling_seeds(seed, j, run.seed) for run in players]
+            ours = PolicyBlocks([ActorPolicy(run.actor, seed=s) for run, (s, _) in zip(players, seeds)], episodes)
+            theirs = PolicyBlocks([member.make(s) for _, s in seeds], episodes)
+            base = seed + OPPONENT_STRIDE * j
+            arenas = [base + i for i in range(episodes)] * len(players)
+            outcome = play_episodes(ours, theirs, len(arenas), arenas).outcome.reshape(len(players), episodes)
+            for run, games in zip(players, outcome):
+                wins, losses = int(np.sum(games == 1)), int(np.sum(games == -1))
+                rows.append(Row(run.group, run.seed, member.name, episodes, wins, losses, episodes - wins - losses))
+        if progress is not None:
+            progress(j + 1, member.name)
+    order = {(run.group, run.seed): i for i, run in enumerate(runs)}
+    return sorted(rows, key=lambda r: order[r.group, r.seed])   # stable: each run's rows stay in field order
+
+
+def csv_text(rows: list[Row]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    writer.writerows([getattr(row, c) for c in CSV_COLUMNS] for row in rows)
+    return buffer.getvalue()
+
+
+def field_rates(rows: list[Row], groups: list[str]) -> dict[str, dict[str, dict[int, float]]]:
+    """``win_rate`` and ``loss_rate`` -> group -> seed -> the run's rate over all its field games."""
+    totals: dict[tuple[str, int], list[int]] = {}
+    for row in rows:
+        games, wins, losses = totals.setdefault((row.group, row.seed), [0, 0, 0])
+        totals[row.group, row.seed] = [games + row.games, wins + row.wins, losses + row.losses]
+    rates = {key: {g: {} for g in groups} for key in ("win_rate", "loss_rate")}
+    for (group, seed), (games, wins, losses) in totals.items():
+        rates["win_rate"][group][seed] = wins / games
+        rates["loss_rate"][group][seed] = losses / games
+    return rates
+
+
+# --- CROSSPLAY.md and the heatmap --------------------------------------------------------
+
+def cell_means(rows: list[Row], runs: list[Run], groups: list[str], field: list[Member]
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per method and field member: the mean win rate over the runs that played it, how many did, of how many."""
+    played = np.zeros((len(groups), len(field)))
+    total = np.zeros_like(played)
+    size = np.array([[sum(r.group == g for r in runs)] * len(field) for g in groups], dtype=float)
+    gi, mi = {g: i for i, g in enumerate(groups)}, {m.name: j for j, m in enumerate(field)}
+    for row in rows:
+        played[gi[row.group], mi[row.opponent]] += 1
+        total[gi[row.group], mi[row.opponent]] += row.wins / row.games
+    with np.errstate(invalid="ignore"):
+        return total / played, played, size
+
+
+def draw_heatmap(path: Path, groups: list[str], field: list[Member], means: np.ndarray, played: np.ndarray,
+                 size: np.ndarray) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    width, height = max(6.0, 0.7 * len(field) + 3.0), max(3.0, 0.5 * len(groups) + 2.0)
+    figure = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(figure)
+    ax = figure.add_subplot()
+    ax.set_facecolor("0.85")   # what NaN leaves undrawn: cells no run of the method played
+    image = ax.imshow(np.ma.masked_invalid(means), vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
+    for (i, j), value in np.ndenumerate(means):
+        if played[i, j] == 0:
+            ax.text(j, i, "excl.", ha="center", va="center", fontsize=7, color="0.3")
+            continue
+        label = f"{value:.2f}" + ("" if played[i, j] == size[i, j] else f"\n{played[i, j]:.0f}/{size[i, j]:.0f}")
+        ax.text(j, i, label, ha="center", va="center", fontsize=7, color="black" if value > 0.6 else "white")
+    ax.set_xticks(range(len(field)), [m.name for m in field], rotation=90)
+    ax.set_yticks(range(len(groups)), groups)
+    ax.set_xlabel("field opponent (seat b)")
+    ax.set_ylabel("method (seat a)")
+    ax.set_title("Cross-play: mean win rate over each method's runs")
+    figure.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
+    figure.savefig(path, dpi=120)
+
+
+def render_rates(title: str, rates: dict[str, dict[int, float]], groups: list[str]) -> list[str]:
+    out = ["", f"## {title}", "", "| method | runs | mean | 95% t-interval |", "| --- | --- | --- | --- |"]
+    for group in groups:
+        s = stats.summarize([v for _, v in sorted(rates[group].items())])
+        interval = f"[{s.ci_low:.3f}, {s.ci_high:.3f}]" if s.n > 1 else "n/a (1 run)"
+        out.append(f"| `{group}` | {s.n} | {s.mean:.3f} | {interval} |")
+    out += ["", "Mean over the method's seeds of each run's rate over all its field games; interval: "
+                "`scipy.stats.t.interval(0.95, n - 1, mean, SD / sqrt(n))`."]
+    return out + render_paired(f"{title}: each method against `{BASELINE}`", table3(rates), groups, BASELINE)
+
+
+def render(study: Study, field: list[Member], runs: list[Run], rows: list[Row], episodes: int, seed: int,
+           notes: list[str], skipped: list[tuple[str, str]]) -> str:
+    groups = [g for g in study.groups if any(r.group == g for r in runs)]
+    rates = field_rates(rows, groups)
+    out = ["# Cross-play against a field of unseen opponents", "",
+           f"Study `{study.root}`: {plural(len(runs), 'run')} of {plural(len(groups), 'method')}, each run's final "
+           f"`{ACTOR_FILE}` in seat a against every field member it did not train against, {episodes:,} games per "
+           f"pairing (arenas seeded from {seed} and the member's index, the same for every run; sampling seeds "
+           "per member and seed number, shared by the methods: see study/crossplay.py). Written by "
+           "`duel2d-league crossplay`.", "", f"## The field: {plural(len(field), 'opponent')}", "",
+           "| # | opponent | source | weights sha256 |", "| --- | --- | --- | --- |"]
+    for j, m in enumerate(field):
+        out.append(f"| {j} | `{m.name}` | {'scripted' if m.path is None else f'`{m.path}`'} | "
+                   f"{m.digest[:16] or '-'} |")
+    if notes:
+        out += [""] + [f"- {line}" for line in notes]
+    out += ["", "## What each run played", "", "| run | opponents | games | left out: its training opponent |",
+            "| --- | --- | --- | --- |"]
+    for run in runs:
+        mine = [r for r in rows if (r.group, r.seed) == (run.group, run.seed)]
+        spared = [f"`{m.name}`" for m in field if run.spared(m)]
+        out.append(f"| `{run.name}` | {len(mine)} | {sum(r.games for r in mine):,} | {', '.join(spared) or '-'} |")
+    if skipped:
+        out += ["", "Skipped:", ""] + [f"- `{name}`: {why}" for name, why in skipped]
+    out += render_rates("Field win rate", rates["win_rate"], groups)
+    out += render_rates("Field loss rate", rates["loss_rate"], groups)
+    out += ["", "## Figure", "", f"![Cross-play]({PNG_FILE})", "",
+            "*Cross-play.* The mean win rate of each method's runs against each field member; `excl.`: every run "
+            "of the method trained against it; `k/n` under a value: k of the method's n runs played it (the "
+            "others trained against it)."]
+    return "\n".join(out) + "\n"
+
+
+def crossplay(study_dir: str | Path, field_paths: list[str], *, scripted: bool = True, episodes: int = 100,
+              seed: int = 0, out: str | Path | None = None, quiet: bool = True,
+              message: Callable[[str], None] | None = None) -> dict:
+    """Play the study's runs against the field and write the CSV, CROSSPLAY.md and the heatmap into ``out``;
+    returns what was played. StudyError, CrossplayError or RunDirError on input it cannot use."""
+    study = load_study(study_dir)
+    field, notes = collect_field(field_paths, scripted)
+    runs, skipped = collect_runs(study)
+    if not runs:
+        raise CrossplayError(f"{study.root}: no finished run with an {ACTOR_FILE} to play"
+                             + (f" (skipped: {'; '.join(f'{n}: {why}' for n, why in skipped)})" if skipped else ""))
+    for line in notes + [f"skipped: {name}: {why}" for name, why in skipped]:
+        (message or print)(line)
+    target = writable_dir(out if out is not None else study.root / CROSSPLAY_DIR)
+    status = StatusLine(quiet)
+    start = time.perf_counter()
+
+    def progress(done: int, name: str) -> None:
+        elapsed = time.perf_counter() - start
+        status.write(f"crossplay: {done}/{len(field)} opponents ({name} done) | {plural(len(runs), 'run')} | "
+                     f"{hms(elapsed)} elapsed, about {hms(elapsed / done * (len(field) - done))} left")
+
+    rows = play_field(runs, field, episodes, seed, progress)
+    status.close()
+    atomic_write(target / CSV_FILE, csv_text(rows).encode())
+    groups = [g for g in study.groups if any(r.group == g for r in runs)]
+    draw_heatmap(target / PNG_FILE, groups, field, *cell_means(rows, runs, groups, field))
+    text = render(study, field, runs, rows, episodes, seed, notes, skipped)
+    atomic_write(target / MD_FILE, text.encode())
+    return {"out": target, "rows": rows, "runs": runs, "field": field, "skipped": skipped,
+            "rates": field_rates(rows, groups), "text": text}
+
+
+# --- command line ------------------------------------------------------------------------
+
+def add_crossplay_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``crossplay`` on the main parser's subparsers."""
+    parser = subparsers.add_parser("crossplay", help="play a study's final policies against a field of unseen "
+                                                     "opponents", description=__doc__.split("\n\n")[0])
+    parser.add_argument("study", metavar="STUDY", help="the study directory (the --out of duel2d-league sweep)")
+    parser.add_argument("--field", nargs="+", action="extend", default=[], metavar="PATH",
+                        help="opponent files, or directories whose *.pt opponent files all play (a league's "
+                             "snapshots and hardened Bs); a train-ego run directory plays its actor.pt")
+    parser.add_argument("--no-scripted", action="store_true",
+                        help=f"leave the scripted policies ({', '.join(SCRIPTED)}) out of the field")
+    parser.add_argument("--episodes", type=count(1), default=100, help="games per run and opponent (default 100)")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the arenas and sampling (default 0)")
+    parser.add_argument("--out", default=None, help="output directory (default STUDY/crossplay)")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.set_defaults(handler=run_crossplay_command)
+    return parser
+
+
+def run_crossplay_command(args: argparse.Namespace) -> int:
+    def warn(line: str) -> None:
+        print(f"duel2d-league crossplay: {line}", file=sys.stderr)
+
+    try:
+        result = crossplay(args.study, args.field, scripted=not args.no_scripted, episodes=args.episodes,
+                           seed=args.seed, out=args.out, quiet=args.quiet, message=warn)
+    except (StudyError, CrossplayError, RunDirError) as err:
+        print(f"duel2d-league crossplay: error: {err}", file=sys.stderr)
+        return 2
+    games = sum(row.games for row in result["rows"])
+    print(f"crossplay: {plural(len(result['runs']), 'run')} x {plural(len(result['field']), 'opponent')}, "
+          f"{games:,} games; wrote {result['out'] / CSV_FILE}, {MD_FILE} and {PNG_FILE}")
+    return 0
