@@ -102,7 +102,8 @@ class Run:
             return member.name == self.opponent
         if self.opponent_sha256:
             return member.digest == self.opponent_sha256
-        # Runs from before the digest was recorded name their opponent by the path they loaded.
+        # Runs from before the digest was recorded name their opponent by the path they loaded (a relative one
+        # read from the working directory, where the sweep ran).
         return self.opponent_sha256 is None and Path(self.opponent).resolve() == member.path.resolve()
 
 
@@ -313,6 +314,10 @@ def render(study: Study, field: list[Member], runs: list[Run], rows: list[Row], 
         mine = [r for r in rows if (r.group, r.seed) == (run.group, run.seed)]
         spared = [f"`{m.name}`" for m in field if run.spared(m)]
         out.append(f"| `{run.name}` | {len(mine)} | {sum(r.games for r in mine):,} | {', '.join(spared) or '-'} |")
+    fields = {frozenset(m.name for m in field if not run.spared(m)) for run in runs}
+    if len(fields) > 1:
+        out += ["", "The runs trained against different members of the field, so their fields differ: a method's "
+                    "rate and the paired tests compare rates over the opponents each run did not train against."]
     if skipped:
         out += ["", "Skipped:", ""] + [f"- `{name}`: {why}" for name, why in skipped]
     out += render_rates("Field win rate", rates["win_rate"], groups)

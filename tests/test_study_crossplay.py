@@ -25,7 +25,7 @@ from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 from league.policy import save_policy
 from study.cli import main
-from study.crossplay import OPPONENT_STRIDE, sampling_seeds
+from study.crossplay import OPPONENT_STRIDE, Run, collect_field, sampling_seeds
 
 EPISODES = 4
 FILES = ("opp_a", "opp_b", "snapshot_01")   # the field's networks, in field order
@@ -198,3 +198,26 @@ def test_bad_input_exits_2_with_one_line(setup, tmp_path, capsys):
     assert "the field is empty" in one_line_error(capsys)
     assert main(["crossplay", str(tmp_path), "--quiet"]) == 2
     assert "is not a study" in one_line_error(capsys)
+
+
+def test_the_field_takes_run_directories_and_plays_a_network_once(setup, tmp_path):
+    run = setup["study"] / "ppo" / "seed00"
+    copy = save_policy(tmp_path / "copy.pt", setup["actors"]["ppo", 0], DuelConfig(), kind="opponent", stage=3,
+                       iteration=1, episodes=1)
+    field, notes = collect_field([str(run), str(setup["paths"]["opp_a"]), str(copy)], scripted=False)
+    assert [m.name for m in field] == ["seed00", "opp_a"]
+    assert field[0].digest == weights_digest(setup["actors"]["ppo", 0])
+    assert notes == [f"{copy}: the same network as `seed00`, which plays once"]
+    with pytest.raises(ValueError, match="no \\*.pt opponent files"):
+        collect_field([str(setup["study"])], scripted=False)
+
+
+def test_a_run_without_a_recorded_digest_is_spared_its_opponent_by_path(setup):
+    field, _ = collect_field([str(setup["paths"]["opp_a"]), str(setup["paths"]["opp_b"])], scripted=True)
+    by_name = {m.name: m for m in field}
+    old = Run("ppo", 0, setup["actors"]["ppo", 0], str(setup["paths"]["opp_a"]), None)
+    assert [m.name for m in field if old.spared(m)] == ["opp_a"]
+    scripted = Run("ppo", 0, setup["actors"]["ppo", 0], "flank", "")
+    assert [m.name for m in field if scripted.spared(m)] == ["flank"]
+    renamed = Run("ppo", 0, setup["actors"]["ppo", 0], "elsewhere/b.pt", by_name["opp_b"].digest)
+    assert [m.name for m in field if renamed.spared(m)] == ["opp_b"]
