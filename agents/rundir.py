@@ -184,6 +184,21 @@ class CsvLog:
         atomic_write(self.path, text.getvalue().encode())
 
 
+def resume_differences(stored: dict[str, Any], requested: dict[str, Any]) -> tuple[list[str], bool]:
+    """What keeps a run of config ``stored`` from going on as ``requested`` (``table.key`` differences),
+    and whether it is extended: requested with more episodes, all else equal (a run's first N episodes
+    do not depend on its length). A run from before ``[run] opponent_sha256`` existed matches a
+    scripted opponent (named by ``opponent`` alone) but no opponent file."""
+    run, wanted = dict(stored.get("run", {})), requested.get("run", {})
+    extends = (isinstance(run.get("episodes"), int) and isinstance(wanted.get("episodes"), int)
+               and wanted["episodes"] > run["episodes"])
+    if extends:
+        run["episodes"] = wanted["episodes"]
+    if "opponent_sha256" not in run and wanted.get("opponent_sha256") == "":
+        run["opponent_sha256"] = ""
+    return differing_keys({**stored, "run": run}, requested), extends
+
+
 # --- reading a run -----------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -362,8 +377,9 @@ class RunDir:
         if not self.config_path.exists() and not self.eval_path.exists():
             return RunStatus("new")
         try:
+            extends = False
             if config_text is not None:
-                differences = differing_keys(self.read_config(), tomllib.loads(config_text))
+                differences, extends = resume_differences(self.read_config(), tomllib.loads(config_text))
                 if differences:
                     return RunStatus("other", note="a run of another config: " + "; ".join(differences))
             resume = self.resume_rows() if config_text is not None and self.checkpoint_path.exists() else None
@@ -380,7 +396,7 @@ class RunDir:
                                       (self.train_path, 0 if train is None else train["iteration"].size, resume[1])):
                 if have < known:
                     return RunStatus("damaged", note=f"{path} has {have} rows, its checkpoint expects {known}")
-        done = found.size > 0 and (planned is None or found.size == planned.size)
+        done = not extends and found.size > 0 and (planned is None or found.size == planned.size)
         return RunStatus("done" if done else "partial", int(found[-1]) if found.size else 0)
 
 

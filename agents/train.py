@@ -55,13 +55,13 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from agents.config import TrainConfig, differing_keys
+from agents.config import TrainConfig
 from agents.methods import RunSpec, make_learner, resolved_toml
 from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import Progress
 from agents.rollout import Policy, PolicyBlocks, RolloutCollector
-from agents.rundir import (CsvLog, RunDir, RunDirError, atomic_write, load_checkpoint, save_actor, save_checkpoint,
-                           writable_dir)
+from agents.rundir import (CsvLog, RunDir, RunDirError, atomic_write, load_checkpoint, resume_differences, save_actor,
+                           save_checkpoint, writable_dir)
 from duel2d import ACT_DIM, OBS_DIM, DuelVectorEnv
 from duel2d.config import TomlConfig
 from duel2d.match import MatchResult, play_episodes
@@ -306,17 +306,9 @@ def check_resumable(run_dir: RunDir, config_text: str) -> str:
     if not run_dir.config_path.exists():
         return "new"
     stored, requested = run_dir.read_config(), tomllib.loads(config_text)
-    stored_episodes = stored.get("run", {}).get("episodes")
-    requested_episodes = requested.get("run", {}).get("episodes")
-    extends = (isinstance(stored_episodes, int) and isinstance(requested_episodes, int)
-               and requested_episodes > stored_episodes)
-    if extends:
-        stored = {**stored, "run": {**stored["run"], "episodes": requested_episodes}}
+    differences, extends = resume_differences(stored, requested)
     stored_opponent = stored.get("run", {}).get("opponent_sha256")
     requested_opponent = requested.get("run", {}).get("opponent_sha256")
-    if stored_opponent is None and requested_opponent == "":  # a scripted opponent is named by opponent alone
-        stored = {**stored, "run": {**stored.get("run", {}), "opponent_sha256": ""}}
-    differences = differing_keys(stored, requested)
     if stored_opponent is not None and stored_opponent != requested_opponent:
         raise TrainError(f"{run_dir.path} trained against another opponent (weights sha256 "
                          f"{stored_opponent[:12] or 'none: a scripted one'}, now "

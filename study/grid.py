@@ -328,7 +328,8 @@ def render_study(doc: dict[str, Any]) -> str:
 
 def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
     """The study document to write: this grid, merged with the groups and seeds of an existing
-    study.toml of the same episodes, opponent and hyperparameters (else SweepError)."""
+    study.toml of the same opponent and hyperparameters and as many episodes or fewer (a longer request
+    extends the runs; else SweepError)."""
     doc = study_document(grid)
     path = out / STUDY_FILE
     if not path.exists():
@@ -339,7 +340,8 @@ def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
         raise SweepError(f"{path} is not readable as a study file ({err}); move it away to start a new study"
                          ) from None
     conflicts = [f"{key} (stored {old.get(key)!r}, requested {doc[key]!r})" for key in ("episodes", "opponent")
-                 if old.get(key) != doc[key]]
+                 if old.get(key) != doc[key] and not (key == "episodes" and isinstance(old.get(key), int)
+                                                      and doc[key] > old[key])]  # longer: the runs are extended
     if old.get("opponent_sha256", doc["opponent_sha256"]) != doc["opponent_sha256"]:
         conflicts.append(f"opponent_sha256 (stored {old['opponent_sha256']!r}, requested {doc['opponent_sha256']!r}: "
                          f"the opponent file holds other weights)")

@@ -357,7 +357,7 @@ def test_a_failing_run_is_reported_and_the_others_finish(tmp_path, tiny_config, 
     assert column(stale / "eval.csv", "episode") == [0, 10]
     assert (out / "ppo" / "seed00" / "checkpoint.pt").stat().st_mtime_ns == done_mtime
 
-    assert main(command[:-4] + ["--episodes", "20"]) == 2     # the same OUT, another grid
+    assert main(command[:-4] + ["--episodes", "5"]) == 2      # the same OUT, another grid (fewer episodes)
     assert "holds a study of another grid" in capsys.readouterr().err
 
 
@@ -438,3 +438,21 @@ def test_an_ablation_group_sets_one_key_of_its_methods_table():
                      ("ppo-l0=0.1", "it has no table"), ("vbrs-l0=-1", "out of range")):
         with pytest.raises(SweepError, match=why):
             make_grid("paper", methods=[bad], opponent="stationary")
+
+
+def test_a_longer_sweep_extends_a_finished_study_to_what_a_long_one_gives(tmp_path, tiny_config, capsys):
+    def files(root):
+        return {p.relative_to(root): [{k: v for k, v in row.items() if k != "wall_s"}
+                                      for row in csv.DictReader(p.open(newline=""))]
+                for p in sorted(root.glob("*/seed*/*.csv"))}
+    short, long = tmp_path / "short", tmp_path / "long"
+    base = ["--methods", "ppo,vbrs", "--seeds", "2", "--workers", "1", "--quiet"]
+    assert main(sweep_command(short, tiny_config, *base, "--episodes", "10")[3:]) == 0
+    assert main(sweep_command(long, tiny_config, *base, "--episodes", "20")[3:]) == 0
+    capsys.readouterr()
+    assert main(sweep_command(short, tiny_config, *base, "--episodes", "20", "--dry-run")[3:]) == 0
+    assert "ppo/seed00: ppo, 20 episodes, resume at episode 10" in capsys.readouterr().out
+    assert main(sweep_command(short, tiny_config, *base, "--episodes", "20")[3:]) == 0
+    assert files(short) == files(long)
+    assert tomllib.loads((short / "study.toml").read_text())["episodes"] == 20
+    assert main(sweep_command(short, tiny_config, *base, "--episodes", "15")[3:]) == 2  # shorter: refused
