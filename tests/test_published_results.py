@@ -31,3 +31,28 @@ def test_committed_tables_regenerate_from_committed_csvs(study, tmp_path):
 
 def test_there_are_published_studies_to_check():
     assert STUDIES, "results/ holds no study with a REPORT.md"
+
+
+HARDENING = sorted(p.parent for p in RESULTS.glob("hard/opponent/*/rounds.csv"))
+
+
+@pytest.mark.parametrize("arm", HARDENING, ids=[p.name for p in HARDENING])
+def test_the_hardening_rounds_agree_with_their_exploiters_evaluations(arm):
+    """rounds.csv's exploitability proxy is the mean over a round's exploiters of each one's final win
+    rate (the mean of its last 10 evaluation points), read from their committed eval.csv."""
+    import csv
+
+    import numpy as np
+
+    with (arm / "rounds.csv").open(newline="") as fh:
+        rounds = [row for row in csv.DictReader(fh) if row["exploiters"]]
+    assert rounds
+    for row in rounds:
+        runs = sorted((arm / f"harden_{int(row['round']):02d}" / "exploiters").glob("seed*/eval.csv"))
+        assert len(runs) == int(row["exploiters"])
+        finals = []
+        for path in runs:
+            with path.open(newline="") as fh:
+                finals.append(np.mean([float(r["win_rate"]) for r in list(csv.DictReader(fh))[-10:]]))
+        assert float(row["exploiter_win_rate"]) == pytest.approx(np.mean(finals), abs=1e-12)
+        assert float(row["exploiter_win_min"]) == pytest.approx(min(finals), abs=1e-12)
