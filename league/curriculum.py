@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import io
 import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -45,7 +44,7 @@ from agents.cli import count, seed_arg
 from agents.config import TrainConfig
 from agents.methods import RunSpec
 from agents.networks import ActorPolicy
-from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
+from agents.rundir import DirLock, RunDir, RunDirError, writable_dir, write_csv
 from agents.train import TrainedRun, TrainError, derive_seed, train_ego
 from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.match import reset_policy
@@ -237,13 +236,7 @@ def write_stages_csv(cfg: CurriculumConfig, out: Path) -> Path:
                          "episode": episode, "total_episode": offset + episode,
                          "env_steps": int(columns["env_steps"][i]), **{k: float(columns[k][i]) for k in STAGE_COLUMNS[6:]}})
         offset += stage.episodes
-    path = out / "stages.csv"
-    text = io.StringIO(newline="")
-    writer = csv.DictWriter(text, STAGE_COLUMNS)
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write(path, text.getvalue().encode())
-    return path
+    return write_csv(out / "stages.csv", STAGE_COLUMNS, rows)
 
 
 def plot_stages(csv_path: Path, png_path: Path) -> None:

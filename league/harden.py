@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import io
 import math
 import sys
 import tomllib
@@ -47,7 +46,7 @@ from agents.config import TrainConfig, differing_keys
 from agents.methods import RunSpec, make_learner
 from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import progress_enabled
-from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
+from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir, write_csv
 from agents.stacked import StackedActor
 from agents.train import (
     TrainedRun,
@@ -459,12 +458,7 @@ def _summary(row: dict[str, Any]) -> str:
 
 
 def write_rounds_csv(rows: list[dict[str, Any]], path: Path) -> Path:
-    text = io.StringIO(newline="")
-    writer = csv.DictWriter(text, ROUND_COLUMNS, restval="")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write(path, text.getvalue().encode())
-    return path
+    return write_csv(path, ROUND_COLUMNS, rows)
 
 
 def plot_rounds(csv_path: Path, png_path: Path) -> None:
