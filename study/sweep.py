@@ -43,7 +43,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, metavar="OUT", help="study directory")
     parser.add_argument("--methods", default=None, metavar="LIST",
                         help="comma-separated groups instead of the preset's: " + ", ".join(METHODS)
-                             + f", {BETA_PREFIX}<beta_max> (without any, no beta_max sweep)")
+                             + f", {BETA_PREFIX}<beta_max>, or an ablation <method>-<key>=<value> (one key of the "
+                               "method's table set, e.g. vbrs-l0=0.1); without any, no beta_max sweep")
     parser.add_argument("--seeds", type=parse_seeds, default=None, metavar="N|LIST",
                         help="a count (seeds 0..N-1) or a comma-separated list of seeds (default: the "
                              "preset's)")
@@ -51,8 +52,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                         help="training episodes of every run (default: the preset's)")
     parser.add_argument("--config", default=None, metavar="TOML", help="hyperparameters (configs/ego.toml)")
     parser.add_argument("--precision", choices=("fp32", "bf16"), default=None,
-                        help="the networks' precision (default: the --config file's, else the preset's: paper bf16, "
-                             "quick fp32)")
+                        help="the networks' precision (default: the --config file's, else the preset's: paper and "
+                             "hard bf16, quick fp32)")
     parser.add_argument("--env-config", default=None, metavar="TOML",
                         help="the arena (configs/duel2d.toml's keys; default: its values), e.g. "
                              "configs/misalignment-x5.toml for the reward-weight ablation")
