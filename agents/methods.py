@@ -1,7 +1,7 @@
 """The registry of ego learners (docs/model.md §2), the whole ego config file, and one run's spec.
 
 Each method is one entry of :data:`METHODS`: its learner class (built as
-``Learner(hp, cfg, generator, duel_config)``), the dataclass of its own table of
+``Learner(hp, cfg, seeds, generators, duel_config)`` for a cohort of runs), the dataclass of its own table of
 ``configs/ego.toml`` (None for a method with no constants of its own), the table's name,
 and a one-line description. Adding a method is one new file and one line here.
 

@@ -7,7 +7,7 @@ matmul with the bias fused in (``torch.baddbmm``), ReLU in place. :class:`Stacke
 :class:`StackedCritic` wrap it as agents.networks' ``Actor`` and ``Critic`` do, and export run r
 as one of those (``export(r)``), so a cohort run can be saved as today's opponent files.
 
-Training helpers mirror agents/optim.py per run: :func:`adam` (torch's fused Adam, eps 1e-5;
+Training helpers, per run: :func:`adam` (torch's fused Adam, eps 1e-5;
 Adam is elementwise, so one Adam over stacked tensors is R Adams), :func:`clip_grad_norm_`
 (``nn.utils.clip_grad_norm_`` computed per run over all of that run's parameters, never across
 runs), :func:`masked_step` (an Adam step that leaves inactive runs, e.g. a failed one,
@@ -229,7 +229,7 @@ class StackedActor(nn.Module):
 # --- per-run optimisation ----------------------------------------------------------------
 
 def adam(module: nn.Module, lr: float) -> torch.optim.Adam:
-    """Adam as ``agents.optim.adam`` (eps 1e-5, fused CPU kernel) over stacked parameters: R Adams in one."""
+    """Adam (eps 1e-5, fused CPU kernel) over stacked parameters: R Adams in one, since Adam is elementwise."""
     return torch.optim.Adam(module.parameters(), lr=lr, eps=1e-5, fused=True)
 
 
@@ -279,8 +279,8 @@ def masked_step(optimizer: torch.optim.Optimizer, active: torch.Tensor | None = 
 
 def clipped_step(optimizer: torch.optim.Optimizer, module: nn.Module, loss: torch.Tensor, max_grad_norm: float,
                  active: torch.Tensor | None = None) -> torch.Tensor:
-    """``agents.optim.clipped_step`` per run for per-run losses (R,): backpropagate their sum (so
-    run r's gradient is its own loss's), clip per run, step the active runs. Returns the norms (R,)."""
+    """One clipped optimiser step per run for per-run losses (R,): backpropagate their sum (so run r's
+    gradient is its own loss's), clip each run's gradient norm, step the active runs. Returns the norms (R,)."""
     optimizer.zero_grad(set_to_none=True)
     loss.sum().backward()
     norms = clip_grad_norm_(module.parameters(), max_grad_norm)
