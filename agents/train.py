@@ -2,8 +2,8 @@
 
 A cohort trains the runs of one method and config (seeds) as one computation
 (:class:`Cohort`, below; its learner stacks the runs' networks, agents/learner.py); ``train-ego``
-is a cohort of one. An iteration collects 16 x 256 steps of each run (one DuelVectorEnv holds every run's arenas, seeded
-as the run's own), runs the evaluations that each run's finished episodes call for (all
+is a cohort of one. An iteration collects 16 x 256 steps of each run (one DuelVectorEnv holds
+every run's arenas, seeded as the run's own), runs the evaluations that each run's finished episodes call for (all
 of the iteration's in one batch), then updates every run that is not over. Each run
 writes, into its ``out``, exactly what it would write trained alone:
 
