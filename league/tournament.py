@@ -27,7 +27,7 @@ from scipy.optimize import minimize
 from scipy.special import expit, log_expit
 
 from agents.cli import count, seed_arg
-from agents.networks import weights_digest
+from agents.networks import Actor, weights_digest
 from agents.progress import StatusLine
 from agents.rundir import RunDirError, writable_dir
 from duel2d.match import play_episodes
@@ -191,6 +191,27 @@ def player_name(path: Path, taken: set[str]) -> str:
     return str(path)
 
 
+def distinct_networks(paths: list[Path], taken: set[str]) -> tuple[list[tuple[str, Path, Actor, str]],
+                                                                  list[tuple[Path, str]]]:
+    """Each file's network once, in order, as ``(name, path, actor, weights digest)`` with a name
+    unique among ``taken`` and the others (:func:`player_name`); and ``(path, name)`` for each file
+    whose network is already in, under that name. Loading refuses a corrupt or foreign file."""
+    from league.policy import load_policy
+
+    players: list[tuple[str, Path, Actor, str]] = []
+    repeats: list[tuple[Path, str]] = []
+    by_digest: dict[str, str] = {}
+    for path in paths:
+        actor = load_policy(path).actor
+        digest = weights_digest(actor)
+        if digest in by_digest:
+            repeats.append((path, by_digest[digest]))
+            continue
+        by_digest[digest] = name = player_name(path, taken | {p[0] for p in players})
+        players.append((name, path, actor, digest))
+    return players, repeats
+
+
 # --- command line ------------------------------------------------------------------------
 
 SCRIPTED_PARTNERS = ("stationary", "bouncing")
@@ -216,20 +237,18 @@ def run_tournament(args) -> int:
     from duel2d.scripted import make_policy
     from league.policy import OpponentFileError, load_policy
 
-    players, networks = {}, {}
     try:
-        for path in league_paths(args.league_dir) + [Path(p) for p in args.also]:
+        paths = league_paths(args.league_dir) + [Path(p) for p in args.also]
+        for path in paths:
             if not path.exists():
                 raise FileNotFoundError(f"opponent file not found: {path}")
-            digest = weights_digest(load_policy(path).actor)  # refuses a corrupt or foreign file before any game
-            if digest in networks:
-                print(f"{path}: the same network as {networks[digest]}, which plays for both", file=sys.stderr)
-                continue
-            networks[digest] = name = player_name(path, set(players) | set(SCRIPTED_PARTNERS))
-            players[name] = lambda seed, path=path: load_policy(path, seed=seed)
+        networks, repeats = distinct_networks(paths, set(SCRIPTED_PARTNERS))  # refuses a bad file before any game
     except (FileNotFoundError, OpponentFileError) as err:
         print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
         return 2
+    for path, name in repeats:
+        print(f"{path}: the same network as {name}, which plays for both", file=sys.stderr)
+    players = {name: lambda seed, path=path: load_policy(path, seed=seed) for name, path, _, _ in networks}
     for name in SCRIPTED_PARTNERS:
         players[name] = lambda seed, name=name: make_policy(name, seed)
     status = StatusLine(args.quiet)

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.cli import count, seed_arg
-from agents.networks import Actor, ActorPolicy, weights_digest
+from agents.networks import Actor, ActorPolicy
 from agents.progress import StatusLine, hms
 from agents.rollout import PolicyBlocks
 from agents.rundir import ACTOR_FILE, RunDir, RunDirError, atomic_write, writable_dir
@@ -60,7 +60,7 @@ from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 from league.harden import HARDENING_DIR
 from league.policy import OpponentFileError, check_env_config, load_policy
-from league.tournament import HARDENED_PATTERN, SNAPSHOT_PATTERN, player_name
+from league.tournament import HARDENED_PATTERN, SNAPSHOT_PATTERN, distinct_networks
 from study import stats
 from study.report import BASELINE, Study, StudyError, damaged_runs, load_study, plural, render_paired, table3
 
@@ -134,18 +134,13 @@ def field_files(path: Path) -> list[Path]:
 
 def collect_field(paths: list[str], scripted: bool) -> tuple[list[Member], list[str]]:
     """The field in order and a line for each file left out as a network already in it."""
-    members, notes, by_digest = [], [], {}
-    for path in (p for arg in paths for p in field_files(Path(arg))):
-        try:
-            actor = load_policy(path).actor
-        except OpponentFileError as err:
-            raise CrossplayError(f"field: {err}") from None
-        digest = weights_digest(actor)
-        if digest in by_digest:
-            notes.append(f"{path}: the same network as `{by_digest[digest]}`, which plays once")
-            continue
-        by_digest[digest] = name = player_name(path, {m.name for m in members} | set(SCRIPTED))
-        members.append(Member(name, lambda seed, actor=actor: ActorPolicy(actor, seed=seed), digest, path))
+    try:
+        networks, repeats = distinct_networks([p for arg in paths for p in field_files(Path(arg))], set(SCRIPTED))
+    except OpponentFileError as err:
+        raise CrossplayError(f"field: {err}") from None
+    members = [Member(name, lambda seed, actor=actor: ActorPolicy(actor, seed=seed), digest, path)
+               for name, path, actor, digest in networks]
+    notes = [f"{path}: the same network as `{name}`, which plays once" for path, name in repeats]
     if scripted:
         members += [Member(name, lambda seed, name=name: make_policy(name, seed), "", None) for name in SCRIPTED]
     if not members:
