@@ -19,7 +19,7 @@ is clipped to ``hp.max_grad_norm``. The approximate KL is the k3 estimator
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 

@@ -18,7 +18,7 @@ import torch
 from agents.critic import values
 from agents.learner import Learner, Stats
 from agents.rollout import Rollout
-from duel2d.config import TomlConfig, param
+from tomlconfig import TomlConfig, param
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ from agents.config import ACTORS
 from agents.methods import METHODS, SEED_MAX, EgoConfig, RunSpec
 from agents.rundir import RunDir, RunDirError
 from agents.train import OpponentLoader, TrainError, opponent_factory, train_ego
-from duel2d.config import ConfigError
 from duel2d.scripted import SCRIPTED
+from tomlconfig import ConfigError
 
 DESCRIPTION = """Train seat a with one of the learners of docs/model.md §2 against a frozen opponent in
 seat b, evaluating every 50 training episodes (docs/model.md §4). Writes config.toml, eval.csv,

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from duel2d.config import ConfigError, TomlConfig, param
+from tomlconfig import ConfigError, TomlConfig, param
 
 ACTORS = ("ppo", "a2c")
 

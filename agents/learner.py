@@ -39,8 +39,8 @@ from agents.networks import Actor, Critic
 from agents.rollout import Rollout
 from agents.stacked import StackedActor, StackedCritic, StackedMLP, adam, seeded
 from duel2d import ACT_DIM, OBS_DIM
-from duel2d.config import TomlConfig
 from duel2d.physics import DuelConfig
+from tomlconfig import TomlConfig
 
 Stats = dict[str, torch.Tensor]  # statistic -> its value per run, (R,)
 

@@ -28,8 +28,8 @@ from agents.pbrs import PBRS, PBRSConfig
 from agents.ppo import PPO
 from agents.rnd import RND, RNDConfig
 from agents.vbrs import VBRS, VBRSConfig, VBRSFixed
-from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.physics import DuelConfig
+from tomlconfig import ConfigError, TomlConfig, param, read_toml
 
 SEED_MAX = 2**32 - 1  # seeds are 32-bit: every generator seeded from one takes it whole
 
@@ -82,7 +82,7 @@ class EgoConfig:
     methods: dict[str, TomlConfig]
 
     @classmethod
-    def from_dict(cls, values: dict[str, Any], origin: str = "config") -> "EgoConfig":
+    def from_dict(cls, values: dict[str, Any], origin: str = "config") -> EgoConfig:
         shared = {k: v for k, v in values.items() if not isinstance(v, dict)}
         # A run's resolved config.toml also holds [run] and maybe [env]; as --config they are ignored.
         tables = {k: v for k, v in values.items() if isinstance(v, dict) and k not in ("run", "env")}
@@ -103,7 +103,7 @@ class EgoConfig:
         return cls(train, methods)
 
     @classmethod
-    def from_toml(cls, path: str | Path | None) -> "EgoConfig":
+    def from_toml(cls, path: str | Path | None) -> EgoConfig:
         """Read ``path`` (every key optional); ``None`` gives the defaults (those of configs/ego.toml)."""
         if path is None:
             return cls.from_dict({}, "defaults")

@@ -21,8 +21,8 @@ from agents.config import TrainConfig
 from agents.learner import Learner, Stats
 from agents.rollout import Rollout
 from duel2d import OPP_POSITION, OWN_HEADING, OWN_POSITION
-from duel2d.config import TomlConfig, param
 from duel2d.physics import DuelConfig
+from tomlconfig import TomlConfig, param
 
 
 @dataclass(frozen=True)

@@ -31,8 +31,8 @@ from agents.optim import gather, minibatches
 from agents.rollout import Rollout
 from agents.stacked import adam, clipped_step
 from duel2d import OBS_DIM
-from duel2d.config import TomlConfig, param
 from duel2d.physics import DuelConfig
+from tomlconfig import TomlConfig, param
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,9 @@ from V(final observation) (docs/model.md §2.4).
 from __future__ import annotations
 
 import pickle
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch

@@ -37,9 +37,10 @@ import os
 import pickle
 import tomllib
 import zipfile
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -133,7 +134,7 @@ class DirLock:
     def __init__(self, path: Path, what: str):
         self.path, self.what, self.fh = Path(path), what, None
 
-    def __enter__(self) -> "DirLock":
+    def __enter__(self) -> DirLock:
         try:
             import fcntl
         except ImportError:  # not POSIX: no locking

@@ -45,12 +45,13 @@ from __future__ import annotations
 
 import math
 import time
-import traceback
 import tomllib
+import traceback
+from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -60,13 +61,22 @@ from agents.methods import RunSpec, make_learner, resolved_toml
 from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import Progress
 from agents.rollout import Policy, PolicyBlocks, RolloutCollector
-from agents.rundir import (CsvLog, RunDir, RunDirError, atomic_write, load_checkpoint, resume_differences, save_actor,
-                           save_checkpoint, writable_dir)
+from agents.rundir import (
+    CsvLog,
+    RunDir,
+    RunDirError,
+    atomic_write,
+    load_checkpoint,
+    resume_differences,
+    save_actor,
+    save_checkpoint,
+    writable_dir,
+)
 from duel2d import ACT_DIM, OBS_DIM, DuelVectorEnv
-from duel2d.config import TomlConfig
 from duel2d.match import MatchResult, play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
+from tomlconfig import TomlConfig
 
 CHECKPOINT_VERSION = 3  # 3: a run's arenas as arrays (2: as a pickled env of its own; 1: the single-run trainer's)
 OpponentLoader = Callable[[Path, int], Policy]  # (opponent file, sampling seed) -> policy

@@ -40,8 +40,8 @@ from agents.networks import Critic
 from agents.rollout import Rollout
 from agents.stacked import adam
 from duel2d import OBS_DIM
-from duel2d.config import TomlConfig, param
 from duel2d.physics import DuelConfig
+from tomlconfig import TomlConfig, param
 
 
 @dataclass(frozen=True)

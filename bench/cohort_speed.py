@@ -314,7 +314,7 @@ def main() -> None:
                          f"{compiled_bitwise()} for run r at R = 1 and R = 3 (bf16 critic, forward and gradients)")
         except Exception as err:  # noqa: BLE001 (any compiler failure falls back to eager)
             notes.append(f"torch.compile failed, eager only: {type(err).__name__}: {str(err).splitlines()[0][:200]}")
-    for runs, step in variants.values():
+    for _runs, step in variants.values():
         step()  # warm-up (allocations, oneDNN primitive caches)
 
     rates: dict[str, list[float]] = {name: [] for name in variants}

@@ -36,12 +36,12 @@ import time
 from pathlib import Path
 
 import torch
+from cohort_speed import gemm_gflops  # bench/, the same GEMM timing
 from torch import nn
 
 from agents.config import TrainConfig
 from agents.methods import EgoConfig, RunSpec
 from agents.train import Cohort, evaluate_together, opponent_factory, train_cohort
-from cohort_speed import gemm_gflops  # bench/, the same GEMM timing
 from duel2d import ACT_DIM, OBS_DIM
 from league.policy import load_opponent
 

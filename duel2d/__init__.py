@@ -11,13 +11,13 @@ import gymnasium
 import pettingzoo
 
 from duel2d import duel_v0, layout
-from duel2d.config import ConfigError
 from duel2d.ego import EgoEnv
 from duel2d.layout import *  # noqa: F403  (OBS_DIM, ACT_DIM, STATE_DIM and the field slices)
 from duel2d.outcome import Outcome
 from duel2d.physics import DuelConfig
 from duel2d.render import save_gif
 from duel2d.vector import DuelVectorEnv
+from tomlconfig import ConfigError
 
 __all__ = ["ConfigError", "DuelConfig", "DuelVectorEnv", "EgoEnv", "Outcome", "duel_v0", "layout", "save_gif",
            *layout.__all__]

@@ -77,8 +77,18 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from duel2d.layout import ACT_DIM, ENCODING, KINEMATICS, OBS_DIM
 from duel2d.outcome import Outcome
-from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, build_space, draw_spawns, encoding,
-                            initial_heading, observation_bounds, shaping_reward, state_bounds)
+from duel2d.physics import (
+    LINE_OF_SIGHT_FILTER,
+    Contacts,
+    DuelConfig,
+    build_space,
+    draw_spawns,
+    encoding,
+    initial_heading,
+    observation_bounds,
+    shaping_reward,
+    state_bounds,
+)
 
 AGENTS = ("a", "b")
 # Seat b's frame is the world rotated by 180 degrees: every vector negated.
@@ -89,7 +99,7 @@ PROBE_OPTIONS = ("options",)
 _NONE = int(Outcome.NONE)
 
 
-def parallel_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any) -> "DuelEnv":
+def parallel_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any) -> DuelEnv:
     return DuelEnv(render_mode=render_mode, config=config, **overrides)
 
 

@@ -24,7 +24,7 @@ class Outcome(enum.IntEnum):
         return _LABELS[self]
 
     @property
-    def opposite(self) -> "Outcome":
+    def opposite(self) -> Outcome:
         """The other seat's view of the same ending: WIN <-> LOSS; DRAW and NONE stay."""
         return _OPPOSITES.get(self, self)
 

@@ -22,9 +22,18 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
-from duel2d.config import ConfigError, TomlConfig, param
-from duel2d.layout import (NUM_OBSTACLES, OBS_DIM, OPP_HEADING, OPP_VELOCITY, OWN_HEADING, OWN_VELOCITY, STATE_DIM,
-                           STATE_HEADINGS, STATE_VELOCITIES)
+from duel2d.layout import (
+    NUM_OBSTACLES,
+    OBS_DIM,
+    OPP_HEADING,
+    OPP_VELOCITY,
+    OWN_HEADING,
+    OWN_VELOCITY,
+    STATE_DIM,
+    STATE_HEADINGS,
+    STATE_VELOCITIES,
+)
+from tomlconfig import ConfigError, TomlConfig, param
 
 Box = tuple[float, float, float, float]
 

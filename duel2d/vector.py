@@ -24,8 +24,18 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from duel2d.layout import ACT_DIM, ENCODING, OBS_DIM, OPP, OWN
-from duel2d.physics import (LINE_OF_SIGHT_FILTER, Contacts, DuelConfig, body_order, build_space, draw_spawns,
-                            encoding, initial_heading, observation_bounds, shaping_reward)
+from duel2d.physics import (
+    LINE_OF_SIGHT_FILTER,
+    Contacts,
+    DuelConfig,
+    body_order,
+    build_space,
+    draw_spawns,
+    encoding,
+    initial_heading,
+    observation_bounds,
+    shaping_reward,
+)
 
 _STATE_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
 _POSITION_FIELD = pymunk.batch.BodyFields.POSITION

@@ -46,7 +46,6 @@ from agents.methods import RunSpec
 from agents.networks import ActorPolicy
 from agents.rundir import DirLock, RunDir, RunDirError, writable_dir, write_csv
 from agents.train import TrainedRun, TrainError, derive_seed, train_ego
-from duel2d.config import ConfigError, TomlConfig, param, read_toml
 from duel2d.match import reset_policy
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
@@ -58,6 +57,7 @@ from league.harden import (
     train_hardening,
 )
 from league.policy import save_policy
+from tomlconfig import ConfigError, TomlConfig, param, read_toml
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ class LeagueConfig:
     exploiter: TrainConfig = field(default_factory=default_exploiter)
 
     @classmethod
-    def from_toml(cls, path: str | Path | None) -> "LeagueConfig":
+    def from_toml(cls, path: str | Path | None) -> LeagueConfig:
         if path is None:
             return cls(CurriculumConfig(), TrainConfig())
         values = read_toml(path)

@@ -56,10 +56,10 @@ from agents.train import (
     train_cohort,
     train_ego,
 )
-from duel2d.config import ConfigError, TomlConfig, param, toml_value
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
 from league.policy import OpponentFileError, load_policy, save_policy
+from tomlconfig import ConfigError, TomlConfig, param, toml_value
 
 if TYPE_CHECKING:
     from league.curriculum import LeagueConfig

@@ -26,8 +26,15 @@ import torch
 
 from agents.config import TrainConfig
 from agents.networks import Actor, ActorPolicy
-from agents.rundir import (ACTOR_FILE, ACTOR_FORMAT, CHECKPOINT_FILE, DamagedFileError, RunDir, load_checkpoint,
-                           save_checkpoint)
+from agents.rundir import (
+    ACTOR_FILE,
+    ACTOR_FORMAT,
+    CHECKPOINT_FILE,
+    DamagedFileError,
+    RunDir,
+    load_checkpoint,
+    save_checkpoint,
+)
 from duel2d import ACT_DIM, OBS_DIM
 from duel2d.physics import DuelConfig
 

@@ -26,11 +26,19 @@ from typing import Any
 import numpy as np
 
 from agents.cli import count
-from duel2d.config import toml_value
 from duel2d.physics import DuelConfig
 from study import stats
-from study.report import (Study, StudyError, check_one_opponent, describe_opponent, load_study, opponents,
-                          refuse_damage, run_length)
+from study.report import (
+    Study,
+    StudyError,
+    check_one_opponent,
+    describe_opponent,
+    load_study,
+    opponents,
+    refuse_damage,
+    run_length,
+)
+from tomlconfig import toml_value
 
 MEASURES = (("final win rate", "win_rate", stats.final_value), ("mean win rate over the run", "win_rate", np.mean),
             ("final draw rate", "draw_rate", stats.final_value), ("final J_hat", "j_hat", stats.final_value))

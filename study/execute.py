@@ -321,7 +321,7 @@ class SweepOutcome:
 UNRUNNABLE = ("damaged",)  # run directories the sweep names and leaves as they are
 
 
-def execute(tasks: list[RunTask], backend: "Backend", *, quiet: bool = True,
+def execute(tasks: list[RunTask], backend: Backend, *, quiet: bool = True,
             states: dict[str, RunStatus] | None = None, cohort_size: int | None = None) -> SweepOutcome:
     """Run every task not already done, in cohorts (one per group, or of ``cohort_size`` runs), at
     most ``backend.slots`` cohorts at a time.

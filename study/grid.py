@@ -19,17 +19,18 @@ import dataclasses
 import math
 import re
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from agents.config import TrainConfig, differing_keys
 from agents.methods import METHODS, EgoConfig, RunSpec
 from agents.train import TrainError, opponent_factory, opponent_identity
-from duel2d.config import ConfigError, TomlConfig, read_toml, toml_value
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
 from league.policy import load_opponent
+from tomlconfig import ConfigError, TomlConfig, read_toml, toml_value
 
 MAIN_METHODS = ("ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "bsrs")   # the order of the paper's tables
 BETA_MAX_SWEEP = (0.002, 0.01, 0.05)                                  # docs/model.md §2.4, Figure 5

@@ -14,11 +14,11 @@ from pathlib import Path
 from agents.cli import seed_arg
 from agents.rundir import RunDirError
 from agents.train import TrainError
-from duel2d.config import ConfigError
 from league.curriculum import LeagueConfig, train_league
 from study.grid import SweepError, make_grid
 from study.report import StudyError, write_report
 from study.sweep import run_sweep, summarize
+from tomlconfig import ConfigError
 
 QUICK_LEAGUE = {"stage1_episodes": 300, "stage2_episodes": 300, "selfplay_episodes": 100, "iterations": 3}
 QUICK_SWEEP = {"methods": ["ppo", "vbrs"], "seeds": [0, 1], "episodes": 200}

@@ -321,7 +321,8 @@ def render_aggregate(rates: dict[str, dict[int, float]]) -> list[str]:
     ``rliable`` library, the ``report`` extra; seeded, so a report is reproducible)."""
     out = ["", "## Aggregate view: IQM and probability of improvement", ""]
     try:
-        from rliable import library as rly, metrics
+        from rliable import library as rly
+        from rliable import metrics
     except ImportError:
         return out + ["Not computed: needs the `rliable` library (`pip install -e '.[report]'`)."]
     scores = {g: np.array([[v] for _, v in sorted(by_seed.items())]) for g, by_seed in rates.items() if by_seed}

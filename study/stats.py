@@ -20,8 +20,8 @@ Everything but Cohen's d_z comes from numpy and scipy.stats:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy import stats

@@ -21,8 +21,17 @@ from agents.rundir import DirLock, RunDirError, atomic_write, writable_dir
 from agents.train import TrainError
 from duel2d.scripted import SCRIPTED
 from study.execute import LocalBackend, RayBackend, SweepOutcome, execute, run_state
-from study.grid import (BETA_PREFIX, PRESETS, STUDY_FILE, Grid, SweepError, make_grid, merge_study, parse_seeds,
-                        render_study)
+from study.grid import (
+    BETA_PREFIX,
+    PRESETS,
+    STUDY_FILE,
+    Grid,
+    SweepError,
+    make_grid,
+    merge_study,
+    parse_seeds,
+    render_study,
+)
 from study.report import plural
 
 DESCRIPTION = """Run the multi-seed study of docs/model.md §4: one train-ego run per (method, seed), the seeds of

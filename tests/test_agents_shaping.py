@@ -18,10 +18,10 @@ from torch import nn
 from agents.bsrs import BSRS, BSRSConfig, bsrs_reward
 from agents.config import TrainConfig
 from agents.critic import values
-from agents.stacked import adam
 from agents.pbrs import PBRSConfig, attack_angle_and_distance, pbrs_reward, potential
 from agents.rnd import RND, RNDConfig
 from agents.rollout import Rollout
+from agents.stacked import adam
 from agents.vbrs import VBRS, BetaSchedule, VBRSConfig, VBRSFixed, beta_step, shaped_reward
 from duel2d.physics import DuelConfig
 

@@ -14,12 +14,12 @@ import sys
 import pytest
 import torch
 
+from agents.cli import add_train_ego_parser
 from agents.config import TrainConfig
 from agents.methods import EgoConfig, RunSpec
 from agents.progress import Progress
 from agents.train import Cohort, evaluate, opponent_factory, train_ego
-from agents.cli import add_train_ego_parser
-from duel2d.config import ConfigError
+from tomlconfig import ConfigError
 
 TINY = """
 num_envs = 4

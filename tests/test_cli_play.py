@@ -9,8 +9,8 @@ from PIL import Image
 
 from agents.networks import Actor
 from duel2d import DuelConfig
-from study.cli import build_parser, main
 from league.policy import save_policy
+from study.cli import build_parser, main
 
 
 def test_help_lists_every_command(capsys):
@@ -91,9 +91,9 @@ def test_play_seeds_follow_the_one_rule(capsys):
 
 
 def test_play_says_to_pass_a_run_directory_not_its_checkpoint(tmp_path, capsys):
+    from agents.config import TrainConfig
     from agents.methods import RunSpec
     from agents.train import train_ego
-    from agents.config import TrainConfig
     hp = TrainConfig(num_envs=2, num_steps=32, minibatch=64, epochs=1, hidden_units=16, hidden_layers=2,
                      eval_every=5, eval_episodes=2)
     run = tmp_path / "run"

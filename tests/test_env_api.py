@@ -14,6 +14,7 @@ import gymnasium
 import numpy as np
 import pettingzoo
 import pytest
+from conftest import FAR, act, place
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, seed_test, state_test
 
@@ -21,7 +22,6 @@ import duel2d
 from duel2d import DuelConfig, DuelVectorEnv, EgoEnv, Outcome, duel_v0
 from duel2d.duel_v0 import DuelEnv
 from duel2d.scripted import make_policy
-from conftest import FAR, act, place
 
 
 def random_actions(rng, scale=3.0):

@@ -9,9 +9,9 @@ import pickle
 import cloudpickle
 import numpy as np
 import pytest
+from conftest import act, place
 
 from duel2d import DuelConfig, DuelVectorEnv, Outcome, duel_v0, save_gif
-from conftest import act, place
 
 # duel_v0's Outcome code of a finished episode -> the vector env's signed result (+1 / -1 / 0).
 OUTCOME = {Outcome.WIN: 1, Outcome.LOSS: -1, Outcome.DRAW: 0}

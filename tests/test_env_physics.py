@@ -11,10 +11,25 @@ import math
 
 import numpy as np
 import pytest
+from conftest import (
+    D_MAX,
+    DT,
+    ETA,
+    FAR,
+    HALF,
+    HEADING_EPS,
+    OBSTACLES,
+    RADIUS,
+    V_MAX,
+    WIN,
+    act,
+    box_distance,
+    expected_shaping,
+    place,
+    unit,
+)
 
 from duel2d import Outcome, duel_v0
-from conftest import (D_MAX, DT, ETA, FAR, HALF, HEADING_EPS, OBSTACLES, RADIUS, V_MAX, WIN, act, box_distance,
-                      expected_shaping, place, unit)
 
 TOL = 1e-9
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from conftest import HALF, OBSTACLES, RADIUS, V_MAX, box_distance
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from duel2d import duel_v0
-from conftest import HALF, OBSTACLES, RADIUS, V_MAX, box_distance
 
 # derandomize: the same examples on every run (CI stays reproducible); raise max_examples to hunt.
 SETTINGS = settings(max_examples=30, deadline=None, database=None, derandomize=True,

@@ -8,12 +8,12 @@ import pytest
 import torch
 
 from agents.config import TrainConfig
+from agents.networks import Actor, ActorPolicy
 from duel2d import DuelConfig, duel_v0
 from duel2d.scripted import Bouncing, Still
-from study.cli import main
 from league.curriculum import CurriculumConfig, LeagueConfig, PartnerMix, selfplay_partner, train_league
 from league.policy import load_policy, read_policy_file, save_policy
-from agents.networks import Actor, ActorPolicy
+from study.cli import main
 
 CFG = DuelConfig()
 

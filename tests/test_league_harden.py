@@ -17,7 +17,6 @@ from agents.config import TrainConfig
 from agents.methods import EgoConfig
 from agents.networks import Actor, ActorPolicy
 from duel2d import DuelConfig
-from duel2d.config import ConfigError
 from duel2d.scripted import Bouncing, Still
 from league.curriculum import CurriculumConfig, LeagueConfig, train_league
 from league.harden import (
@@ -32,6 +31,7 @@ from league.harden import (
 from league.policy import read_policy_file, save_policy
 from study.cli import main
 from study.grid import PRESETS
+from tomlconfig import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 DC = DuelConfig(max_cycles=200)  # short episodes: a round takes seconds

@@ -9,8 +9,8 @@ import re
 import numpy as np
 import pytest
 
-from agents.rundir import RunDir
 from agents.networks import Actor
+from agents.rundir import RunDir
 from duel2d import ACT_DIM, OBS_DIM, DuelConfig
 from league.policy import OpponentFileError, load_policy, save_policy
 from study.cli import main
@@ -212,7 +212,8 @@ def test_every_kind_of_damage_is_named_by_file_and_line_in_report_dry_run_and_sw
     set_cell(evals["ppo/seed02"], "win_rate", "7.5")                   # once averaged in: a final win rate of 1.567
     set_cell(evals["vbrs/seed00"], "draw_rate", "0.5", row=2)          # win + loss + draw != 1
     cut_mid_row(evals["vbrs/seed01"])                                  # its checkpoint knows the cut row
-    expected = {"ppo/seed00": r"eval.csv, line 4: unreadable row", "ppo/seed01": r"eval.csv, line 4: non-finite win_rate",
+    expected = {"ppo/seed00": r"eval.csv, line 4: unreadable row",
+                "ppo/seed01": r"eval.csv, line 4: non-finite win_rate",
                 "ppo/seed02": r"eval.csv, line 4: win_rate 7.5 outside \[0, 1\]",
                 "vbrs/seed00": r"eval.csv, line 3: win, loss and draw rates sum to",
                 "vbrs/seed01": r"eval.csv, line 4: unreadable row \(\d cells, the header has 8: cut short"}

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pytest
+from test_study_report import EPISODES, PPO, write_run, write_study_toml
 
 from study.cli import main
-from test_study_report import EPISODES, PPO, write_run, write_study_toml
 
 
 def test_compare_pairs_seeds_and_tests_the_differences(tmp_path, capsys):

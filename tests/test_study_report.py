@@ -215,7 +215,8 @@ def test_short_runs_scale_the_zoom_and_say_so(tmp_path, capsys):
     text = (root / "REPORT.md").read_text()
     assert "Zoom on the first 100 training episodes, episodes 0 to 100 of 200" in text
     assert "Zoom on the last 100 training episodes, episodes 100 to 200 of 200" in text
-    assert "would be the same fraction of the run (4,000/20,000): its last fifth, 40 episodes, which hold a single" in text
+    assert ("would be the same fraction of the run (4,000/20,000): its last fifth, 40 episodes, which hold a single"
+            in text)
     assert "it is widened to 100 episodes, so that it holds three." in text
     assert ("ppo", "mean win rate, first 100 episodes") in measure_table(text, "## Table 4")  # not the whole run
     assert "first 200" not in text
@@ -323,7 +324,8 @@ def test_table4_learning_speed_by_hand(tmp_path, capsys):
     root = tmp_path / "speed"
     episodes = 9 * EVERY  # evaluation points at 0, 50, ..., 450
     write_study_toml(root, ["ppo", "pbrs", "vbrs"], [0, 1, 2], episodes=episodes)
-    ppo = {0: [0, .2, .4, .6, .8, 1, 1, 1, 1, 1], 1: [0, .2, .4, .6, .8, 1, 1, 1, 1, 1], 2: [0, 0, .2, .4, .6, .8, 1, 1, 1, 1]}
+    ppo = {0: [0, .2, .4, .6, .8, 1, 1, 1, 1, 1], 1: [0, .2, .4, .6, .8, 1, 1, 1, 1, 1],
+           2: [0, 0, .2, .4, .6, .8, 1, 1, 1, 1]}
     # trailing 5-point means of ppo seeds 0, 1 from point 4 (episode 200): .4, .6, .76, .88, .96, 1;
     # seed 2's: .24, .4, .6, .76, .88, .96. So to 0.5: 250, 250, 300; to 0.8: 350, 350, 400; to 0.95: 400, 400, 450
     pbrs = {s: [0.8] * 10 for s in range(3)}                        # mean 0.8 exactly (up to rounding) from point 4
@@ -444,7 +446,8 @@ def test_the_report_names_the_opponent_and_refuses_runs_of_two(tmp_path, capsys)
     code, _, err = run_report(root, capsys)
     assert code == 2
     assert err.count("\n") == 1 and "2 opponents; refusing to mix them" in err
-    assert "`b.pt` (weights sha256 aa11): ppo/seed00, ppo/seed01, vbrs/seed00; `b.pt` (weights sha256 bb22): vbrs/seed01" in err
+    assert ("`b.pt` (weights sha256 aa11): ppo/seed00, ppo/seed01, vbrs/seed00; "
+            "`b.pt` (weights sha256 bb22): vbrs/seed01") in err
 
     write_opponent(runs[("vbrs", 1)], "b.pt", None)                # a run from before the hash was recorded
     code, _, err = run_report(root, capsys)

@@ -22,11 +22,11 @@ import pytest
 import torch
 
 from agents.networks import Actor, weights_digest
+from agents.rundir import RunStatus as RunState
 from duel2d.physics import DuelConfig
 from league.policy import load_policy, save_policy
 from study import execute as sweep
 from study.cli import main
-from agents.rundir import RunStatus as RunState
 from study.execute import RunResult, SweepProgress
 from study.grid import SweepError, make_grid, parse_seeds
 

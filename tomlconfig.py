@@ -1,5 +1,8 @@
 """Typed, validated configs read from TOML (docs/model.md, preamble).
 
+The one module below every package (duel2d, agents, league, study all import it; it imports
+none of them), so that the env package holds only the env.
+
 Every config of the project is a frozen dataclass whose fields mirror one TOML
 file key for key. A field declares its allowed values with :func:`param`; a
 file or override that names an unknown key, gives a value of the wrong type or
