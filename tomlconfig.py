@@ -15,6 +15,7 @@ import dataclasses
 import math
 import tomllib
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Self
 
@@ -34,7 +35,7 @@ def param(default: Any, doc: str, *, low: float | None = None, high: float | Non
     return dataclasses.field(default=default, metadata=meta)
 
 
-def _range_text(meta: dict) -> str:
+def _range_text(meta: Mapping[str, Any]) -> str:
     if meta["choices"] is not None:
         return "one of " + ", ".join(repr(c) for c in meta["choices"])
     low, high = meta["low"], meta["high"]
@@ -44,7 +45,7 @@ def _range_text(meta: dict) -> str:
     return f"in {left}{lo}, {hi}]"
 
 
-def _coerce(key: str, value: Any, kind: Any, meta: dict) -> Any:
+def _coerce(key: str, value: Any, kind: Any, meta: Mapping[str, Any]) -> Any:
     """Check ``value`` against the annotation ``kind`` and the field's range."""
     origin = typing.get_origin(kind)
     if origin is tuple:
