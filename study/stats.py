@@ -20,10 +20,10 @@ Everything but Cohen's d_z comes from numpy and scipy.stats:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
 
 CONFIDENCE = 0.95
@@ -31,7 +31,7 @@ FINAL_POINTS = 10
 SD_ROUNDING = 1e-12   # an SD at most this (times max(1, |mean|)) is zero but for rounding
 
 
-def final_value(points: Sequence[float], last: int = FINAL_POINTS) -> float:
+def final_value(points: ArrayLike, last: int = FINAL_POINTS) -> float:
     """A run's final value of an evaluation column (its win rate, draw rate, J_hat): the mean of
     its last ``last`` evaluation points (all of them if the run has fewer)."""
     values = np.asarray(points, dtype=float)
@@ -40,7 +40,7 @@ def final_value(points: Sequence[float], last: int = FINAL_POINTS) -> float:
     return float(values[-last:].mean())
 
 
-def t_interval(values: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, float]:
+def t_interval(values: ArrayLike, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """The t-interval of the mean of ``values``; (nan, nan) below two values.
 
     Identical values give the degenerate interval (mean, mean), where scipy, asked for a
@@ -67,7 +67,7 @@ class Summary:
     ci_high: float
 
 
-def summarize(values: Sequence[float], confidence: float = CONFIDENCE) -> Summary:
+def summarize(values: ArrayLike, confidence: float = CONFIDENCE) -> Summary:
     x = np.asarray(values, dtype=float)
     if x.size == 0:
         return Summary(0, math.nan, math.nan, math.nan, math.nan)
@@ -76,7 +76,7 @@ def summarize(values: Sequence[float], confidence: float = CONFIDENCE) -> Summar
     return Summary(int(x.size), float(x.mean()), sd, low, high)
 
 
-def cohens_dz(differences: Sequence[float]) -> float:
+def cohens_dz(differences: ArrayLike) -> float:
     """Cohen's d_z = mean(d) / SD(d), ddof=1; nan (undefined) below two differences or when SD(d)
     is zero or within rounding of zero (see :data:`SD_ROUNDING`)."""
     d = np.asarray(differences, dtype=float)
@@ -112,7 +112,7 @@ class PairedTest:
         return stars(self.p_value)
 
 
-def paired_test(method: Sequence[float], baseline: Sequence[float]) -> PairedTest:
+def paired_test(method: ArrayLike, baseline: ArrayLike) -> PairedTest:
     """Two-sided Wilcoxon signed-rank test and d_z on the differences ``method - baseline``."""
     x, y = np.asarray(method, dtype=float), np.asarray(baseline, dtype=float)
     if x.shape != y.shape:
@@ -140,7 +140,7 @@ def format_dz(test: PairedTest | None) -> str:
     return "undefined" if math.isnan(test.d_z) else f"{test.d_z:.2f}"
 
 
-def holm(p_values: Sequence[float]) -> list[float]:
+def holm(p_values: ArrayLike) -> list[float]:
     """Holm's step-down adjustment of a family of p-values (nan: no test, left out of the family
     and kept nan): the i-th smallest of m becomes max over j <= i of min(1, (m - j + 1) p_(j))."""
     p = np.asarray(p_values, dtype=float)
