@@ -28,7 +28,7 @@ import numpy as np
 from agents.cli import count
 from duel2d.physics import DuelConfig
 from study import stats
-from study.report import (
+from study.report.load import (
     Study,
     StudyError,
     check_one_opponent,
@@ -36,8 +36,8 @@ from study.report import (
     load_study,
     opponents,
     refuse_damage,
-    run_length,
 )
+from study.report.window import run_length
 from tomlconfig import toml_value
 
 MEASURES = (("final win rate", "win_rate", stats.final_value), ("mean win rate over the run", "win_rate", np.mean),

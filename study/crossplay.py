@@ -62,7 +62,9 @@ from league.harden import HARDENING_DIR
 from league.policy import OpponentFileError, check_env_config, load_policy
 from league.tournament import HARDENED_PATTERN, SNAPSHOT_PATTERN, distinct_networks
 from study import stats
-from study.report import BASELINE, Study, StudyError, damaged_runs, load_study, plural, render_paired, table3
+from study.report.load import Study, StudyError, damaged_runs, load_study
+from study.report.tables import BASELINE, render_paired, table3
+from study.report.text import plural
 
 CROSSPLAY_DIR = "crossplay"
 CSV_FILE, MD_FILE, PNG_FILE = "crossplay.csv", "CROSSPLAY.md", "crossplay.png"

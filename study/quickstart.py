@@ -16,7 +16,8 @@ from agents.rundir import RunDirError
 from agents.train import TrainError
 from league.curriculum import LeagueConfig, train_league
 from study.grid import SweepError, make_grid
-from study.report import StudyError, write_report
+from study.report import write_report
+from study.report.load import StudyError
 from study.sweep import run_sweep, summarize
 from tomlconfig import ConfigError
 

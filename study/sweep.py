@@ -32,7 +32,7 @@ from study.grid import (
     parse_seeds,
     render_study,
 )
-from study.report import plural
+from study.report.text import plural
 
 DESCRIPTION = """Run the multi-seed study of docs/model.md §4: one train-ego run per (method, seed), the seeds of
 a method trained together as one cohort in one single-threaded process, into OUT/<method>/seedNN/ (the beta_max sweep of docs/model.md

@@ -224,7 +224,8 @@ def test_short_runs_scale_the_zoom_and_say_so(tmp_path, capsys):
 
 
 def test_paper_length_runs_keep_the_first_and_last_4000_episodes(tmp_path):
-    from study.report import Study, early_window
+    from study.report.load import Study
+    from study.report.window import early_window
     runs = {"ppo": {0: type("Run", (), {"target": 20_000, "finished": True, "eval_every": 50})()}}
     zoom = early_window(Study(tmp_path, {}, runs, ["ppo"], [0]))
     assert (zoom.width, zoom.length, zoom.first_note, zoom.last_note) == (4000, 20_000, "", "")

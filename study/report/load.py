@@ -1,0 +1,209 @@
+"""Reading a study directory: its runs' CSVs and configs, their opponents, and the runs that are damaged.
+
+A study directory holds ``study.toml`` (written by ``duel2d-league sweep``) and, for each
+method (group) and seed, ``<group>/seedNN/eval.csv``; the report needs only those CSV files
+(``study.toml`` and each run's ``config.toml`` add the expected grid and run length). A damaged
+run (agents/rundir.py says what damage is) is kept apart, with what is wrong with it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.rundir import EVAL_FILE, DamagedFileError, RunDir
+from agents.vbrs import VBRSConfig
+from duel2d.scripted import SCRIPTED
+from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
+from study.report.text import plural
+
+SEED_DIR = re.compile(r"^seed(\d+)$")
+DEFAULT_BETA_MAX = VBRSConfig().beta_max   # for a `vbrs` run whose config is not at hand
+
+
+class StudyError(ValueError):
+    """The directory is not a study; exit code 2."""
+
+
+@dataclass
+class RunData:
+    group: str
+    seed: int
+    path: Path
+    columns: dict[str, np.ndarray]
+    target: int | None          # training episodes the run was asked for, where known
+    done: bool                  # every evaluation point of the run is there (agents/rundir.py)
+    wall_s: float | None = None  # its training time so far, across resumes (train.csv), where known
+    opponent: tuple[str, str | None] = ("unknown", None)   # see opponent_of
+    config: dict[str, Any] = field(default_factory=dict)   # its config.toml, where it has one
+
+    @property
+    def episodes(self) -> np.ndarray:
+        return self.columns["episode"]
+
+    @property
+    def last_episode(self) -> int:
+        return int(self.episodes[-1]) if self.episodes.size else -1
+
+    @property
+    def eval_every(self) -> int | None:
+        return int(self.episodes[1] - self.episodes[0]) if self.episodes.size > 1 else None
+
+    @property
+    def finished(self) -> bool:
+        """Whether the run has its last evaluation (true when the run length is not known)."""
+        return self.done and self.episodes.size > 0
+
+
+@dataclass
+class Study:
+    root: Path
+    meta: dict[str, Any]
+    runs: dict[str, dict[int, RunData]]     # group -> seed -> run
+    groups: list[str]                       # expected and found, in report order
+    seeds: list[int]                        # expected and found
+    damaged: dict[str, dict[int, str]] = field(default_factory=dict)   # group -> seed -> what is wrong
+
+    def finished(self, group: str) -> dict[int, RunData]:
+        return {s: r for s, r in sorted(self.runs.get(group, {}).items()) if r.finished}
+
+
+def _from_train(run_dir: RunDir, episodes: np.ndarray) -> tuple[dict[str, np.ndarray], float | None]:
+    """What train.csv adds: dynamic VBRS's confidence c_k at the evaluation episodes (linear
+    between updates) as the column ``confidence``, where the run has it, and the run's wall time."""
+    try:
+        train = run_dir.read_train() if run_dir.train_path.exists() else {}
+    except DamagedFileError:
+        return {}, None
+    wall_s = float(train["wall_s"][-1]) if "wall_s" in train and train["wall_s"].size else None
+    if "confidence" not in train or not train["confidence"].size or not episodes.size:
+        return {}, wall_s
+    return {"confidence": np.interp(episodes, train["episodes"], train["confidence"])}, wall_s
+
+
+def opponent_of(config: dict, meta: dict) -> tuple[str, str | None]:
+    """A run's opponent: its config.toml's ``[run] opponent`` and ``opponent_sha256`` (None where
+    the run predates that key; "" for a scripted opponent), else study.toml's opponent."""
+    run = config.get("run", {})
+    if isinstance(run.get("opponent"), str):
+        sha = run.get("opponent_sha256")
+        return run["opponent"], sha if isinstance(sha, str) else None
+    return (meta["opponent"], None) if isinstance(meta.get("opponent"), str) else ("unknown", None)
+
+
+def describe_opponent(identity: tuple[str, str | None]) -> str:
+    name, sha = identity
+    if sha:
+        return f"`{name}` (weights sha256 {sha})"
+    return f"`{name}`" + (" (no sha256 recorded)" if sha is None and name not in SCRIPTED else "")
+
+
+def opponents(study: Study) -> dict[tuple[str, str | None], list[str]]:
+    """Each opponent of the finished runs, the runs the tables hold, with those runs (``group/seedNN``)."""
+    found: dict[tuple[str, str | None], list[str]] = {}
+    for group in study.groups:
+        for seed, run in study.finished(group).items():
+            found.setdefault(run.opponent, []).append(f"{group}/seed{seed:02d}")
+    return found
+
+
+def check_one_opponent(study: Study) -> None:
+    """StudyError where the finished runs were trained against more than one opponent."""
+    found = opponents(study)
+    if len(found) > 1:
+        raise StudyError(f"{study.root}: the finished runs have {len(found)} opponents; refusing to mix them in "
+                         f"one table: " + "; ".join(f"{describe_opponent(o)}: {', '.join(names)}"
+                                                    for o, names in found.items()))
+
+
+def _group_order(name: str) -> tuple:
+    try:
+        method, beta = parse_group(name)
+    except SweepError:
+        return (2, 0.0, name)
+    if beta is None:
+        return (0, float(MAIN_METHODS.index(method)) if method in MAIN_METHODS else 99.0, name)
+    return (1, beta, name)
+
+
+def load_study(root: str | Path) -> Study:
+    root = Path(root)
+    if not root.is_dir():
+        raise StudyError(f"{root}: no such directory")
+    meta: dict[str, Any] = {}
+    study_file = root / STUDY_FILE
+    if study_file.is_file():
+        try:
+            meta = tomllib.loads(study_file.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as err:
+            raise StudyError(f"{study_file}: not readable ({err})") from None
+    run_paths = sorted((p, int(match.group(1))) for p in root.glob("*/seed*") if (match := SEED_DIR.match(p.name))
+                       and ((p / EVAL_FILE).exists() or RunDir(p).config_path.exists()))
+    if not meta and not run_paths:
+        raise StudyError(f"{root} is not a study: it has neither {STUDY_FILE} nor any <method>/seedNN/eval.csv "
+                         f"(run duel2d-league sweep --out {root} first)")
+    study_episodes = meta.get("episodes") if isinstance(meta.get("episodes"), int) else None
+    runs: dict[str, dict[int, RunData]] = {}
+    damaged: dict[str, dict[int, str]] = {}
+    beta_max = dict(meta.get("beta_max", {}))
+    for path, seed in run_paths:
+        group = path.parent.name
+        run_dir = RunDir(path)
+        status = run_dir.status(episodes=study_episodes)  # the sweep's own test of a finished, intact run
+        if status.kind == "damaged":
+            damaged.setdefault(group, {})[seed] = status.note.replace(f"{run_dir.path}{os.sep}", "")
+            continue
+        columns = run_dir.read_eval(study_episodes)
+        extra, wall_s = _from_train(run_dir, columns["episode"])
+        columns.update(extra)
+        target = run_dir.run_length(study_episodes)[0]
+        config = run_dir.read_config() if run_dir.config_path.exists() else {}   # status read it: it is TOML
+        runs.setdefault(group, {})[seed] = RunData(group, seed, path, columns, target, status.kind == "done",
+                                                   wall_s, opponent_of(config, meta), config)
+        vbrs = config.get("vbrs", {})
+        if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
+            try:
+                method, beta = parse_group(group)
+            except SweepError:
+                method, beta = None, None
+            if method == "vbrs":
+                beta_max[group] = float(vbrs["beta_max"])
+    for group in runs:  # without study.toml and config.toml: the name says it (docs/model.md's 0.01 for vbrs)
+        try:
+            method, beta = parse_group(group)
+        except SweepError:
+            continue
+        if method == "vbrs":
+            beta_max.setdefault(group, DEFAULT_BETA_MAX if beta is None else beta)
+    meta["beta_max"] = beta_max
+    expected = [g for g in meta.get("methods", []) if isinstance(g, str)]
+    found = set(runs) | set(damaged)
+    groups = expected + sorted((g for g in found if g not in expected), key=_group_order)
+    seeds = sorted({s for s in meta.get("seeds", []) if isinstance(s, int)}
+                   | {s for by_seed in runs.values() for s in by_seed}
+                   | {s for by_seed in damaged.values() for s in by_seed})
+    return Study(root, meta, runs, groups, seeds, damaged=damaged)
+
+
+def dynamic_groups(study: Study) -> list[tuple[str, float]]:
+    """The groups of dynamic VBRS with their beta_max, by beta_max."""
+    return sorted(((g, b) for g, b in study.meta["beta_max"].items() if g in study.groups), key=lambda item: item[1])
+
+
+def damaged_runs(study: Study) -> list[tuple[str, str]]:
+    """(``group/seedNN``, what is wrong) of every damaged run, in report order."""
+    return [(f"{g}/seed{s:02d}", note) for g in study.groups for s, note in sorted(study.damaged.get(g, {}).items())]
+
+
+def refuse_damage(study: Study, consequence: str, remedy: str) -> None:
+    """StudyError naming every damaged run of the study, where it has any."""
+    damaged = damaged_runs(study)
+    if damaged:
+        raise StudyError(f"{study.root}: {plural(len(damaged), 'damaged run')}, {consequence}: "
+                         + "; ".join(f"{name}: {note}" for name, note in damaged) + f" ({remedy})")

@@ -1,0 +1,15 @@
+"""The wording every section of the report shares: a number as a table cell, a count with its noun."""
+
+from __future__ import annotations
+
+import math
+
+
+def cell(x: float | None, spec: str = ".3f") -> str:
+    """``x`` formatted by ``spec``; ``n/a`` where it is missing or not finite."""
+    return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def plural(n: int, noun: str) -> str:
+    """``1 run``, ``2 runs``."""
+    return f"{n:,} {noun}{'' if n == 1 else 's'}"
