@@ -49,13 +49,8 @@ from agents.train import TrainedRun, TrainError, derive_seed, train_ego
 from duel2d.match import reset_policy
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
-from league.harden import (
-    HARDENING_DIR,
-    HardeningConfig,
-    default_exploiter,
-    read_hardening,
-    train_hardening,
-)
+from league.harden import HARDENING_DIR, HardeningConfig, default_exploiter, read_hardening
+from league.harden_train import train_hardening
 from league.policy import save_policy
 from tomlconfig import ConfigError, TomlConfig, param, read_toml
 

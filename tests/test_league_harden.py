@@ -19,15 +19,8 @@ from agents.networks import Actor, ActorPolicy
 from duel2d import DuelConfig
 from duel2d.scripted import Bouncing, Still
 from league.curriculum import CurriculumConfig, LeagueConfig, train_league
-from league.harden import (
-    ActorGroup,
-    HardeningConfig,
-    LeagueMix,
-    Pool,
-    apportion,
-    exploiter_weights,
-    train_hardening,
-)
+from league.harden import ActorGroup, HardeningConfig, LeagueMix, Pool, apportion, exploiter_weights
+from league.harden_train import train_hardening
 from league.policy import read_policy_file, save_policy
 from study.cli import main
 from study.grid import PRESETS

@@ -1,0 +1,219 @@
+"""Running the hardening rounds of league/harden.py: the driver, :func:`train_hardening`, and one round.
+
+Every sub-run is a ``train-ego`` run directory of its own, so a kill at any point resumes where
+it was and gives the same files. A hardening directory holds:
+
+- ``hardening.toml``: what it was trained with (seed, the start's weights, every table); a
+  rerun with other values is refused, except ``rounds``, ``stop_exploiter_win_rate`` and
+  ``measure_final``, which only decide how many rounds run;
+- ``harden_kk/exploiters/seedNN/`` and ``harden_kk/b/``: round k's runs;
+- ``b_kk.pt``: B_k as an opponent file (``b_00.pt`` is the start), ``opponent.pt``: the final B;
+- ``rounds.csv`` and ``rounds.png`` (league/harden_table.py).
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from agents.config import TrainConfig, differing_keys
+from agents.methods import RunSpec, make_learner
+from agents.networks import Actor, ActorPolicy, weights_digest
+from agents.progress import progress_enabled
+from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
+from agents.train import TrainedRun, TrainError, derive_seed, train_cohort, train_ego
+from duel2d.physics import DuelConfig
+from league.harden import SCRIPTED_PARTNERS, HardeningConfig, LeagueMix, Pool, exploiter_weights
+from league.harden_table import b_row, exploiter_row, plot_rounds, summary_line, write_rounds_csv
+from league.policy import OpponentFileError, load_policy, save_policy
+from tomlconfig import toml_value
+
+if TYPE_CHECKING:
+    from league.curriculum import LeagueConfig
+
+FINAL_POINTS = 10            # docs/model.md §4's final value: the mean of the last 10 evaluation points
+STREAM = 4                   # seeds of the hardening: derive_seed(seed, STREAM, round, ...)
+STAGE = 4                    # the ``stage`` field of the opponent files written here
+MANIFEST = "hardening.toml"
+# Keys that only decide how many rounds run: changing them keeps every finished round valid.
+RESUMABLE_KEYS = ("rounds", "stop_exploiter_win_rate", "measure_final")
+
+OnIteration = Callable[[Any], None] | None  # called with the cohort after each of its iterations
+
+
+@dataclass
+class Exploiter:
+    actor: Actor
+    rates: dict[str, float]   # final win, loss and draw rate against the B it trained against
+
+
+def start_actor(start: Path, b_hp: TrainConfig, duel_config: DuelConfig) -> tuple[Actor, int]:
+    """B_0 and its training episodes, from an opponent file whose network is B's learner's."""
+    try:
+        policy = load_policy(start, env_config=duel_config)
+    except OpponentFileError as err:
+        raise TrainError(str(err)) from None
+    layout, wanted = policy.actor.layout(), {"hidden_units": b_hp.hidden_units, "hidden_layers": b_hp.hidden_layers,
+                                             "log_std_min": b_hp.log_std_min, "log_std_max": b_hp.log_std_max}
+    differ = [f"{k} ({layout[k]} in the file, {v} in [ppo])" for k, v in wanted.items() if layout[k] != v]
+    if differ:
+        raise TrainError(f"{start}: its network is not the one [ppo] trains B with: {'; '.join(differ)}")
+    return policy.actor, int(policy.info.get("episodes", 0))
+
+
+def b_run(seed: int, k: int, episodes: int) -> RunSpec:
+    return RunSpec(method="ppo", opponent=f"hardening mixture, round {k}", seed=derive_seed(seed, STREAM, k, 1) % 2**31,
+                   episodes=episodes, seat="b")
+
+
+def exploiter_runs(seed: int, k: int, cfg: HardeningConfig) -> list[RunSpec]:
+    return [RunSpec(method="ppo", opponent=f"B_{k - 1:02d}", seed=derive_seed(seed, STREAM, k, 2, e + 1) % 2**31,
+                    episodes=cfg.exploiter_episodes, seat="a") for e in range(cfg.exploiters)]
+
+
+def fresh_b_state(b_hp: TrainConfig, run: RunSpec, actor: Actor, duel_config: DuelConfig) -> dict[str, Any]:
+    """Round 1's warm start: the start's actor, and the critic and optimisers B's run would start with."""
+    learner = make_learner("ppo", b_hp, None, [run.seed], [torch.Generator()], duel_config)
+    state = learner.run_state(0)
+    state["components"]["actor"] = {k: v.detach().clone() for k, v in actor.state_dict().items()}
+    return state
+
+
+def final_rates(run_dir: Path) -> dict[str, float]:
+    columns = RunDir(run_dir).read_eval()
+    return {k: float(np.mean(columns[k][-FINAL_POINTS:])) for k in ("win_rate", "loss_rate", "draw_rate")}
+
+
+def trained_actor(trained: TrainedRun) -> Actor:
+    """The actor of a run that finished (only a run that failed before its first record has none)."""
+    assert trained.actor is not None, f"{trained.out}: a finished run without an actor"
+    return trained.actor
+
+
+def manifest_text(config: LeagueConfig, seed: int, start: Path, digest: str) -> str:
+    return "\n".join([
+        "# What this hardening directory was trained with (league/harden.py); a rerun must match it,",
+        f"# except [hardening] {', '.join(RESUMABLE_KEYS)}.",
+        f"seed = {seed}", f"start = {toml_value(str(start))}", f"start_weights_sha256 = {toml_value(digest)}",
+        "[hardening]", config.hardening.to_toml(), "[exploiter]", config.exploiter.to_toml(),
+        "[ppo]", config.train.to_toml()])
+
+
+def check_manifest(out: Path, text: str) -> None:
+    """Refuse a directory hardened with other settings; then record these."""
+    path = out / MANIFEST
+    if path.exists():
+        try:
+            stored = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as err:
+            raise TrainError(f"{path}: not readable as TOML ({err}); delete {out} to start over") from None
+        requested = tomllib.loads(text)
+        for doc in (stored, requested):
+            doc.pop("start", None)  # the same file may be named another way
+            for key in RESUMABLE_KEYS:
+                doc.get("hardening", {}).pop(key, None)
+        differences = differing_keys(stored, requested)
+        if differences:
+            raise TrainError(f"{out} was hardened with other settings; refusing to resume. Differences: "
+                             + "; ".join(differences) + ". Use another --out, or delete it to start over.")
+    atomic_write(path, text.encode())
+
+
+def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str | Path, *, quiet: bool = False,
+                    duel_config: DuelConfig | None = None, on_iteration: OnIteration = None) -> Path:
+    """Run (or resume) the hardening rounds of ``config.hardening`` from the opponent file ``start`` into
+    ``out``; returns the path of ``out/opponent.pt``, the final B.
+
+    ``on_iteration(cohort)`` is passed to every sub-run (tests raise from it to kill part-way).
+    """
+    if config.hardening.rounds < 1:
+        raise TrainError("hardening needs at least one round: set [hardening] rounds (or --rounds) to 1 or more")
+    duel_config = duel_config or DuelConfig()
+    start = Path(start)
+    b0, start_episodes = start_actor(start, config.train, duel_config)
+    try:
+        out = writable_dir(out)
+    except RunDirError as err:
+        raise TrainError(str(err)) from None
+    if start.resolve() == (out / "opponent.pt").resolve():
+        raise TrainError(f"{start} would be overwritten by the hardened opponent; use another --out")
+    if (out / "stages.csv").exists() or (out / "stage1").exists():
+        raise TrainError(f"{out} is a curriculum directory: without --start-from, train-opponent hardens its "
+                         f"opponent into {out / 'hardening'}")
+    with DirLock(out / ".league.lock", f"hardening directory {out}"):
+        return _train_hardening(config, seed, out, start, b0, start_episodes, quiet, duel_config, on_iteration)
+
+
+def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0: Actor, start_episodes: int,
+                     quiet: bool, duel_config: DuelConfig, on_iteration: OnIteration) -> Path:
+    cfg = config.hardening
+    torch.set_num_threads(config.train.torch_threads)  # rounds.csv's evaluations run before any sub-run sets it
+    check_manifest(out, manifest_text(config, seed, start, weights_digest(b0)))
+    bs = [b0]  # B_0, B_1, ...
+    save_policy(out / "b_00.pt", b0, duel_config, kind="snapshot", stage=STAGE, iteration=0, episodes=start_episodes)
+    pool: list[Exploiter] = []
+    state = None
+    rows = [b_row(0, b0, start_episodes, b0, config.train, cfg, duel_config)]
+    last = cfg.rounds + 1 if cfg.measure_final else cfg.rounds
+    for k in range(1, last + 1):
+        exploiters = _train_exploiters(config, seed, out, k, bs[-1], quiet, duel_config, on_iteration)
+        row = exploiter_row(k, [e.rates for e in exploiters])
+        rows.append(row)
+        if k <= cfg.rounds and row["exploiter_win_rate"] > cfg.stop_exploiter_win_rate:
+            pool += exploiters
+            run = b_run(seed, k, cfg.b_episodes)
+            if state is None:
+                state = fresh_b_state(config.train, run, b0, duel_config)
+            b = _train_b(config, run, out, k, state, pool, bs, quiet, duel_config, on_iteration)
+            state = b.learner_state
+            bs.append(trained_actor(b))
+            episodes = start_episodes + k * cfg.b_episodes
+            save_policy(out / f"b_{k:02d}.pt", bs[-1], duel_config, kind="snapshot", stage=STAGE, iteration=k,
+                        episodes=episodes)
+            row.update(b_row(k, bs[-1], episodes, b0, config.train, cfg, duel_config))
+        if progress_enabled(quiet):
+            print(summary_line(row), file=sys.stderr, flush=True)
+        if "b" not in row:  # stopped, or the final B measured
+            break
+    opponent = out / "opponent.pt"
+    save_policy(opponent, bs[-1], duel_config, kind="opponent", stage=STAGE, iteration=len(bs) - 1,
+                episodes=start_episodes + (len(bs) - 1) * cfg.b_episodes)
+    write_rounds_csv(rows, out / "rounds.csv")
+    plot_rounds(out / "rounds.csv", out / "rounds.png")
+    return opponent
+
+
+def _train_exploiters(config: LeagueConfig, seed: int, out: Path, k: int, b: Actor, quiet: bool,
+                      duel_config: DuelConfig, on_iteration: OnIteration) -> list[Exploiter]:
+    runs = exploiter_runs(seed, k, config.hardening)
+    outs: list[str | Path] = [out / f"harden_{k:02d}" / "exploiters" / f"seed{e:02d}" for e in range(len(runs))]
+    trained = train_cohort(runs, config.exploiter, None, outs, quiet=quiet, strict=True,
+                           make_opponent=lambda s: ActorPolicy(copy.deepcopy(b), seed=s),
+                           on_iteration=on_iteration, duel_config=duel_config,
+                           label=f"hardening round {k}: {len(runs)} exploiters vs B_{k - 1:02d}")
+    # A run whose loss went non-finite (its error.txt says so) is left out; the round needs one that finished.
+    done = [t for t in trained if t.status == "done"]
+    if not done:
+        raise TrainError(f"{out / f'harden_{k:02d}' / 'exploiters'}: every exploiter failed (see their error.txt)")
+    return [Exploiter(trained_actor(t), final_rates(t.out)) for t in done]
+
+
+def _train_b(config: LeagueConfig, run: RunSpec, out: Path, k: int, state: dict[str, Any], pool: list[Exploiter],
+             bs: list[Actor], quiet: bool, duel_config: DuelConfig, on_iteration: OnIteration) -> TrainedRun:
+    cfg = config.hardening
+    pools = [Pool(cfg.exploiter_share, [e.actor for e in pool],
+                  exploiter_weights([e.rates["win_rate"] for e in pool], cfg.weighting, cfg.pfsp_exponent)),
+             Pool(cfg.past_share, list(bs), np.ones(len(bs))),
+             Pool(cfg.scripted_share, list(SCRIPTED_PARTNERS), np.ones(len(SCRIPTED_PARTNERS)))]
+    return train_ego(run, config.train, None, out / f"harden_{k:02d}" / "b", quiet=quiet,
+                     make_opponent=lambda s: LeagueMix(pools, s, duel_config), on_iteration=on_iteration,
+                     duel_config=duel_config, init_learner=state,
+                     label=f"hardening round {k}: B vs the mixture")
