@@ -73,7 +73,8 @@ def save_policy(path: str | Path, actor: Actor, env_config: DuelConfig, *, kind:
 
 
 # numpy arrays (a run's RNG and env states) are data: allowed beside tensors when reading a checkpoint.
-NUMPY_ARRAYS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype,
+# numpy 2's pickles name its private _core, which numpy's type stubs leave out.
+NUMPY_ARRAYS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype,  # type: ignore[attr-defined]
                 *{type(np.dtype(code)) for code in "?bBhHiIlLqQefdgFDG"}]
 
 

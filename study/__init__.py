@@ -1,1 +1,2 @@
-"""study: the multi-seed study of docs/model.md §4 (grid, sweep, statistics, report, compare) and the ``duel2d-league`` command line over every layer (study.cli)."""
+"""study: the multi-seed study of docs/model.md §4 (grid, sweep, statistics, report, compare, crossplay) and
+the ``duel2d-league`` command line over every layer (study.cli)."""

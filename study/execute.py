@@ -17,7 +17,7 @@ import traceback
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from agents.methods import resolved_toml
 from agents.progress import StatusLine, hms
@@ -25,6 +25,9 @@ from agents.rundir import DamagedFileError, RunDir, RunStatus
 from agents.train import opponent_factory, train_cohort
 from league.policy import load_opponent
 from study.grid import RunTask, SweepError
+
+if TYPE_CHECKING:
+    from concurrent.futures import ProcessPoolExecutor
 
 
 @dataclass
@@ -162,7 +165,7 @@ class LocalBackend:
 
     def __init__(self, workers: int):
         self.slots = workers
-        self._pool = None
+        self._pool: ProcessPoolExecutor | None = None
 
     def _executor(self):
         if self._pool is None:
