@@ -34,23 +34,23 @@ from __future__ import annotations
 
 import copy
 import csv
-import sys
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from agents.cli import count, seed_arg
 from agents.config import TrainConfig
 from agents.methods import RunSpec
-from agents.networks import ActorPolicy
+from agents.networks import Actor, ActorPolicy
 from agents.rundir import DirLock, RunDir, RunDirError, writable_dir, write_csv
 from agents.train import TrainedRun, TrainError, derive_seed, train_ego
 from duel2d.match import reset_policy
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
 from league.harden import HARDENING_DIR, HardeningConfig, default_exploiter, read_hardening
-from league.harden_train import train_hardening
+from league.harden_train import train_hardening, trained_actor
 from league.policy import save_policy
 from tomlconfig import ConfigError, TomlConfig, param, read_toml
 
@@ -122,7 +122,7 @@ class PartnerMix:
     def __init__(self, members: list, assignment: np.ndarray):
         self.members, self.assignment = members, np.asarray(assignment, dtype=np.intp)
 
-    def _rows(self, n: int) -> list[tuple[object, np.ndarray]]:
+    def _rows(self, n: int) -> list[tuple[Any, np.ndarray]]:
         member_of = self.assignment[np.arange(n) % len(self.assignment)]
         return [(self.members[m], member_of == m) for m in np.unique(member_of)]
 
@@ -163,12 +163,23 @@ def selfplay_partner(latest, earlier: list, past_share: float, num_arenas: int, 
     return PartnerMix(members, np.r_[np.zeros(num_arenas - past, dtype=np.intp), np.arange(1, past + 1)])
 
 
+def partner_factory(stage: Stage, frozen: list[Actor], past_share: float, num_arenas: int,
+                    duel_config: DuelConfig) -> Callable[[int], Any]:
+    """``seed -> C`` of a stage: its scripted partner, or in stage 3 :func:`selfplay_partner` with the latest
+    of ``frozen`` and the ones before it."""
+    if stage.stage == 3:
+        latest, earlier = frozen[-1], frozen[:-1]
+        return lambda s: selfplay_partner(latest, earlier, past_share, num_arenas, s, duel_config)
+    return lambda s: make_policy(stage.partner, s, duel_config)
+
+
 STAGE_COLUMNS = ("stage", "iteration", "partner", "episode", "total_episode", "env_steps", "win_rate",
                  "loss_rate", "draw_rate", "j_hat", "wall_s")
 
 
 def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: bool = False,
-                 duel_config: DuelConfig | None = None, on_stage=None) -> Path:
+                 duel_config: DuelConfig | None = None,
+                 on_stage: Callable[[Stage, TrainedRun], None] | None = None) -> Path:
     """Run (or resume) the whole curriculum into ``out``; returns the path of the final opponent:
     ``opponent.pt`` (stage 3), or ``hardening/opponent.pt`` after hardening rounds.
 
@@ -183,18 +194,13 @@ def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: boo
 
 
 def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_config: DuelConfig,
-                  on_stage) -> Path:
+                  on_stage: Callable[[Stage, TrainedRun], None] | None) -> Path:
     previous: TrainedRun | None = None
-    frozen = []  # B after stage 2 and after each self-play iteration, oldest first
+    frozen: list[Actor] = []  # B after stage 2 and after each self-play iteration, oldest first
     episodes_so_far = 0
     share = config.curriculum.selfplay_past_share
     for index, stage in enumerate(stages(config.curriculum)):
-        if stage.stage == 3:
-            latest, earlier = frozen[-1], frozen[:-1]
-            make_partner = lambda s, latest=latest, earlier=earlier: selfplay_partner(  # noqa: E731
-                latest, earlier, share, config.train.num_envs, s, duel_config)
-        else:
-            make_partner = lambda s, name=stage.partner: make_policy(name, s, duel_config)  # noqa: E731
+        make_partner = partner_factory(stage, frozen, share, config.train.num_envs, duel_config)
         run = RunSpec(method="ppo", opponent=stage.partner, seed=derive_seed(seed, index) % 2**31,
                       episodes=stage.episodes, seat="b")
         trainer = train_ego(run, config.train, None, out / stage.name, quiet=quiet, make_opponent=make_partner,
@@ -204,15 +210,16 @@ def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_
                                                            else f" vs {stage.partner}"))
         episodes_so_far += stage.episodes
         if stage.stage >= 2:
-            frozen.append(trainer.actor)
+            frozen.append(trained_actor(trainer))
         if stage.stage == 3:
-            save_policy(out / f"snapshot_{stage.iteration:02d}.pt", trainer.actor, duel_config,
+            save_policy(out / f"snapshot_{stage.iteration:02d}.pt", trained_actor(trainer), duel_config,
                         kind="snapshot", stage=3, iteration=stage.iteration, episodes=episodes_so_far)
         previous = trainer
         if on_stage is not None:
             on_stage(stage, trainer)
+    assert previous is not None, "every curriculum has stages 1 and 2"
     opponent = out / "opponent.pt"
-    save_policy(opponent, previous.actor, duel_config, kind="opponent", stage=3,
+    save_policy(opponent, trained_actor(previous), duel_config, kind="opponent", stage=3,
                 iteration=config.curriculum.iterations, episodes=episodes_so_far)
     write_stages_csv(config.curriculum, out)
     plot_stages(out / "stages.csv", out / "stages.png")
@@ -229,7 +236,8 @@ def write_stages_csv(cfg: CurriculumConfig, out: Path) -> Path:
         for i, episode in enumerate(columns["episode"].astype(int)):
             rows.append({"stage": stage.stage, "iteration": stage.iteration, "partner": stage.partner,
                          "episode": episode, "total_episode": offset + episode,
-                         "env_steps": int(columns["env_steps"][i]), **{k: float(columns[k][i]) for k in STAGE_COLUMNS[6:]}})
+                         "env_steps": int(columns["env_steps"][i]),
+                         **{k: float(columns[k][i]) for k in STAGE_COLUMNS[6:]}})
         offset += stage.episodes
     return write_csv(out / "stages.csv", STAGE_COLUMNS, rows)
 
@@ -247,7 +255,7 @@ def plot_stages(csv_path: Path, png_path: Path) -> None:
     ax = figure.add_subplot()
     for key, colour in (("win_rate", "tab:green"), ("loss_rate", "tab:red"), ("draw_rate", "tab:gray")):
         ax.plot(x, [float(r[key]) for r in rows], color=colour, lw=1.2, label=key.replace("_", " "))
-    starts = {}
+    starts: dict[tuple[str, str], int] = {}
     for r in rows:
         starts.setdefault((r["stage"], r["iteration"]), int(r["total_episode"]))
     for (stage, iteration), start in starts.items():
@@ -261,50 +269,3 @@ def plot_stages(csv_path: Path, png_path: Path) -> None:
     ax.legend(loc="center right", fontsize=8)
     figure.tight_layout()
     figure.savefig(png_path, dpi=120)
-
-
-# --- command line ------------------------------------------------------------------------
-
-def add_train_opponent_parser(subparsers) -> None:
-    parser = subparsers.add_parser("train-opponent", help="train the frozen opponent B through the curriculum",
-                                   description=__doc__.split("\n\n")[0])
-    parser.add_argument("--config", default=None, metavar="TOML",
-                        help="curriculum and PPO settings, e.g. configs/league.toml (default: its values, built in)")
-    parser.add_argument("--seed", type=seed_arg, default=0, help="training seed, 0 to 2^32 - 1 (default 0)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="league directory (rerun to resume)")
-    defaults = CurriculumConfig()
-    parser.add_argument("--stage-episodes", type=count(1), nargs=3, metavar=("S1", "S2", "S3"), default=None,
-                        help="episodes of stage 1, stage 2 and of each self-play iteration (default: the "
-                             f"config's; built in {defaults.stage1_episodes} {defaults.stage2_episodes} "
-                             f"{defaults.selfplay_episodes})")
-    parser.add_argument("--iterations", type=count(1), default=None,
-                        help=f"self-play iterations (default: the config's; built in {defaults.iterations})")
-    parser.add_argument("--rounds", type=count(0), default=None,
-                        help="hardening rounds after stage 3 (default: the config's [hardening] rounds; built in 0)")
-    parser.add_argument("--start-from", default=None, metavar="FILE",
-                        help="run only the hardening rounds, from this opponent file, into --out")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    parser.set_defaults(handler=run_train_opponent)
-
-
-def run_train_opponent(args) -> int:
-    try:
-        config = LeagueConfig.from_toml(args.config)
-        overrides = {}
-        if args.stage_episodes is not None:
-            overrides.update(zip(("stage1_episodes", "stage2_episodes", "selfplay_episodes"), args.stage_episodes))
-        if args.iterations is not None:
-            overrides["iterations"] = args.iterations
-        if overrides:
-            config = replace(config, curriculum=config.curriculum.replace(**overrides))
-        if args.rounds is not None:
-            config = replace(config, hardening=config.hardening.replace(rounds=args.rounds))
-        if args.start_from is not None:
-            opponent = train_hardening(config, args.seed, args.out, args.start_from, quiet=args.quiet)
-        else:
-            opponent = train_league(config, args.seed, args.out, quiet=args.quiet)
-    except (ConfigError, TrainError, RunDirError) as err:
-        print(f"duel2d-league train-opponent: error: {err}", file=sys.stderr)
-        return 2
-    print(f"opponent: {opponent}")
-    return 0

@@ -1,89 +1,92 @@
-"""``duel2d-league play``: watch or tally duels between scripted or trained policies (opponent files, run
-directories)."""
+"""Duels between scripted or trained policies (opponent files, run directories): played, tallied, and
+recorded as a GIF (``duel2d-league play``)."""
 
 from __future__ import annotations
 
-import argparse
-import sys
 from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
-from agents.cli import count, seed_arg
 from agents.methods import SEED_MAX
 from agents.rundir import RunDirError, writable_dir
 from duel2d import duel_v0, save_gif
 from duel2d.scripted import SCRIPTED, make_policy
+from league.policy import OpponentFileError, load_policy
 
 
-def add_play_parser(subparsers) -> None:
-    parser = subparsers.add_parser("play", help="watch or tally duels between scripted or trained policies",
-                                   description=__doc__)
-    parser.add_argument("--episodes", type=count(1), default=5, help="number of episodes (default 5)")
-    parser.add_argument("--seed", type=seed_arg, default=0,
-                        help=f"seed of the first episode and of the policies, 0 to {SEED_MAX} (default 0)")
-    policies = f"{', '.join(SCRIPTED)}, an opponent file, or a train-ego run directory (its final actor)"
-    parser.add_argument("--a", dest="policy_a", default="chase", metavar="POLICY",
-                        help=f"seat a's policy: one of {policies} (default chase)")
-    parser.add_argument("--b", dest="policy_b", default="random", metavar="POLICY",
-                        help="seat b's policy, the same choices (default random)")
-    parser.add_argument("--gif", type=Path, default=None, metavar="PATH.gif",
-                        help="also write the episodes as an animated GIF")
-    parser.set_defaults(handler=run_play)
+class PlayError(ValueError):
+    """A policy, count, seed or GIF path that :func:`play` cannot use."""
+
+
+@dataclass(frozen=True)
+class PlayResult:
+    tally: Counter[str]   # seat a's outcomes: "win", "lose" and "draw"
+    gif: Path | None      # the GIF written, if one was asked for
 
 
 def check_gif_path(path: Path) -> None:
     """Refuse a GIF path that could not be written, before any episode is played."""
     if path.suffix.lower() != ".gif":
-        raise ValueError(f"--gif {path}: the file name must end in .gif")
+        raise PlayError(f"--gif {path}: the file name must end in .gif")
     if path.is_dir():
-        raise ValueError(f"--gif {path}: is a directory; give a file name ending in .gif")
+        raise PlayError(f"--gif {path}: is a directory; give a file name ending in .gif")
     try:
         writable_dir(path.parent)
     except RunDirError as err:
-        raise ValueError(f"--gif {path}: {err}") from None
+        raise PlayError(f"--gif {path}: {err}") from None
 
 
-def _policy(name: str, seed: int):
+def seat_policy(name: str, seed: int):
     """A scripted policy by name, an opponent file or a run directory (league.load_policy)."""
     if name in SCRIPTED:
         return make_policy(name, seed)
     if not Path(name).exists():
-        raise ValueError(f"unknown policy {name!r}: neither one of {', '.join(SCRIPTED)} nor a file or run directory")
-    from league.policy import load_policy
-    return load_policy(name, seed=seed)
-
-
-def run_play(args: argparse.Namespace) -> int:
+        raise PlayError(f"unknown policy {name!r}: neither one of {', '.join(SCRIPTED)} nor a file or run directory")
     try:
-        if args.gif is not None:
-            check_gif_path(args.gif)
-        policies = {"a": _policy(args.policy_a, args.seed), "b": _policy(args.policy_b, args.seed + 1)}
-    except ValueError as err:
-        print(f"duel2d-league play: error: {err}", file=sys.stderr)
-        return 2
-    env = duel_v0.parallel_env(render_mode="rgb_array" if args.gif else None)
-    outcomes, frames = Counter(), []
-    for episode in range(args.episodes):
-        observations, _ = env.reset(seed=args.seed + episode)
+        return load_policy(name, seed=seed)
+    except OpponentFileError as err:
+        raise PlayError(str(err)) from None
+
+
+def play(policy_a: str, policy_b: str, *, episodes: int, seed: int, gif: Path | None = None,
+         on_episode: Callable[[int, str, int], None] | None = None) -> PlayResult:
+    """Play ``episodes`` episodes of ``policy_a`` in seat a against ``policy_b`` in seat b (each a name of
+    :func:`seat_policy`), episode i from env seed ``seed + i``, the policies seeded ``seed`` and ``seed + 1``;
+    ``on_episode(i, outcome, steps)`` after each, with seat a's outcome. With ``gif``, also write the episodes
+    there. PlayError, before any episode, for input it cannot use."""
+    if episodes < 1:
+        raise PlayError(f"episodes: must be at least 1, got {episodes}")
+    if not 0 <= seed <= SEED_MAX:
+        raise PlayError(f"seed: a seed must be in [0, {SEED_MAX}] (32 bits), got {seed}")
+    if gif is not None:
+        check_gif_path(gif)
+    policies = {"a": seat_policy(policy_a, seed), "b": seat_policy(policy_b, seed + 1)}
+    env = duel_v0.parallel_env(render_mode="rgb_array" if gif else None)
+    tally: Counter[str] = Counter()
+    frames = []
+    for episode in range(episodes):
+        observations, _ = env.reset(seed=seed + episode)
         for policy in policies.values():
             policy.reset(np.ones(1, dtype=bool))
         steps = 0
         while env.agents:
-            if args.gif:
+            if gif:
                 frames.append(env.render())
             actions = {agent: policies[agent](observations[agent][None])[0] for agent in env.agents}
             observations, *_ = env.step(actions)
             steps += 1
-        if args.gif:
+        if gif:
             frames.append(env.render())
+        assert env.last_outcome is not None, "an episode that ended has an outcome"
         outcome = env.last_outcome["a"]  # seat a's "win" / "lose" / "draw" (infos hold the Outcome code)
-        outcomes[outcome] += 1
-        print(f"episode {episode}: seat a ({args.policy_a}) {outcome} after {steps} steps")
-    print(f"seat a ({args.policy_a}) vs seat b ({args.policy_b}): "
-          f"{outcomes['win']} wins, {outcomes['lose']} losses, {outcomes['draw']} draws")
-    if args.gif:
-        print(f"wrote {save_gif(frames, args.gif, fps=env.metadata['render_fps'])}")
+        tally[outcome] += 1
+        if on_episode is not None:
+            on_episode(episode, outcome, steps)
+    fps = cast(int, env.metadata["render_fps"])  # the metadata dict holds values of several types
+    written = None if gif is None else save_gif(frames, gif, fps=fps)
     env.close()
-    return 0
+    return PlayResult(tally, written)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import csv
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,13 +26,13 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.special import expit, log_expit
 
-from agents.cli import count, seed_arg
 from agents.networks import Actor, weights_digest
-from agents.progress import StatusLine
-from agents.rundir import RunDirError, writable_dir
-from duel2d.match import play_episodes
+from agents.rundir import writable_dir
+from duel2d.match import BatchPolicy, play_episodes
 from duel2d.physics import DuelConfig
-from league.harden import HARDENING_DIR
+from duel2d.scripted import make_policy
+from league.harden import HARDENING_DIR, SCRIPTED_PARTNERS
+from league.policy import load_policy
 
 ELO_SCALE = 400.0 / math.log(10.0)  # Elo points per unit of log-odds
 SNAPSHOT_PATTERN = re.compile(r"snapshot_(\d+)\.pt$")
@@ -79,10 +79,14 @@ def fit_elo(wins: np.ndarray, games: np.ndarray, prior_sd: float = 800.0) -> np.
     return 1500.0 + ELO_SCALE * theta
 
 
-def round_robin(players: dict[str, Callable[[int], object]], episodes: int, seed: int,
-                config: DuelConfig | None = None, progress: Callable[[int, int], None] | None = None
-                ) -> TournamentResult:
-    """Play every pair in both seatings; ``players`` maps a name to ``seed -> policy``."""
+Players = Mapping[str, Callable[[int], BatchPolicy]]  # a player's name -> ``seed -> policy``
+
+
+def round_robin(players: Players, episodes: int, seed: int, config: DuelConfig | None = None,
+                progress: Callable[[int, int], None] | None = None) -> TournamentResult:
+    """Play every pair in both seatings, ``episodes`` each (at least 1)."""
+    if episodes < 1:
+        raise ValueError(f"a tournament plays at least 1 episode per pair and seating, got {episodes}")
     names = list(players)
     n = len(names)
     wins = np.zeros((n, n))
@@ -196,8 +200,6 @@ def distinct_networks(paths: list[Path], taken: set[str]) -> tuple[list[tuple[st
     """Each file's network once, in order, as ``(name, path, actor, weights digest)`` with a name
     unique among ``taken`` and the others (:func:`player_name`); and ``(path, name)`` for each file
     whose network is already in, under that name. Loading refuses a corrupt or foreign file."""
-    from league.policy import load_policy
-
     players: list[tuple[str, Path, Actor, str]] = []
     repeats: list[tuple[Path, str]] = []
     by_digest: dict[str, str] = {}
@@ -212,55 +214,24 @@ def distinct_networks(paths: list[Path], taken: set[str]) -> tuple[list[tuple[st
     return players, repeats
 
 
-# --- command line ------------------------------------------------------------------------
-
-SCRIPTED_PARTNERS = ("stationary", "bouncing")
-
-
-def add_tournament_parser(subparsers) -> None:
-    parser = subparsers.add_parser("tournament", help="round robin of a league's snapshots and scripted partners",
-                                   description=__doc__.split("\n\n")[0])
-    parser.add_argument("league_dir", metavar="LEAGUE",
-                        help="a train-opponent output directory (snapshot_NN.pt and hardening rounds' b_NN.pt files)")
-    parser.add_argument("--also", nargs="+", action="extend", default=[], metavar="FILE",
-                        help="more players: opponent files (or train-ego run directories), e.g. another league's")
-    parser.add_argument("--episodes", type=count(1), default=100, help="episodes per pair and seating (default 100)")
-    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the first match (default 0)")
-    parser.add_argument("--out", default=None, help="output directory (default LEAGUE_DIR/tournament)")
-    parser.add_argument("--quiet", action="store_true", help="no progress line")
-    parser.set_defaults(handler=run_tournament)
+def league_players(league_dir: str | Path, also: Sequence[str | Path] = ()) -> tuple[Players, list[tuple[Path, str]]]:
+    """The players of a league directory's tournament: its networks (:func:`league_paths`), those of the
+    further files ``also``, each once (:func:`distinct_networks`), then the scripted partners; and
+    ``(path, name)`` of each file whose network plays under another name. Refuses a missing directory
+    or file (FileNotFoundError) and a bad file (league.policy.OpponentFileError) before any game."""
+    paths = league_paths(league_dir) + [Path(p) for p in also]
+    for path in paths:
+        if not path.exists():
+            raise FileNotFoundError(f"opponent file not found: {path}")
+    networks, repeats = distinct_networks(paths, set(SCRIPTED_PARTNERS))
+    players = {name: _file_player(path) for name, path, _, _ in networks}
+    players.update({name: _scripted_player(name) for name in SCRIPTED_PARTNERS})
+    return players, repeats
 
 
-def run_tournament(args) -> int:
-    import sys
+def _file_player(path: Path) -> Callable[[int], BatchPolicy]:
+    return lambda seed: load_policy(path, seed=seed)
 
-    from duel2d.scripted import make_policy
-    from league.policy import OpponentFileError, load_policy
 
-    try:
-        paths = league_paths(args.league_dir) + [Path(p) for p in args.also]
-        for path in paths:
-            if not path.exists():
-                raise FileNotFoundError(f"opponent file not found: {path}")
-        networks, repeats = distinct_networks(paths, set(SCRIPTED_PARTNERS))  # refuses a bad file before any game
-    except (FileNotFoundError, OpponentFileError) as err:
-        print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
-        return 2
-    for path, name in repeats:
-        print(f"{path}: the same network as {name}, which plays for both", file=sys.stderr)
-    players = {name: lambda seed, path=path: load_policy(path, seed=seed) for name, path, _, _ in networks}
-    for name in SCRIPTED_PARTNERS:
-        players[name] = lambda seed, name=name: make_policy(name, seed)
-    status = StatusLine(args.quiet)
-    result = round_robin(players, args.episodes, args.seed,
-                         progress=lambda done, total: status.write(f"tournament: {done}/{total} pairings played"))
-    status.close()
-    try:
-        paths = write_results(result, args.out or Path(args.league_dir) / "tournament")
-    except RunDirError as err:
-        print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
-        return 2
-    best = result.ranking()[0]
-    print(f"strongest: {result.names[best]} (Elo {result.ratings[best]:.0f}); wrote "
-          + ", ".join(str(p) for p in paths.values()))
-    return 0
+def _scripted_player(name: str) -> Callable[[int], BatchPolicy]:
+    return lambda seed: make_policy(name, seed)

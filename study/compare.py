@@ -19,13 +19,12 @@ output then lists each difference above the table.
 
 from __future__ import annotations
 
-import sys
 import tomllib
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from agents.cli import count
 from duel2d.physics import DuelConfig
 from study import stats
 from study.report import (
@@ -40,8 +39,10 @@ from study.report import (
 )
 from tomlconfig import toml_value
 
-MEASURES = (("final win rate", "win_rate", stats.final_value), ("mean win rate over the run", "win_rate", np.mean),
-            ("final draw rate", "draw_rate", stats.final_value), ("final J_hat", "j_hat", stats.final_value))
+# (what the table calls it, the eval.csv column, the value of a run's column)
+MEASURES: tuple[tuple[str, str, Callable[..., Any]], ...] = (
+    ("final win rate", "win_rate", stats.final_value), ("mean win rate over the run", "win_rate", np.mean),
+    ("final draw rate", "draw_rate", stats.final_value), ("final J_hat", "j_hat", stats.final_value))
 
 
 # the keys of a run's config.toml that mismatches() weighs on their own, or that differ by design
@@ -84,8 +85,9 @@ def mismatches(first: Study, second: Study, episodes: int | None) -> list[str]:
         found.append(f"episodes per run (A {lengths[0]}, B {lengths[1]}): --episodes {episodes} goes past the end")
     precisions = [_precision(study) for study in (first, second)]
     if precisions[0] != precisions[1]:
-        found.append(f"precision (A {', '.join(precisions[0]) or 'unknown'}, B {', '.join(precisions[1]) or 'unknown'})")
-    config = {}
+        named = [", ".join(p) or "unknown" for p in precisions]
+        found.append(f"precision (A {named[0]}, B {named[1]})")
+    config: dict[str, tuple[Any, Any]] = {}
     for key, va, vb in _differences(first.meta.get("hyperparameters", {}), second.meta.get("hyperparameters", {}),
                                     "hyperparameters."):
         if key != "hyperparameters.precision":
@@ -95,8 +97,9 @@ def mismatches(first: Study, second: Study, episodes: int | None) -> list[str]:
     for group in [g for g in first.groups if g in second.groups]:
         runs_a, runs_b = first.finished(group), second.finished(group)
         for seed in sorted(set(runs_a) & set(runs_b)):
-            configs = [{**run.config, "env": _arena(run.config.get("env"))} for run in (runs_a[seed], runs_b[seed])]
-            for key, va, vb in _differences(*configs):
+            config_a, config_b = ({**run.config, "env": _arena(run.config.get("env"))}
+                                  for run in (runs_a[seed], runs_b[seed]))
+            for key, va, vb in _differences(config_a, config_b):
                 if key not in OWN_KEYS:
                     config.setdefault(f"config.toml {key}", (va, vb))
     found += [f"{key} (A {va!r}, B {vb!r})" for key, (va, vb) in config.items()]
@@ -105,7 +108,9 @@ def mismatches(first: Study, second: Study, episodes: int | None) -> list[str]:
 
 def compare(a: str, b: str, episodes: int | None = None, allow_mismatch: bool = False) -> str:
     """The markdown table of :mod:`study.compare` for studies ``a`` and ``b``, up to ``episodes``;
-    StudyError for studies of two grids unless ``allow_mismatch``."""
+    StudyError for studies of two grids unless ``allow_mismatch``, or for ``episodes`` below 1."""
+    if episodes is not None and episodes < 1:
+        raise StudyError(f"episodes: must be at least 1, got {episodes}")
     first, second = load_study(a), load_study(b)
     for study in (first, second):
         refuse_damage(study, "nothing compared", "repair or delete them")
@@ -137,26 +142,3 @@ def compare(a: str, b: str, episodes: int | None = None, allow_mismatch: bool = 
 def _upto(columns: dict[str, np.ndarray], column: str, episodes: int | None) -> np.ndarray:
     values = columns[column]
     return values if episodes is None else values[columns["episode"] <= episodes]
-
-
-def add_compare_parser(subparsers) -> None:
-    parser = subparsers.add_parser("compare", help="two studies of one grid against each other, seed by seed",
-                                   description=__doc__.split("\n\n")[0])
-    parser.add_argument("a", metavar="STUDY_A", help="a study directory (the baseline)")
-    parser.add_argument("b", metavar="STUDY_B", help="a study directory of the same methods and seeds")
-    parser.add_argument("--episodes", type=count(1), default=None, metavar="N",
-                        help="compare the evaluations up to episode N only (default: all); studies of other "
-                             "lengths are then the same grid if both reach N")
-    parser.add_argument("--allow-mismatch", action="store_true",
-                        help="compare studies that differ in opponent, episodes, precision or config; the output "
-                             "lists the differences")
-    parser.set_defaults(handler=run_compare)
-
-
-def run_compare(args) -> int:
-    try:
-        print(compare(args.a, args.b, args.episodes, args.allow_mismatch))
-    except StudyError as err:
-        print(f"duel2d-league compare: error: {err}", file=sys.stderr)
-        return 2
-    return 0

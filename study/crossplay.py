@@ -39,10 +39,8 @@ named. Nothing is kept between invocations: rerunning recomputes every game (the
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -50,19 +48,19 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.cli import count, seed_arg
+from agents.methods import SEED_MAX
 from agents.networks import Actor, ActorPolicy
 from agents.progress import StatusLine, hms
 from agents.rollout import PolicyBlocks
-from agents.rundir import ACTOR_FILE, RunDir, RunDirError, atomic_write, writable_dir
-from duel2d.match import play_episodes
+from agents.rundir import ACTOR_FILE, RunDir, atomic_write, writable_dir
+from duel2d.match import BatchPolicy, play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 from league.harden import HARDENING_DIR
 from league.policy import OpponentFileError, check_env_config, load_policy
 from league.tournament import HARDENED_PATTERN, SNAPSHOT_PATTERN, distinct_networks
 from study import stats
-from study.report import BASELINE, Study, StudyError, damaged_runs, load_study, plural, render_paired, table3
+from study.report import BASELINE, Study, damaged_runs, load_study, plural, render_paired, table3
 
 CROSSPLAY_DIR = "crossplay"
 CSV_FILE, MD_FILE, PNG_FILE = "crossplay.csv", "CROSSPLAY.md", "crossplay.png"
@@ -79,7 +77,7 @@ class Member:
     """One player of the field: ``make(seed)`` builds it sampling with ``seed``."""
 
     name: str
-    make: Callable[[int], object]
+    make: Callable[[int], BatchPolicy]
     digest: str            # "" for a scripted policy
     path: Path | None      # None for a scripted policy
 
@@ -138,14 +136,21 @@ def collect_field(paths: list[str], scripted: bool) -> tuple[list[Member], list[
         networks, repeats = distinct_networks([p for arg in paths for p in field_files(Path(arg))], set(SCRIPTED))
     except OpponentFileError as err:
         raise CrossplayError(f"field: {err}") from None
-    members = [Member(name, lambda seed, actor=actor: ActorPolicy(actor, seed=seed), digest, path)
-               for name, path, actor, digest in networks]
+    members = [Member(name, _network(actor), digest, path) for name, path, actor, digest in networks]
     notes = [f"{path}: the same network as `{name}`, which plays once" for path, name in repeats]
     if scripted:
-        members += [Member(name, lambda seed, name=name: make_policy(name, seed), "", None) for name in SCRIPTED]
+        members += [Member(name, _scripted(name), "", None) for name in SCRIPTED]
     if not members:
         raise CrossplayError("the field is empty: give --field opponent files, or leave out --no-scripted")
     return members, notes
+
+
+def _network(actor: Actor) -> Callable[[int], BatchPolicy]:
+    return lambda seed: ActorPolicy(actor, seed=seed)
+
+
+def _scripted(name: str) -> Callable[[int], BatchPolicy]:
+    return lambda seed: make_policy(name, seed)
 
 
 def collect_runs(study: Study) -> tuple[list[Run], list[tuple[str, str]]]:
@@ -227,7 +232,7 @@ def field_rates(rows: list[Row], groups: list[str]) -> dict[str, dict[str, dict[
     for row in rows:
         games, wins, losses = totals.setdefault((row.group, row.seed), [0, 0, 0])
         totals[row.group, row.seed] = [games + row.games, wins + row.wins, losses + row.losses]
-    rates = {key: {g: {} for g in groups} for key in ("win_rate", "loss_rate")}
+    rates: dict[str, dict[str, dict[int, float]]] = {key: {g: {} for g in groups} for key in ("win_rate", "loss_rate")}
     for (group, seed), (games, wins, losses) in totals.items():
         rates["win_rate"][group][seed] = wins / games
         rates["loss_rate"][group][seed] = losses / games
@@ -324,11 +329,15 @@ def render(study: Study, field: list[Member], runs: list[Run], rows: list[Row], 
     return "\n".join(out) + "\n"
 
 
-def crossplay(study_dir: str | Path, field_paths: list[str], *, scripted: bool = True, episodes: int = 100,
-              seed: int = 0, out: str | Path | None = None, quiet: bool = True,
-              message: Callable[[str], None] | None = None) -> dict:
-    """Play the study's runs against the field and write the CSV, CROSSPLAY.md and the heatmap into ``out``;
-    returns what was played. StudyError, CrossplayError or RunDirError on input it cannot use."""
+def crossplay(study_dir: str | Path, field_paths: list[str], *, episodes: int, seed: int, scripted: bool = True,
+              out: str | Path | None = None, quiet: bool = True, message: Callable[[str], None] | None = None) -> dict:
+    """Play the study's runs against the field, ``episodes`` games per pairing from the arena seed ``seed``
+    (module docstring), and write the CSV, CROSSPLAY.md and the heatmap into ``out``; returns what was
+    played. StudyError, CrossplayError or RunDirError on input it cannot use."""
+    if episodes < 1:
+        raise CrossplayError(f"episodes: must be at least 1, got {episodes}")
+    if not 0 <= seed <= SEED_MAX:
+        raise CrossplayError(f"seed: a seed must be in [0, {SEED_MAX}] (32 bits), got {seed}")
     study = load_study(study_dir)
     field, notes = collect_field(field_paths, scripted)
     runs, skipped = collect_runs(study)
@@ -355,39 +364,3 @@ def crossplay(study_dir: str | Path, field_paths: list[str], *, scripted: bool =
     atomic_write(target / MD_FILE, text.encode())
     return {"out": target, "rows": rows, "runs": runs, "field": field, "skipped": skipped,
             "rates": field_rates(rows, groups), "text": text}
-
-
-# --- command line ------------------------------------------------------------------------
-
-def add_crossplay_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``crossplay`` on the main parser's subparsers."""
-    parser = subparsers.add_parser("crossplay", help="play a study's final policies against a field of unseen "
-                                                     "opponents", description=__doc__.split("\n\n")[0])
-    parser.add_argument("study", metavar="STUDY", help="the study directory (the --out of duel2d-league sweep)")
-    parser.add_argument("--field", nargs="+", action="extend", default=[], metavar="PATH",
-                        help="opponent files, or directories whose *.pt opponent files all play (a league's "
-                             "snapshots and hardened Bs); a train-ego run directory plays its actor.pt")
-    parser.add_argument("--no-scripted", action="store_true",
-                        help=f"leave the scripted policies ({', '.join(SCRIPTED)}) out of the field")
-    parser.add_argument("--episodes", type=count(1), default=100, help="games per run and opponent (default 100)")
-    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the arenas and sampling (default 0)")
-    parser.add_argument("--out", default=None, help="output directory (default STUDY/crossplay)")
-    parser.add_argument("--quiet", action="store_true", help="no progress line")
-    parser.set_defaults(handler=run_crossplay_command)
-    return parser
-
-
-def run_crossplay_command(args: argparse.Namespace) -> int:
-    def warn(line: str) -> None:
-        print(f"duel2d-league crossplay: {line}", file=sys.stderr)
-
-    try:
-        result = crossplay(args.study, args.field, scripted=not args.no_scripted, episodes=args.episodes,
-                           seed=args.seed, out=args.out, quiet=args.quiet, message=warn)
-    except (StudyError, CrossplayError, RunDirError) as err:
-        print(f"duel2d-league crossplay: error: {err}", file=sys.stderr)
-        return 2
-    games = sum(row.games for row in result["rows"])
-    print(f"crossplay: {plural(len(result['runs']), 'run')} x {plural(len(result['field']), 'opponent')}, "
-          f"{games:,} games; wrote {result['out'] / CSV_FILE}, {MD_FILE} and {PNG_FILE}")
-    return 0

@@ -14,7 +14,6 @@ per group and seed, ``OUT/<group>/seedNN/`` (agents/rundir.py).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import re
@@ -27,6 +26,7 @@ from typing import Any
 from agents.config import TrainConfig, differing_keys
 from agents.methods import METHODS, EgoConfig, RunSpec
 from agents.train import TrainError, opponent_factory, opponent_identity
+from agents.vbrs import VBRSConfig
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
 from league.policy import load_opponent
@@ -108,6 +108,9 @@ def method_table(group: str, config: EgoConfig) -> TomlConfig | None:
     method, beta = parse_group(group)
     table = config.method_config(method)
     varied = ablation(group)
+    if beta is None and varied is None:
+        return table
+    assert table is not None, f"group {group!r} sets a key of {method}'s table, so it has one"
     if beta is not None:
         table = table.replace(beta_max=beta)
     elif varied is not None:
@@ -117,6 +120,12 @@ def method_table(group: str, config: EgoConfig) -> TomlConfig | None:
         except ConfigError as err:
             raise SweepError(f"group {group!r}: {err}") from None
     return table
+
+
+def beta_max_of(table: TomlConfig | None) -> float:
+    """The beta_max of a dynamic-VBRS group's table."""
+    assert isinstance(table, VBRSConfig), f"dynamic VBRS reads [vbrs], not {table!r}"
+    return table.beta_max
 
 
 def parse_group(name: str) -> tuple[str, float | None]:
@@ -224,7 +233,7 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
         duel_config = None if env_config_path is None else DuelConfig.from_toml(env_config_path)
     except ConfigError as err:
         raise SweepError(str(err)) from None
-    vbrs_beta = config.methods["vbrs"].beta_max
+    vbrs_beta = beta_max_of(config.methods["vbrs"])
     if methods is None:
         names = list(spec.methods) + [beta_group(b) for b in spec.beta_max_sweep]
     else:
@@ -245,35 +254,12 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
                 env_config_path=env_config_path, duel_config=duel_config, opponent_sha256=identity)
     for group in groups:
         if parse_group(group)[0] == "vbrs":
-            grid.beta_max[group] = method_table(group, config).beta_max
+            grid.beta_max[group] = beta_max_of(method_table(group, config))
     try:
         grid.tasks(Path("."))  # every method table accepts its beta_max, every RunSpec its values
     except ConfigError as err:
         raise SweepError(str(err)) from None
     return grid
-
-
-def parse_seeds(text: str) -> list[int]:
-    """``10`` is a count (seeds 0..9, at most 1,000 of them); ``0,3,7`` (any comma) is a list of
-    seeds, each in [0, 2^32 - 1] as for ``--seed`` (agents.cli.seed_arg)."""
-    # the command line's one rule for a seed; imported here, as agents.cli imports the trainer
-    from agents.cli import seed_arg
-    from agents.methods import SEED_MAX
-    most = 1000   # a count is a request for that many runs: far past any study, a typo for a seed
-    if "," in text:
-        seeds = [seed_arg(part.strip()) for part in text.split(",") if part.strip()]
-        if not seeds:
-            raise argparse.ArgumentTypeError(f"expected a count or a comma-separated list of seeds, got {text!r}")
-        return sorted(set(seeds))
-    try:
-        count = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a count or a comma-separated list of seeds, got {text!r}"
-                                         ) from None
-    if not 1 <= count <= most:
-        hint = f" (the one seed {count}: write {count},)" if most < count <= SEED_MAX else ""
-        raise argparse.ArgumentTypeError(f"a seed count must be in [1, {most}], got {count}{hint}")
-    return list(range(count))
 
 
 # --- study.toml ------------------------------------------------------------------------
@@ -309,7 +295,8 @@ def render_study(doc: dict[str, Any]) -> str:
              f"episodes = {toml_value(doc['episodes'])}",
              f"opponent = {toml_value(doc['opponent'])}",
              f"opponent_sha256 = {toml_value(doc['opponent_sha256'])}  # its weights ('': a scripted opponent)",
-             f"config = {toml_value(doc['config'])}  # the --config file ('': the built-in defaults of configs/ego.toml)",
+             f"config = {toml_value(doc['config'])}  # the --config file "
+             "('': the built-in defaults of configs/ego.toml)",
              "",
              "# beta_max of each dynamic-VBRS group (the beta_max sweep of docs/model.md §2.4; the plain `vbrs`",
              "# run is the sweep's point at the config's own beta_max and is not run twice)",

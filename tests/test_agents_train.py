@@ -14,11 +14,11 @@ import sys
 import pytest
 import torch
 
-from agents.cli import add_train_ego_parser
 from agents.config import TrainConfig
 from agents.methods import EgoConfig, RunSpec
 from agents.progress import Progress
 from agents.train import Cohort, evaluate, opponent_factory, train_ego
+from study.cli.ego import add_train_ego_parser
 from tomlconfig import ConfigError
 
 TINY = """

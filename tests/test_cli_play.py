@@ -106,11 +106,11 @@ def test_play_says_to_pass_a_run_directory_not_its_checkpoint(tmp_path, capsys):
 
 
 def test_an_interrupted_command_says_how_to_resume(monkeypatch, capsys):
-    import agents.cli
+    import study.cli.ego
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
-    monkeypatch.setattr(agents.cli, "train_ego", interrupted)
+    monkeypatch.setattr(study.cli.ego, "train_ego", interrupted)
     assert main(["train-ego", "--method", "ppo", "--opponent", "random", "--out", "x", "--quiet"]) == 130
     err = capsys.readouterr().err
     assert err.strip() == "duel2d-league train-ego: interrupted; rerun the same command to resume"

@@ -27,8 +27,9 @@ from duel2d.physics import DuelConfig
 from league.policy import load_policy, save_policy
 from study import execute as sweep
 from study.cli import main
+from study.cli.options import parse_seeds
 from study.execute import RunResult, SweepProgress
-from study.grid import SweepError, make_grid, parse_seeds
+from study.grid import SweepError, make_grid
 
 TINY = """num_envs = 4
 num_steps = 32

@@ -1,46 +1,22 @@
-"""``duel2d-league train-ego``: train an ego learner against a frozen opponent (agents/train.py).
-
-Also the argument types every subcommand shares (counts, seeds). The command line itself
-is assembled in study/cli.py, which passes in the loader of opponent files (league.policy):
-agents never imports the layers built on it.
-"""
+"""``duel2d-league train-ego``: train an ego learner against a frozen opponent (agents.train.train_ego)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from agents.config import ACTORS
-from agents.methods import METHODS, SEED_MAX, EgoConfig, RunSpec
+from agents.config import TrainConfig
+from agents.methods import METHODS, EgoConfig, RunSpec
 from agents.rundir import RunDir, RunDirError
 from agents.train import OpponentLoader, TrainError, opponent_factory, train_ego
 from duel2d.scripted import SCRIPTED
+from study.cli.options import config_option, seed_arg
 from tomlconfig import ConfigError
 
-DESCRIPTION = """Train seat a with one of the learners of docs/model.md §2 against a frozen opponent in
-seat b, evaluating every 50 training episodes (docs/model.md §4). Writes config.toml, eval.csv,
-train.csv and checkpoint.pt into --out; rerunning the same command resumes from the checkpoint."""
-
-
-def count(minimum: int):
-    """An argparse type: an integer of at least ``minimum``."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
-        return value
-    return parse
-
-
-def seed_arg(text: str) -> int:
-    """An argparse type: a seed in [0, 2^32 - 1]."""
-    value = count(0)(text)
-    if value > SEED_MAX:
-        raise argparse.ArgumentTypeError(f"a seed must be in [0, {SEED_MAX}] (32 bits), got {value}")
-    return value
+DESCRIPTION = f"""Train seat a with one of the learners of docs/model.md §2 against a frozen opponent in
+seat b, evaluating every {TrainConfig().eval_every} training episodes (docs/model.md §4; the config's eval_every).
+Writes config.toml, eval.csv, train.csv and checkpoint.pt into --out; rerunning the same command resumes
+from the checkpoint."""
 
 
 def add_train_ego_parser(subparsers, load_opponent_file: OpponentLoader | None = None) -> argparse.ArgumentParser:
@@ -48,21 +24,21 @@ def add_train_ego_parser(subparsers, load_opponent_file: OpponentLoader | None =
     only scripted opponents)."""
     parser = subparsers.add_parser("train-ego", help="train an ego learner against a frozen opponent",
                                    description=DESCRIPTION)
-    parser.add_argument("--method", required=True, choices=tuple(METHODS),
-                        help="the learner: " + "; ".join(f"{name}: {m.description}" for name, m in METHODS.items()))
+    config_option(parser, RunSpec, "method", required=True,
+                  help="the learner: " + "; ".join(f"{name}: {m.description}" for name, m in METHODS.items()))
     parser.add_argument("--opponent", required=True, metavar="{" + ",".join(SCRIPTED) + ",PATH}",
                         help="a scripted opponent (duel2d.scripted), an opponent file, or a train-ego run "
                              "directory (its trained actor)")
-    parser.add_argument("--seed", type=seed_arg, default=0, help=f"training seed, 0 to {SEED_MAX} (default 0)")
-    parser.add_argument("--episodes", type=count(1), default=20_000,
-                        help="training episodes (default 20000, docs/model.md §2.6); training stops after the "
-                             "rollout (16 x 256 steps) in which the count reaches this, so a run trains up to "
-                             "a rollout's worth more, but evaluates only up to this count")
+    config_option(parser, RunSpec, "seed", type=seed_arg)
+    hp = TrainConfig()
+    config_option(parser, RunSpec, "episodes", help="training episodes, docs/model.md §2.6",
+                  note=f"; training stops after the rollout ({hp.num_envs} x {hp.num_steps} "
+                       "steps by default) in which the count reaches this, so a run trains up to a rollout's "
+                       "worth more, but evaluates only up to this count")
     parser.add_argument("--config", default=None, metavar="TOML",
                         help="hyperparameters, e.g. configs/ego.toml (default: its values, built in)")
     parser.add_argument("--out", required=True, metavar="DIR", help="run directory")
-    parser.add_argument("--actor", choices=ACTORS, default=None,
-                        help="actor update; overrides the config's 'actor' (default ppo)")
+    config_option(parser, TrainConfig, "actor", override="the config's 'actor'")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--tensorboard", metavar="DIR", default=None,
                         help="also write the scalars for TensorBoard into DIR (needs tensorboard)")

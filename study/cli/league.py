@@ -1,0 +1,134 @@
+"""The league's subcommands: ``train-opponent`` (league.curriculum, league.harden_train), ``tournament``
+(league.tournament) and ``play`` (league.play)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from agents.methods import SEED_MAX, RunSpec
+from agents.progress import StatusLine
+from agents.rundir import RunDirError
+from agents.train import TrainError
+from duel2d.scripted import SCRIPTED
+from league import curriculum, harden, harden_train, play, tournament
+from league.policy import OpponentFileError
+from study.cli.options import config_field, config_option, count, field_type, seed_arg
+from tomlconfig import ConfigError
+
+# --stage-episodes S1 S2 S3: the three budgets of the curriculum it sets, in that order
+STAGE_EPISODES = ("stage1_episodes", "stage2_episodes", "selfplay_episodes")
+
+
+def add_train_opponent_parser(subparsers) -> None:
+    parser = subparsers.add_parser("train-opponent", help="train the frozen opponent B through the curriculum",
+                                   description=(curriculum.__doc__ or "").split("\n\n")[0])
+    parser.add_argument("--config", default=None, metavar="TOML",
+                        help="curriculum and PPO settings, e.g. configs/league.toml (default: its values, built in)")
+    config_option(parser, RunSpec, "seed", type=seed_arg)
+    parser.add_argument("--out", required=True, metavar="DIR", help="league directory (rerun to resume)")
+    built_in = " ".join(str(config_field(curriculum.CurriculumConfig, key).default) for key in STAGE_EPISODES)
+    parser.add_argument("--stage-episodes", type=field_type(curriculum.CurriculumConfig, STAGE_EPISODES[0]), nargs=3,
+                        metavar=("S1", "S2", "S3"), default=None,
+                        help="episodes of stage 1, stage 2 and of each self-play iteration (default: the "
+                             f"config's; built in {built_in})")
+    config_option(parser, curriculum.CurriculumConfig, "iterations", override="the config's")
+    config_option(parser, harden.HardeningConfig, "rounds", override="the config's [hardening] rounds")
+    parser.add_argument("--start-from", default=None, metavar="FILE",
+                        help="run only the hardening rounds, from this opponent file, into --out")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.set_defaults(handler=run_train_opponent)
+
+
+def run_train_opponent(args: argparse.Namespace) -> int:
+    try:
+        config = curriculum.LeagueConfig.from_toml(args.config)
+        overrides = {} if args.stage_episodes is None else dict(zip(STAGE_EPISODES, args.stage_episodes))
+        if args.iterations is not None:
+            overrides["iterations"] = args.iterations
+        if overrides:
+            config = dataclasses.replace(config, curriculum=config.curriculum.replace(**overrides))
+        if args.rounds is not None:
+            config = dataclasses.replace(config, hardening=config.hardening.replace(rounds=args.rounds))
+        if args.start_from is not None:
+            opponent = harden_train.train_hardening(config, args.seed, args.out, args.start_from, quiet=args.quiet)
+        else:
+            opponent = curriculum.train_league(config, args.seed, args.out, quiet=args.quiet)
+    except (ConfigError, TrainError, RunDirError) as err:
+        print(f"duel2d-league train-opponent: error: {err}", file=sys.stderr)
+        return 2
+    print(f"opponent: {opponent}")
+    return 0
+
+
+def add_tournament_parser(subparsers) -> None:
+    parser = subparsers.add_parser("tournament", help="round robin of a league's snapshots and scripted partners",
+                                   description=(tournament.__doc__ or "").split("\n\n")[0])
+    parser.add_argument("league_dir", metavar="LEAGUE",
+                        help="a train-opponent output directory (snapshot_NN.pt and hardening rounds' b_NN.pt files)")
+    parser.add_argument("--also", nargs="+", action="extend", default=[], metavar="FILE",
+                        help="more players: opponent files (or train-ego run directories), e.g. another league's")
+    parser.add_argument("--episodes", type=count(1), default=100, help="episodes per pair and seating (default 100)")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the first match (default 0)")
+    parser.add_argument("--out", default=None, help="output directory (default LEAGUE_DIR/tournament)")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.set_defaults(handler=run_tournament)
+
+
+def run_tournament(args: argparse.Namespace) -> int:
+    try:
+        players, repeats = tournament.league_players(args.league_dir, args.also)  # refuses a bad file before any game
+    except (FileNotFoundError, OpponentFileError) as err:
+        print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
+        return 2
+    for path, name in repeats:
+        print(f"{path}: the same network as {name}, which plays for both", file=sys.stderr)
+    status = StatusLine(args.quiet)
+    result = tournament.round_robin(players, args.episodes, args.seed,
+                         progress=lambda done, total: status.write(f"tournament: {done}/{total} pairings played"))
+    status.close()
+    try:
+        paths = tournament.write_results(result, args.out or Path(args.league_dir) / "tournament")
+    except RunDirError as err:
+        print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
+        return 2
+    best = result.ranking()[0]
+    print(f"strongest: {result.names[best]} (Elo {result.ratings[best]:.0f}); wrote "
+          + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def add_play_parser(subparsers) -> None:
+    parser = subparsers.add_parser("play", help="watch or tally duels between scripted or trained policies",
+                                   description=play.__doc__)
+    parser.add_argument("--episodes", type=count(1), default=5, help="number of episodes (default 5)")
+    parser.add_argument("--seed", type=seed_arg, default=0,
+                        help=f"seed of the first episode and of the policies, 0 to {SEED_MAX} (default 0)")
+    policies = f"{', '.join(SCRIPTED)}, an opponent file, or a train-ego run directory (its final actor)"
+    parser.add_argument("--a", dest="policy_a", default="chase", metavar="POLICY",
+                        help=f"seat a's policy: one of {policies} (default chase)")
+    parser.add_argument("--b", dest="policy_b", default="random", metavar="POLICY",
+                        help="seat b's policy, the same choices (default random)")
+    parser.add_argument("--gif", type=Path, default=None, metavar="PATH.gif",
+                        help="also write the episodes as an animated GIF")
+    parser.set_defaults(handler=run_play)
+
+
+def run_play(args: argparse.Namespace) -> int:
+    def show(episode: int, outcome: str, steps: int) -> None:
+        print(f"episode {episode}: seat a ({args.policy_a}) {outcome} after {steps} steps")
+
+    try:
+        result = play.play(args.policy_a, args.policy_b, episodes=args.episodes, seed=args.seed, gif=args.gif,
+                           on_episode=show)
+    except play.PlayError as err:
+        print(f"duel2d-league play: error: {err}", file=sys.stderr)
+        return 2
+    tally = result.tally
+    print(f"seat a ({args.policy_a}) vs seat b ({args.policy_b}): "
+          f"{tally['win']} wins, {tally['lose']} losses, {tally['draw']} draws")
+    if result.gif is not None:
+        print(f"wrote {result.gif}")
+    return 0
