@@ -28,10 +28,9 @@ file and line, unless ``--skip-damaged`` leaves those runs out, which the report
 
 One module per job: load (the study directory), window (the early and late windows), tables
 (Tables 2, 3, 3b, 5, the schedule, wall time), aggregate (rliable), speed (Table 4), figures,
-markdown (REPORT.md) and cli (the subcommand); text holds the wording they share.
+markdown (REPORT.md); text holds the wording they share. Its subcommand is study.cli.report.
 """
 
-from study.report.cli import add_report_parser, run_report_command
 from study.report.markdown import write_report
 
-__all__ = ["add_report_parser", "run_report_command", "write_report"]
+__all__ = ["write_report"]

@@ -1,6 +1,6 @@
 """``duel2d-league report STUDY``: Tables 2 and 3 and the figures of docs/model.md §4, from a sweep's runs.
 
-The command line of the report: it writes REPORT.md and its figures into the study directory
+The report's subcommand (study.report makes it): it writes REPORT.md and its figures into the study directory
 and says what it wrote and which damaged runs ``--skip-damaged`` left out.
 """
 
