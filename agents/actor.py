@@ -1,9 +1,10 @@
 """The swappable actor update (docs/model.md §2.5, §2.6): PPO's clipped surrogate, or A2C.
 
-Both take the same arguments, ``(actor, optimizer, obs, actions, logprobs, advantages,
-hp, generators, active)`` on a cohort's flat [R, B, ...] tensors, and return the same
-per-run statistics ((R,) tensors), so a method never knows which one it drives (VBRS is
-critic-side only). Each run's minibatches, normalisation and gradient clip are its own.
+Both take the same arguments, ``(actor, optimizer, batch, advantages, hp)`` (a cohort's
+rollout and advantages [R, T, N]), and return the same per-run statistics ((R,) tensors), so
+a method never knows which one it drives (VBRS is critic-side only). Each run's minibatches
+(drawn by its optimiser's run axis, agents/runaxis.py), normalisation and gradient clip are
+its own.
 
 - PPO: ``hp.epochs`` epochs of minibatches of ``hp.minibatch`` steps; loss
   ``-mean(min(rho A, clip(rho, 1 - eps, 1 + eps) A)) - c_ent mean(H)`` with the ratio
@@ -24,36 +25,36 @@ from collections.abc import Callable
 import torch
 
 from agents.config import TrainConfig
-from agents.optim import gather, minibatches
-from agents.stacked import StackedActor, clipped_step
+from agents.optim import StackedAdam
+from agents.rollout import Rollout
+from agents.runaxis import gather
+from agents.stacked import StackedActor
 
-ActorUpdate = Callable[..., dict[str, torch.Tensor]]
+ActorUpdate = Callable[[StackedActor, StackedAdam, Rollout, torch.Tensor, TrainConfig], dict[str, torch.Tensor]]
 
 
-def ppo_update(actor: StackedActor, optimizer: torch.optim.Optimizer, obs: torch.Tensor, actions: torch.Tensor,
-               logprobs: torch.Tensor, advantages: torch.Tensor, hp: TrainConfig, generators,
-               active: torch.Tensor) -> dict[str, torch.Tensor]:
+def ppo_update(actor: StackedActor, optimizer: StackedAdam, batch: Rollout, advantages: torch.Tensor,
+               hp: TrainConfig) -> dict[str, torch.Tensor]:
     """PPO's clipped surrogate with entropy bonus, ``hp.epochs`` epochs."""
-    return _policy_gradient(actor, optimizer, obs, actions, logprobs, advantages, hp, generators, active,
-                            epochs=hp.epochs, clipped=True)
+    return _policy_gradient(actor, optimizer, batch, advantages, hp, epochs=hp.epochs, clipped=True)
 
 
-def a2c_update(actor: StackedActor, optimizer: torch.optim.Optimizer, obs: torch.Tensor, actions: torch.Tensor,
-               logprobs: torch.Tensor, advantages: torch.Tensor, hp: TrainConfig, generators,
-               active: torch.Tensor) -> dict[str, torch.Tensor]:
+def a2c_update(actor: StackedActor, optimizer: StackedAdam, batch: Rollout, advantages: torch.Tensor,
+               hp: TrainConfig) -> dict[str, torch.Tensor]:
     """A2C: one epoch of the plain policy gradient with entropy bonus, no clipping."""
-    return _policy_gradient(actor, optimizer, obs, actions, logprobs, advantages, hp, generators, active,
-                            epochs=1, clipped=False)
+    return _policy_gradient(actor, optimizer, batch, advantages, hp, epochs=1, clipped=False)
 
 
 ACTOR_UPDATES: dict[str, ActorUpdate] = {"ppo": ppo_update, "a2c": a2c_update}
 
 
-def _policy_gradient(actor, optimizer, obs, actions, logprobs, advantages, hp, generators, active, *, epochs,
-                     clipped):
+def _policy_gradient(actor: StackedActor, optimizer: StackedAdam, batch: Rollout, advantages: torch.Tensor,
+                     hp: TrainConfig, *, epochs: int, clipped: bool) -> dict[str, torch.Tensor]:
+    flat = batch.flat
+    obs, actions, logprobs, advantages = flat(batch.obs), flat(batch.actions), flat(batch.logprobs), flat(advantages)
     sums = torch.zeros(4, obs.shape[0])
     count = 0
-    for idx in minibatches(obs.shape[1], hp.minibatch, epochs, generators):
+    for idx in optimizer.axis.minibatches(batch.num_steps, hp.minibatch, epochs):
         newlogp, entropy = actor.log_prob_entropy(gather(obs, idx), gather(actions, idx))
         logratio = newlogp - gather(logprobs, idx)
         ratio = logratio.exp()
@@ -64,7 +65,7 @@ def _policy_gradient(actor, optimizer, obs, actions, logprobs, advantages, hp, g
         else:
             pg_loss = -(adv * newlogp).mean(dim=1)
         entropy = entropy.mean(dim=1)
-        clipped_step(optimizer, actor, pg_loss - hp.ent_coef * entropy, hp.max_grad_norm, active)
+        optimizer.step(pg_loss - hp.ent_coef * entropy)
         with torch.no_grad():
             approx_kl = ((ratio - 1.0) - logratio).mean(dim=1)
             clip_frac = ((ratio - 1.0).abs() > hp.clip).float().mean(dim=1)

@@ -34,7 +34,7 @@ def bsrs_reward(rewards: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, te
     return rewards + eta_b * (gamma * (1.0 - terminated) * v_next - v)
 
 
-class BSRS(Learner):
+class BSRS(Learner[BSRSConfig]):
     def update(self, batch: Rollout) -> Stats:
         # The potential is the critic before its update, detached (also GAE's baseline).
         v, v_next = values(self.critic, batch)

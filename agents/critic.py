@@ -6,7 +6,8 @@ bootstrap V(s_{t+1}) is computed by the critic itself, detached (semi-gradient T
 afresh for each minibatch, over ``epochs`` passes of ``minibatch`` steps. So the
 methods differ only in the reward that a critic is fitted to (docs/model.md §2 preamble).
 A critic is a cohort's stack of critics (agents/stacked.py): every tensor has a leading
-run axis, and each run's loss, gradient clip and minibatches are its own.
+run axis, and each run's loss, gradient clip and minibatches (drawn by its optimiser's run
+axis, agents/runaxis.py) are its own.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ import torch
 
 from agents.config import TrainConfig
 from agents.gae import td_target
-from agents.optim import gather, minibatches
+from agents.optim import StackedAdam
 from agents.rollout import Rollout
-from agents.stacked import StackedCritic, clipped_step
+from agents.runaxis import gather
+from agents.stacked import StackedCritic
 
 
 @torch.no_grad()
@@ -28,16 +30,17 @@ def values(critic: StackedCritic, batch: Rollout) -> tuple[torch.Tensor, torch.T
     return batch.unflat(critic(batch.flat(batch.obs))), batch.unflat(critic(batch.flat(batch.next_obs)))
 
 
-def td_update(critic: StackedCritic, optimizer: torch.optim.Optimizer, obs: torch.Tensor, rewards: torch.Tensor,
-              next_obs: torch.Tensor, terminated: torch.Tensor, hp: TrainConfig,
-              generators: Sequence[torch.Generator], active: torch.Tensor) -> torch.Tensor:
-    """Fit each run's critic to the masked TD target on flat [R, B, ...] data; the mean minibatch loss (R,)."""
+def td_update(critic: StackedCritic, optimizer: StackedAdam, batch: Rollout, reward: torch.Tensor,
+              hp: TrainConfig) -> torch.Tensor:
+    """Fit each run's critic to the masked TD target of ``reward`` [R, T, N]; the mean minibatch loss (R,)."""
+    flat = batch.flat
+    obs, rewards, next_obs, terminated = flat(batch.obs), flat(reward), flat(batch.next_obs), flat(batch.terminated)
     losses = []
-    for idx in minibatches(obs.shape[1], hp.minibatch, hp.epochs, generators):
+    for idx in optimizer.axis.minibatches(batch.num_steps, hp.minibatch, hp.epochs):
         with torch.no_grad():
             target = td_target(gather(rewards, idx), critic(gather(next_obs, idx)), gather(terminated, idx), hp.gamma)
         loss = (critic(gather(obs, idx)) - target).square().mean(dim=1)
-        clipped_step(optimizer, critic, loss, hp.max_grad_norm, active)
+        optimizer.step(loss)
         losses.append(loss.detach())
     return mean_over_minibatches(losses)
 

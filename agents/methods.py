@@ -1,7 +1,7 @@
 """The registry of ego learners (docs/model.md §2), the whole ego config file, and one run's spec.
 
 Each method is one entry of :data:`METHODS`: its learner class (built as
-``Learner(hp, cfg, seeds, generators, duel_config)`` for a cohort of runs), the dataclass of its own table of
+``Learner(hp, cfg, axis, duel_config)`` for a cohort of runs, agents/learner.py), the dataclass of its own table of
 ``configs/ego.toml`` (None for a method with no constants of its own), the table's name,
 and a one-line description. Adding a method is one new file and one line here.
 
@@ -14,12 +14,9 @@ table (:class:`RunSpec`) and the table of its own method.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import torch
 
 from agents.bsrs import BSRS, BSRSConfig
 from agents.config import TrainConfig
@@ -27,6 +24,7 @@ from agents.learner import Learner
 from agents.pbrs import PBRS, PBRSConfig
 from agents.ppo import PPO
 from agents.rnd import RND, RNDConfig
+from agents.runaxis import RunAxis
 from agents.vbrs import VBRS, VBRSConfig, VBRSFixed
 from duel2d.physics import DuelConfig
 from tomlconfig import ConfigError, TomlConfig, param, read_toml
@@ -36,7 +34,7 @@ SEED_MAX = 2**32 - 1  # seeds are 32-bit: every generator seeded from one takes 
 
 @dataclass(frozen=True)
 class Method:
-    learner: type[Learner]
+    learner: type[Learner[Any]]
     config: type[TomlConfig] | None    # the dataclass of its table in configs/ego.toml
     table: str | None                  # that table's name (vbrs-fixed reads [vbrs])
     description: str
@@ -50,15 +48,21 @@ METHODS: dict[str, Method] = {
     "vbrs-fixed": Method(VBRSFixed, VBRSConfig, "vbrs", "value-based reward shaping, beta = beta_max throughout"),
     "bsrs": Method(BSRS, BSRSConfig, "bsrs", "bootstrapped shaping with the agent's own critic as potential"),
 }
-TABLES: dict[str, type[TomlConfig]] = {m.table: m.config for m in METHODS.values() if m.table is not None}
+TABLES: dict[str, type[TomlConfig]] = {m.table: m.config for m in METHODS.values()
+                                       if m.table is not None and m.config is not None}
 
 
-def make_learner(method: str, hp: TrainConfig, cfg: TomlConfig | None, seeds: Sequence[int],
-                 generators: Sequence[torch.Generator], duel_config: DuelConfig | None = None) -> Learner:
-    """A fresh learner of a cohort of runs; run r's networks are initialised under ``torch.manual_seed(seeds[r])``."""
+def make_learner(method: str, hp: TrainConfig, cfg: TomlConfig | None, axis: RunAxis,
+                 duel_config: DuelConfig | None = None) -> Learner[Any]:
+    """A fresh learner of the cohort of runs ``axis``; run r's networks are initialised as a run seeded
+    ``axis.seeds[r]`` alone initialises them."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
-    return METHODS[method].learner(hp, cfg, seeds, generators, duel_config or DuelConfig())
+    return METHODS[method].learner(hp, cfg, axis, duel_config or DuelConfig())
+
+
+class TrainError(ValueError):
+    """A run that cannot go as asked (a bad opponent, a resume that does not match); exit code 2."""
 
 
 @dataclass(frozen=True)

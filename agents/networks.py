@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Sequence
+from typing import TypeGuard
 
 import numpy as np
 import torch
@@ -102,7 +104,8 @@ class Actor(nn.Module):
 
     def log_prob_entropy(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """log pi(a|s) of stored raw actions and the policy's entropy at s, each (...,)."""
-        return gaussian_log_prob_entropy(*self(obs), actions)
+        mean, log_std = self(obs)
+        return gaussian_log_prob_entropy(mean, log_std, actions)
 
 
 class ActorPolicy:
@@ -148,15 +151,16 @@ class ActorPolicy:
         """An actor keeps no per-episode state."""
 
 
-def copies_of_one_actor(policies) -> bool:
+def copies_of_one_actor(policies: Sequence[object]) -> TypeGuard[list[ActorPolicy]]:
     """Whether ``policies`` are all :class:`ActorPolicy` of one network (the same layout and weights)
     playing the same way, so that :func:`act_together` may act for them in one forward."""
-    if not policies or not all(isinstance(p, ActorPolicy) for p in policies):
+    actors = [p for p in policies if isinstance(p, ActorPolicy)]
+    if not actors or len(actors) != len(policies):
         return False
-    first = policies[0]
+    first = actors[0]
     weights = first.actor.state_dict()
     return all(p.deterministic == first.deterministic and p.actor.layout() == first.actor.layout()
-               and all(torch.equal(weights[k], v) for k, v in p.actor.state_dict().items()) for p in policies[1:])
+               and all(torch.equal(weights[k], v) for k, v in p.actor.state_dict().items()) for p in actors[1:])
 
 
 @torch.no_grad()

@@ -20,6 +20,7 @@ import torch
 from agents.config import TrainConfig
 from agents.learner import Learner, Stats
 from agents.rollout import Rollout
+from agents.runaxis import RunAxis
 from duel2d import OPP_POSITION, OWN_HEADING, OWN_POSITION
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig, param
@@ -55,9 +56,9 @@ def pbrs_reward(rewards: torch.Tensor, obs: torch.Tensor, next_obs: torch.Tensor
             - potential(obs, cfg, diagonal))
 
 
-class PBRS(Learner):
-    def __init__(self, hp: TrainConfig, cfg: PBRSConfig, seeds, generators, duel_config: DuelConfig):
-        super().__init__(hp, cfg, seeds, generators, duel_config)
+class PBRS(Learner[PBRSConfig]):
+    def __init__(self, hp: TrainConfig, cfg: PBRSConfig, axis: RunAxis, duel_config: DuelConfig):
+        super().__init__(hp, cfg, axis, duel_config)
         low, high = duel_config.arena
         self.diagonal = (high - low) * math.sqrt(2.0)
 

@@ -11,7 +11,7 @@ from agents.learner import Learner, Stats
 from agents.rollout import Rollout
 
 
-class PPO(Learner):
+class PPO(Learner[None]):
     def update(self, batch: Rollout) -> Stats:
         # The reward is the preset r itself: V on r, GAE over delta_t, actor update.
         return self.policy_step(batch, batch.rewards)

@@ -18,18 +18,17 @@ critic learning rate); one critic is fitted to r' and feeds GAE (agents/learner.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import torch
-from torch import nn
 
 from agents.config import TrainConfig
 from agents.critic import mean_over_minibatches
 from agents.learner import Learner, Stats
 from agents.networks import mlp
-from agents.optim import gather, minibatches
+from agents.optim import StackedAdam
 from agents.rollout import Rollout
-from agents.stacked import adam, clipped_step
+from agents.runaxis import RunAxis, RunState, gather
+from agents.stacked import StackedMLP
 from duel2d import OBS_DIM
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig, param
@@ -47,45 +46,64 @@ class RNDConfig(TomlConfig):
     obs_clip: float = param(5.0, "clip of the normalised observation", low=0.0, low_open=True)
 
 
-class RunningMeanStd:
-    """Running mean and variance over batches (Chan et al.'s parallel update), float64, one per run:
-    ``mean`` and ``var`` are (R, *shape); every run sees batches of the same size, so one count."""
+@dataclass
+class RunningMeanStd(RunState):
+    """Running mean and variance over batches (Chan et al.'s parallel update), float64, per run:
+    ``mean`` and ``var`` (R, *shape), ``count`` (R,)."""
 
-    def __init__(self, runs: int, shape: tuple[int, ...] = ()):
-        self.mean = torch.zeros((runs, *shape), dtype=torch.float64)
-        self.var = torch.ones((runs, *shape), dtype=torch.float64)
-        self.count = 1e-4
+    mean: torch.Tensor
+    var: torch.Tensor
+    count: torch.Tensor
 
-    def update(self, x: torch.Tensor) -> None:
-        """Fold in a batch per run, x (R, B, *shape)."""
+    @classmethod
+    def start(cls, runs: int, shape: tuple[int, ...] = ()) -> RunningMeanStd:
+        return cls(torch.zeros((runs, *shape), dtype=torch.float64), torch.ones((runs, *shape), dtype=torch.float64),
+                   torch.full((runs,), 1e-4, dtype=torch.float64))
+
+    def updated(self, x: torch.Tensor) -> RunningMeanStd:
+        """The statistics with a batch per run folded in, x (R, B, *shape)."""
         x = x.double()
         batch_mean, batch_var, n = x.mean(1), x.var(1, unbiased=False), x.shape[1]
-        total = self.count + n
+        count = self.count.view(-1, *[1] * (self.mean.dim() - 1))
+        total = count + n
         delta = batch_mean - self.mean
-        self.mean = self.mean + delta * n / total
-        self.var = (self.var * self.count + batch_var * n + delta.square() * self.count * n / total) / total
-        self.count = total
-
-    def run_state(self, r: int) -> dict[str, Any]:
-        return {"mean": self.mean[r].clone(), "var": self.var[r].clone(), "count": self.count}
-
-    def load_run_state(self, r: int, state: dict[str, Any]) -> None:
-        self.mean[r], self.var[r], self.count = state["mean"], state["var"], state["count"]
+        mean = self.mean + delta * n / total
+        var = (self.var * count + batch_var * n + delta.square() * count * n / total) / total
+        return RunningMeanStd(mean, var, total.view(-1))
 
 
-class RND(Learner):
-    def __init__(self, hp: TrainConfig, cfg: RNDConfig, seeds, generators, duel_config: DuelConfig):
-        super().__init__(hp, cfg, seeds, generators, duel_config)
+@dataclass
+class IntrinsicReturns(RunState):
+    """Each arena's running intrinsic return R_int,t (R, N), across episode ends, and its statistics."""
+
+    running: torch.Tensor
+    rms: RunningMeanStd
+
+    def updated(self, error: torch.Tensor, gamma_int: float) -> IntrinsicReturns:
+        """With a rollout's prediction errors [R, T, N] folded in, step by step."""
+        running = self.running
+        returns = torch.empty_like(error, dtype=torch.float64)
+        for t in range(error.shape[1]):
+            running = gamma_int * running + error[:, t]
+            returns[:, t] = running
+        return IntrinsicReturns(running, self.rms.updated(returns.flatten(1)))
+
+
+class RND(Learner[RNDConfig]):
+    losses = (*Learner.losses, "rnd_loss")
+
+    def __init__(self, hp: TrainConfig, cfg: RNDConfig, axis: RunAxis, duel_config: DuelConfig):
+        super().__init__(hp, cfg, axis, duel_config)
+        # f and f_hat, drawn after the actor and the critic, as a single run draws them
+        self.target = StackedMLP.from_modules(
+            axis.each(lambda: mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers)), hp.precision)
+        self.predictor = StackedMLP.from_modules(
+            axis.each(lambda: mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers)), hp.precision)
         self.target.requires_grad_(False)
-        self.predictor_opt = adam(self.predictor, hp.critic_lr)
-        self.obs_rms = RunningMeanStd(self.runs, (OBS_DIM,))
-        self.return_rms = RunningMeanStd(self.runs)
-        self.int_return = torch.zeros((self.runs, hp.num_envs), dtype=torch.float64)
-
-    def networks(self) -> dict[str, nn.Module]:
-        cfg = self.cfg
-        return {**super().networks(), "target": mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers),
-                "predictor": mlp(OBS_DIM, cfg.out_dim, cfg.hidden_units, cfg.hidden_layers)}
+        self.predictor_opt = StackedAdam(self.predictor, hp.critic_lr, hp.max_grad_norm, axis)
+        self.obs_rms = RunningMeanStd.start(len(axis), (OBS_DIM,))
+        self.int_returns = IntrinsicReturns(torch.zeros((len(axis), hp.num_envs), dtype=torch.float64),
+                                            RunningMeanStd.start(len(axis)))
 
     def normalise(self, obs: torch.Tensor) -> torch.Tensor:
         """Observations [R, B, obs_dim] normalised by each run's statistics, clipped."""
@@ -99,44 +117,28 @@ class RND(Learner):
     def fit_predictor(self, x: torch.Tensor) -> torch.Tensor:
         """Train f_hat toward f on normalised observations x [R, B, obs_dim]; the mean minibatch loss (R,)."""
         losses = []
-        for idx in minibatches(x.shape[1], self.hp.minibatch, self.hp.epochs, self.generators):
+        for idx in self.axis.minibatches(x.shape[1], self.hp.minibatch, self.hp.epochs):
             xb = gather(x, idx)
             loss = (self.target(xb) - self.predictor(xb)).square().flatten(1).mean(dim=1)
-            clipped_step(self.predictor_opt, self.predictor, loss, self.hp.max_grad_norm, self.active)
+            self.predictor_opt.step(loss)
             losses.append(loss.detach())
         return mean_over_minibatches(losses)
 
     def update(self, batch: Rollout) -> Stats:
+        cfg = self.cfg
         # 1. Observation statistics, then the normalised s_{t+1}.
         next_obs = batch.flat(batch.next_obs)
-        self.obs_rms.update(next_obs)
+        self.obs_rms = self.axis.where_active(self.obs_rms.updated(next_obs), self.obs_rms)
         x = self.normalise(next_obs)
         # 2. Intrinsic reward: prediction error over the running std of intrinsic returns.
         with torch.no_grad():
             error = batch.unflat(self.prediction_error(x))
-        returns = torch.empty_like(error, dtype=torch.float64)
-        for t in range(error.shape[1]):
-            self.int_return = self.cfg.gamma_int * self.int_return + error[:, t]
-            returns[:, t] = self.int_return
-        self.return_rms.update(returns.flatten(1))
-        r_int = (error / torch.sqrt(self.return_rms.var.view(-1, 1, 1) + 1e-8)).float()
-        reward = batch.rewards + self.cfg.c_int * r_int
+        self.int_returns = self.axis.where_active(self.int_returns.updated(error, cfg.gamma_int), self.int_returns)
+        r_int = (error / torch.sqrt(self.int_returns.rms.var.view(-1, 1, 1) + 1e-8)).float()
+        reward = batch.rewards + cfg.c_int * r_int
         # 3. The predictor learns this rollout's states.
         rnd_loss = self.fit_predictor(x)
         # 4. V on r', GAE, actor update.
         stats = self.policy_step(batch, reward)
         stats.update(rnd_loss=rnd_loss, intrinsic_mean=r_int.flatten(1).mean(dim=1))
         return stats
-
-    def components(self) -> dict[str, Any]:
-        return {**super().components(), "target": self.target, "predictor": self.predictor,
-                "predictor_opt": self.predictor_opt}
-
-    def extra_run_state(self, r: int) -> dict[str, Any]:
-        return {"obs_rms": self.obs_rms.run_state(r), "return_rms": self.return_rms.run_state(r),
-                "int_return": self.int_return[r].clone()}
-
-    def load_extra_run_state(self, r: int, state: dict[str, Any]) -> None:
-        self.obs_rms.load_run_state(r, state["obs_rms"])
-        self.return_rms.load_run_state(r, state["return_rms"])
-        self.int_return[r] = state["int_return"]

@@ -20,7 +20,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.networks import act_together, copies_of_one_actor
+from agents.networks import ActorPolicy, act_together, copies_of_one_actor
+from agents.runaxis import RunAxis
+from agents.stacked import StackedActor
 from duel2d import ACT_DIM, DuelVectorEnv
 from duel2d.match import reset_policy
 
@@ -74,7 +76,12 @@ class PolicyBlocks:
 
     def __init__(self, policies: list[Policy], block: int):
         self.policies, self.block = policies, block
-        self.batched = copies_of_one_actor(policies)
+        self.copies: list[ActorPolicy] | None = policies if copies_of_one_actor(policies) else None
+
+    @property
+    def batched(self) -> bool:
+        """Whether the policies act in one forward (copies of one network)."""
+        return self.copies is not None
 
     def __call__(self, obs: np.ndarray, blocks: np.ndarray | None = None) -> np.ndarray:
         """Actions (k * block, act_dim) for own-frame observations (k * block, obs_dim), zero in the
@@ -83,8 +90,8 @@ class PolicyBlocks:
         obs = obs.reshape(k, self.block, -1)
         blocks = np.arange(k) if blocks is None else blocks
         actions = np.zeros((k, self.block, ACT_DIM), dtype=np.float32)
-        if self.batched and len(blocks):
-            actions[blocks] = act_together([self.policies[j] for j in blocks], obs[blocks])
+        if self.copies is not None and len(blocks):
+            actions[blocks] = act_together([self.copies[j] for j in blocks], obs[blocks])
         else:
             for j in blocks:
                 actions[j] = self.policies[j](obs[j])
@@ -121,8 +128,9 @@ class RolloutCollector:
         return slice(r * self.arenas, (r + 1) * self.arenas)
 
     @torch.no_grad()
-    def collect(self, actor, generators: list[torch.Generator], active: np.ndarray) -> Rollout:
-        """A rollout of every run; runs not ``active`` (finished or failed) stand still, their rows zero.
+    def collect(self, actor: StackedActor, axis: RunAxis) -> Rollout:
+        """A rollout of every run, run r's actions sampled with its generator; runs that ``axis`` holds
+        stopped (finished or failed) stand still, their rows zero.
 
         (Their arenas go on stepping with zero actions in the shared env: nothing of them is
         recorded, and a run never becomes active again in its cohort.)
@@ -138,12 +146,13 @@ class RolloutCollector:
         truncated = np.zeros((R, T, N), dtype=bool)
         joint = np.zeros((R * N, 2, actor.act_dim), dtype=np.float32)
         ego_actions = joint.reshape(R, N, 2, -1)[:, :, self.seat]
-        outcomes, lengths = [[] for _ in range(R)], [[] for _ in range(R)]
-        runs = np.flatnonzero(active)
+        outcomes: list[list[np.ndarray]] = [[] for _ in range(R)]
+        lengths: list[list[np.ndarray]] = [[] for _ in range(R)]
+        runs = np.flatnonzero(axis.active.numpy())
         for t in range(T):
             current = self.obs.reshape(R, N, 2, obs_dim)
             obs[runs, t] = current[runs, :, self.seat]
-            action, logprob = actor.sample(torch.from_numpy(obs[:, t]), generators)
+            action, logprob = actor.sample(torch.from_numpy(obs[:, t]), axis.generators)
             actions[:, t], logprobs[:, t] = action, logprob
             ego_actions[runs] = action.numpy()[runs]
             joint[:, self.other] = self.opponents(self.obs[:, self.other], runs)

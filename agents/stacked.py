@@ -4,14 +4,10 @@ A :class:`StackedMLP` holds R copies of ``agents.networks.mlp`` with every param
 along a leading run axis: layer weights (R, out, in) (nn.Linear's layout, one matrix per run)
 and biases (R, 1, out). Its forward takes x (R, B, in) and computes each layer as one batched
 matmul with the bias fused in (``torch.baddbmm``), ReLU in place. :class:`StackedActor` and
-:class:`StackedCritic` wrap it as agents.networks' ``Actor`` and ``Critic`` do, and export run r
-as one of those (``export(r)``), so a cohort run can be saved as today's opponent files.
-
-Training helpers, per run: :func:`adam` (torch's fused Adam, eps 1e-5;
-Adam is elementwise, so one Adam over stacked tensors is R Adams), :func:`clip_grad_norm_`
-(``nn.utils.clip_grad_norm_`` computed per run over all of that run's parameters, never across
-runs), :func:`masked_step` (an Adam step that leaves inactive runs, e.g. a failed one,
-untouched) and :func:`clipped_step`.
+:class:`StackedCritic` wrap it as agents.networks' ``Actor`` and ``Critic`` do; each stack
+exports run r as its single-run network (``export(r)``, e.g. for an opponent file) and loads
+run r from one (``load_run(r, state_dict)``). Their optimiser, with the per-run gradient clip,
+is agents/optim.py's ``StackedAdam``.
 
 ``precision="bf16"`` runs the matmuls in bfloat16: weights and input are cast per forward,
 activations stay bf16 between layers (ReLU on their int16 view, :class:`_ReLU16`), the output
@@ -39,7 +35,7 @@ threads MKL splits a batch of 1 and a batch of 3 differently, and the gradients 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
@@ -56,8 +52,7 @@ def _padded(n: int) -> int:
 
 
 def seeded(seeds: Sequence[int], build: Callable[[], Any]) -> list[Any]:
-    """``build()`` once per seed under ``torch.manual_seed(seed)``, as today's single run builds
-    its networks (agents/train.py seeds, then makes the learner); the global RNG is saved and
+    """``build()`` once per seed under ``torch.manual_seed(seed)``; the global RNG is saved and
     restored around it (``torch.random.fork_rng``), so this makes no net global draws."""
     out = []
     for seed in seeds:
@@ -180,6 +175,10 @@ class StackedCritic(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs).squeeze(-1)
 
+    def load_run(self, r: int, state_dict: dict[str, torch.Tensor]) -> None:
+        """Set run r from an ``agents.networks.Critic`` state_dict."""
+        self.net.load_run(r, {k.removeprefix("net."): v for k, v in state_dict.items()})
+
     def export(self, r: int) -> Critic:
         """Run r as an ``agents.networks.Critic``."""
         n = self.net
@@ -215,7 +214,12 @@ class StackedActor(nn.Module):
 
     def log_prob_entropy(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """log pi(a|s) and the entropy at s, each (R, B), as ``Actor.log_prob_entropy``."""
-        return gaussian_log_prob_entropy(*self(obs), actions)
+        mean, log_std = self(obs)
+        return gaussian_log_prob_entropy(mean, log_std, actions)
+
+    def load_run(self, r: int, state_dict: dict[str, torch.Tensor]) -> None:
+        """Set run r from an ``agents.networks.Actor`` state_dict."""
+        self.net.load_run(r, {k.removeprefix("net."): v for k, v in state_dict.items()})
 
     def export(self, r: int) -> Actor:
         """Run r as an ``agents.networks.Actor`` (``league.policy.save_policy`` takes it)."""
@@ -226,68 +230,4 @@ class StackedActor(nn.Module):
         return actor
 
 
-# --- per-run optimisation ----------------------------------------------------------------
-
-def adam(module: nn.Module, lr: float) -> torch.optim.Adam:
-    """Adam (eps 1e-5, fused CPU kernel) over stacked parameters: R Adams in one, since Adam is elementwise."""
-    return torch.optim.Adam(module.parameters(), lr=lr, eps=1e-5, fused=True)
-
-
-@torch.no_grad()
-def clip_grad_norm_(parameters: Iterable[torch.Tensor], max_norm: float) -> torch.Tensor:
-    """``nn.utils.clip_grad_norm_`` per run: run r's gradients (row r of every stacked tensor) are
-    scaled by min(1, max_norm / (||g_r|| + 1e-6)), ||g_r|| over all of run r's parameters.
-    Returns the per-run norms before clipping, (R,)."""
-    grads = [p.grad for p in parameters if p.grad is not None]
-    runs = grads[0].shape[0]
-    # Sum the squares parameter by parameter (elementwise over runs): a reduction across a stacked
-    # (parameters, runs) tensor would add in an order that depends on R.
-    total_sq = torch.zeros(runs)
-    for g in grads:
-        total_sq = total_sq + torch.linalg.vector_norm(g.reshape(runs, -1), dim=1).square()
-    total = total_sq.sqrt()
-    coef = (max_norm / (total + 1e-6)).clamp(max=1.0)
-    for g in grads:
-        g.mul_(coef.view(runs, *[1] * (g.dim() - 1)))
-    return total
-
-
-@torch.no_grad()
-def masked_step(optimizer: torch.optim.Optimizer, active: torch.Tensor | None = None) -> None:
-    """``optimizer.step()`` for the runs where ``active`` (bool, (R,)) is true; the others' parameters
-    and Adam moments are left bitwise unchanged (Adam is elementwise, so active runs step exactly
-    as without the mask). Adam's step count is one per tensor, so it advances for every run:
-    meant for dropping a run, not for pausing one that resumes later."""
-    if active is None or bool(active.all()):
-        optimizer.step()
-        return
-    frozen = (~active).nonzero().squeeze(1)
-    saved = []
-    for group in optimizer.param_groups:
-        for p in group["params"]:
-            state = optimizer.state.get(p, {})
-            moments = {k: v[frozen].clone() for k, v in state.items() if torch.is_tensor(v) and v.shape == p.shape}
-            saved.append((p, p[frozen].clone(), moments))
-    optimizer.step()
-    for p, value, moments in saved:
-        p[frozen] = value
-        state = optimizer.state[p]
-        for k in ("exp_avg", "exp_avg_sq", "max_exp_avg_sq"):
-            if k in state:
-                state[k][frozen] = moments[k] if k in moments else 0.0
-
-
-def clipped_step(optimizer: torch.optim.Optimizer, module: nn.Module, loss: torch.Tensor, max_grad_norm: float,
-                 active: torch.Tensor | None = None) -> torch.Tensor:
-    """One clipped optimiser step per run for per-run losses (R,): backpropagate their sum (so run r's
-    gradient is its own loss's), clip each run's gradient norm, step the active runs. Returns the norms (R,)."""
-    optimizer.zero_grad(set_to_none=True)
-    loss.sum().backward()
-    norms = clip_grad_norm_(module.parameters(), max_grad_norm)
-    masked_step(optimizer, active)
-    return norms
-
-
-__all__ = ["ALIGN", "StackedMLP", "StackedActor", "StackedCritic", "seeded", "adam", "clip_grad_norm_",
-           "masked_step", "clipped_step"]
-
+StackedNet = StackedMLP | StackedActor | StackedCritic  # every stack exports and loads run r (export, load_run)

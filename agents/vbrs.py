@@ -26,20 +26,17 @@ With beta = 0 this is exactly PPO plus an unused main critic: VBRS is critic-sid
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
-from typing import Any
+from dataclasses import dataclass
 
 import torch
-from torch import nn
 
 from agents.config import TrainConfig
 from agents.critic import td_loss, td_update, values
 from agents.gae import explained_variance, gae
 from agents.learner import Learner, Stats
-from agents.networks import Critic
+from agents.optim import StackedAdam
 from agents.rollout import Rollout
-from agents.stacked import adam
-from duel2d import OBS_DIM
+from agents.runaxis import RunAxis, RunState
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig, param
 
@@ -56,26 +53,37 @@ class VBRSConfig(TomlConfig):
     beta0: float = param(0.0, "beta before the first iteration", low=0.0)
 
 
-@dataclass(frozen=True)
-class BetaSchedule:
-    """State of the beta schedule after iteration ``k`` (k = 0: before any)."""
+@dataclass
+class BetaSchedule(RunState):
+    """Each run's beta schedule after its iteration ``k`` (k = 0: before any); every field (R,), float64
+    but for ``k``."""
 
-    k: int = 0
-    lbar: float = math.nan        # Lbar_k
-    confidence: float = math.nan  # c_k
-    target: float = math.nan      # beta*_k
-    beta: float = 0.0             # beta_k
+    k: torch.Tensor
+    lbar: torch.Tensor        # Lbar_k
+    confidence: torch.Tensor  # c_k
+    target: torch.Tensor      # beta*_k
+    beta: torch.Tensor        # beta_k
+
+    @classmethod
+    def start(cls, runs: int, beta0: float) -> BetaSchedule:
+        def nan() -> torch.Tensor:
+            return torch.full((runs,), math.nan, dtype=torch.float64)
+        return cls(torch.zeros(runs, dtype=torch.int64), nan(), nan(), nan(),
+                   torch.full((runs,), beta0, dtype=torch.float64))
 
 
-def beta_step(state: BetaSchedule, loss: float, cfg: VBRSConfig, fixed: bool = False) -> BetaSchedule:
-    """One step of step 3 above with L_k = ``loss``; ``fixed`` holds beta at beta_max."""
-    lbar = loss if state.k == 0 else (1.0 - cfg.rho) * state.lbar + cfg.rho * loss
-    confidence = math.exp(-lbar / cfg.l0)
+def beta_step(state: BetaSchedule, loss: torch.Tensor, cfg: VBRSConfig, fixed: bool = False) -> BetaSchedule:
+    """One step of step 3 above with L_k = ``loss`` (R,); ``fixed`` holds beta at beta_max."""
+    loss = loss.double()
+    lbar = torch.where(state.k == 0, loss, (1.0 - cfg.rho) * state.lbar + cfg.rho * loss)
+    # math.exp run by run: torch's vectorised exp and its scalar tail round differently, so a
+    # run's confidence would depend on the size of its cohort.
+    confidence = torch.tensor([math.exp(-x / cfg.l0) for x in lbar.tolist()], dtype=torch.float64)
     target = cfg.beta_max * confidence
     if fixed:
-        beta = cfg.beta_max
+        beta = torch.full_like(state.beta, cfg.beta_max)
     else:
-        beta = state.beta + min(max(cfg.tau * (target - state.beta), -cfg.dbeta), cfg.dbeta)
+        beta = state.beta + (cfg.tau * (target - state.beta)).clamp(-cfg.dbeta, cfg.dbeta)
     return BetaSchedule(state.k + 1, lbar, confidence, target, beta)
 
 
@@ -85,56 +93,43 @@ def shaped_reward(rewards: torch.Tensor, main_next_values: torch.Tensor, termina
     return rewards + beta * (1.0 - terminated) * main_next_values
 
 
-class VBRS(Learner):
+class VBRS(Learner[VBRSConfig]):
     """``self.critic`` is the auxiliary critic V_x (it feeds the actor); ``self.main`` is V_m."""
 
     fixed = False  # VBRSFixed holds beta at beta_max
+    losses = (*Learner.losses, "main_critic_loss")
 
-    def __init__(self, hp: TrainConfig, cfg: VBRSConfig, seeds, generators, duel_config: DuelConfig):
-        super().__init__(hp, cfg, seeds, generators, duel_config)
-        self.main_opt = adam(self.main, hp.critic_lr)
-        self.schedules = [BetaSchedule(beta=cfg.beta0) for _ in seeds]
-
-    def networks(self) -> dict[str, nn.Module]:
-        return {**super().networks(), "main": Critic(OBS_DIM, self.hp.hidden_units, self.hp.hidden_layers)}
+    def __init__(self, hp: TrainConfig, cfg: VBRSConfig, axis: RunAxis, duel_config: DuelConfig):
+        super().__init__(hp, cfg, axis, duel_config)
+        self.main = self.new_critic()  # drawn after the actor and V_x, as a single run draws them
+        self.main_opt = StackedAdam(self.main, hp.critic_lr, hp.max_grad_norm, axis)
+        self.schedule = BetaSchedule.start(len(axis), cfg.beta0)
 
     @property
     def beta(self) -> torch.Tensor:
         """beta_k of each run, (R,)."""
-        return torch.tensor([schedule.beta for schedule in self.schedules], dtype=torch.float64)
+        return self.schedule.beta
 
     def update(self, batch: Rollout) -> Stats:
-        hp, flat = self.hp, batch.flat
-        # 1. Main critic V_m on the preset reward r (masked TD target).
+        hp, cfg = self.hp, self.cfg
+        # 1. Main critic V_m fitted to the preset reward r (masked TD target).
         v_m, v_m_next = values(self.main, batch)
         main_ev = explained_variance(v_m, v_m + gae(batch.rewards, v_m, v_m_next, batch.terminated, batch.dones,
                                                     hp.gamma, hp.gae_lambda))
-        main_loss = td_update(self.main, self.main_opt, flat(batch.obs), flat(batch.rewards),
-                              flat(batch.next_obs), flat(batch.terminated), hp, self.generators, self.active)
-        # 2. L_k after the update; 3. each run's beta schedule.
+        main_loss = td_update(self.main, self.main_opt, batch, batch.rewards, hp)
+        # 2. L_k, V_m's TD loss after its update; 3. each training run's beta schedule steps.
         v_m, v_m_next = values(self.main, batch)
         loss_k = td_loss(v_m, v_m_next, batch.rewards, batch.terminated, hp.gamma)
-        self.schedules = [beta_step(schedule, float(loss), self.cfg, self.fixed) if active else schedule
-                          for schedule, loss, active in zip(self.schedules, loss_k, self.active)]
-        # 4. Shaped reward with the updated V_m, detached, 0 at terminal s'.
-        beta = self.beta.float().view(-1, 1, 1)
-        shaped = shaped_reward(batch.rewards, v_m_next, batch.terminated, beta)
-        # 5. V_x on r~ feeds GAE over delta~, then the actor update.
+        self.schedule = self.axis.where_active(beta_step(self.schedule, loss_k, cfg, self.fixed), self.schedule)
+        # 4. Shaped reward r~ with the updated V_m, detached, 0 at terminal s'.
+        shaped = shaped_reward(batch.rewards, v_m_next, batch.terminated, self.beta.float().view(-1, 1, 1))
+        # 5. V_x fitted to r~ feeds GAE over delta~, then the actor update.
         stats = self.policy_step(batch, shaped)
-        column = lambda name: torch.tensor([getattr(s, name) for s in self.schedules])  # noqa: E731
-        stats.update(main_critic_loss=main_loss, main_td_loss=loss_k, main_td_loss_ema=column("lbar"),
-                     main_ev=main_ev, confidence=column("confidence"), beta_target=column("target"),
+        schedule = self.schedule
+        stats.update(main_critic_loss=main_loss, main_td_loss=loss_k, main_td_loss_ema=schedule.lbar.float(),
+                     main_ev=main_ev, confidence=schedule.confidence.float(), beta_target=schedule.target.float(),
                      shaping_mean=(shaped - batch.rewards).flatten(1).mean(dim=1))
         return stats
-
-    def components(self) -> dict[str, Any]:
-        return {**super().components(), "main": self.main, "main_opt": self.main_opt}
-
-    def extra_run_state(self, r: int) -> dict[str, Any]:
-        return {"schedule": asdict(self.schedules[r])}
-
-    def load_extra_run_state(self, r: int, state: dict[str, Any]) -> None:
-        self.schedules[r] = BetaSchedule(**state["schedule"])
 
 
 class VBRSFixed(VBRS):

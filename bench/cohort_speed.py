@@ -9,14 +9,14 @@ forward and backward, gradient-norm clip 0.5, Adam), then the actor takes PPO's 
 agents/actor.py (clipped surrogate and entropy bonus, forward and backward, clip, Adam); 5 x 128
 ReLU networks. ``samples/s`` = R x 1024 / step time.
 
-- ``nn fp32`` (the baseline, R = 1): today's agents.networks modules and agents.optim (fused
-  Adam). R single runs take R times as long, so its samples/s is theirs too.
+- ``nn fp32`` (the baseline, R = 1): agents.networks modules with torch's fused Adam and
+  ``clip_grad_norm_``. R single runs take R times as long, so its samples/s is theirs too.
 - ``nn bf16 autocast`` (R = 1): the same under ``torch.autocast("cpu", torch.bfloat16)``.
 - ``stacked fp32`` / ``stacked bf16``: agents.stacked (baddbmm with the bias fused, bf16
-  activations between layers, ReLU in place on their int16 view), per-run clipping, one fused
-  Adam per network; ``stacked bf16 R=1, 2, 4``: the same for smaller cohorts.
-- ``torch.func``: ``stack_module_state`` + ``vmap(functional_call)`` of today's mlp over the
-  same stacked parameters (its clipping and Adam as agents.stacked's).
+  activations between layers, ReLU in place on their int16 view) with agents.optim's
+  StackedAdam (per-run clipping, one fused Adam per network); ``stacked bf16 R=1, 2, 4``: the same for smaller cohorts.
+- ``torch.func``: ``stack_module_state`` + ``vmap(functional_call)`` of agents.networks' mlp over
+  the same stacked parameters (its clipping and Adam agents.optim's).
 - the ladder of cheap fixes at R = 10, bf16: ``bmm, bias add, ReLU out of place``, then
   ``+ bias fused into baddbmm``, ``+ ReLU in place`` (torch's bf16 relu_), and agents.stacked
   (``+`` the int16-view ReLU); beside them ``fp32 activations`` (each layer's output cast back
@@ -46,9 +46,11 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
-from agents import optim, stacked
+from agents import stacked
 from agents.gae import td_target
 from agents.networks import Actor, Critic
+from agents.optim import StackedAdam
+from agents.runaxis import RunAxis
 from agents.stacked import StackedActor, StackedCritic, StackedMLP
 
 OBS, ACT, B = 28, 2, 1024
@@ -86,7 +88,7 @@ def minibatch(runs: int, seed: int = 0) -> dict[str, torch.Tensor]:
             "advantages": torch.randn(runs, B, generator=g)}
 
 
-# --- the step, for today's modules (one run) and for stacks (R runs) ----------------------
+# --- the step, for plain modules (one run) and for stacks (R runs) ------------------------
 
 def critic_loss(critic: nn.Module, d: dict, forward: Callable = lambda f: f()) -> torch.Tensor:
     with torch.no_grad():
@@ -104,9 +106,10 @@ def actor_loss(actor: nn.Module, d: dict, forward: Callable = lambda f: f()) -> 
 
 
 def nn_step(bf16: bool) -> Callable[[], None]:
-    """Today's single run: agents.networks modules, agents.optim.clipped_step."""
+    """A single run: agents.networks modules, torch's fused Adam (eps 1e-5) and gradient clip."""
     actor, c1, c2 = Actor(OBS, ACT), Critic(OBS), Critic(OBS)
-    opts = [optim.adam(actor, 3e-4), optim.adam(c1, 1e-3), optim.adam(c2, 1e-3)]
+    opts = [torch.optim.Adam(net.parameters(), lr=lr, eps=1e-5, fused=True)
+            for net, lr in ((actor, 3e-4), (c1, 1e-3), (c2, 1e-3))]
     d = {k: v[0] for k, v in minibatch(1).items()}
 
     def forward(f):
@@ -116,15 +119,27 @@ def nn_step(bf16: bool) -> Callable[[], None]:
             out = f()
         return tuple(o.float() for o in out) if isinstance(out, tuple) else out.float()
 
+    def clipped_step(opt: torch.optim.Optimizer, net: nn.Module, loss: torch.Tensor) -> None:
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(net.parameters(), MAX_NORM)
+        opt.step()
+
     def step():
         for critic, opt in ((c1, opts[1]), (c2, opts[2])):
-            optim.clipped_step(opt, critic, critic_loss(critic, d, forward), MAX_NORM)
-        optim.clipped_step(opts[0], actor, actor_loss(actor, d, forward), MAX_NORM)
+            clipped_step(opt, critic, critic_loss(critic, d, forward))
+        clipped_step(opts[0], actor, actor_loss(actor, d, forward))
     return step
 
 
+def stacked_opts(runs: int, actor: nn.Module, c1: nn.Module, c2: nn.Module) -> list[StackedAdam]:
+    """The cohort's optimisers of the actor and both critics (agents.optim), every run training."""
+    axis = RunAxis(range(runs))
+    return [StackedAdam(net, lr, MAX_NORM, axis) for net, lr in ((actor, 3e-4), (c1, 1e-3), (c2, 1e-3))]
+
+
 def stacked_nets(runs: int, precision: str, mlp_class: type = StackedMLP) -> tuple[nn.Module, nn.Module, nn.Module]:
-    """Actor and two critics of R runs, run r seeded as today's run r (agents/train.py)."""
+    """Actor and two critics of R runs, run r's seeded r."""
     nets = stacked.seeded(range(runs), lambda: (Actor(OBS, ACT), Critic(OBS), Critic(OBS)))
     actor = StackedActor(mlp_class.from_modules([n[0].net for n in nets], precision), ACT)
     critics = [StackedCritic(mlp_class.from_modules([n[i].net for n in nets], precision)) for i in (1, 2)]
@@ -141,14 +156,14 @@ def stacked_step(runs: int, precision: str = "bf16", chunk: int | None = None, m
         actor, c1, c2 = stacked_nets(min(chunk, runs - start), precision, mlp_class)
         if wrap is not None:
             actor.net, c1.net, c2.net = wrap(actor.net), wrap(c1.net), wrap(c2.net)
-        opts = [stacked.adam(actor, 3e-4), stacked.adam(c1, 1e-3), stacked.adam(c2, 1e-3)]
+        opts = stacked_opts(min(chunk, runs - start), actor, c1, c2)
         parts.append((actor, c1, c2, opts, {k: v[start:start + chunk] for k, v in data.items()}))
 
     def step():
         for actor, c1, c2, opts, d in parts:
             for critic, opt in ((c1, opts[1]), (c2, opts[2])):
-                stacked.clipped_step(opt, critic, critic_loss(critic, d), MAX_NORM)
-            stacked.clipped_step(opts[0], actor, actor_loss(actor, d), MAX_NORM)
+                opt.step(critic_loss(critic, d))
+            opts[0].step(actor_loss(actor, d))
     return step
 
 
@@ -212,13 +227,13 @@ def func_step(runs: int, precision: str) -> Callable[[], None]:
     nets = stacked.seeded(range(runs), lambda: (Actor(OBS, ACT), Critic(OBS), Critic(OBS)))
     actor = StackedActor(FuncMLP([n[0].net for n in nets], precision), ACT)
     c1, c2 = (StackedCritic(FuncMLP([n[i].net for n in nets], precision)) for i in (1, 2))
-    opts = [stacked.adam(actor, 3e-4), stacked.adam(c1, 1e-3), stacked.adam(c2, 1e-3)]
+    opts = stacked_opts(runs, actor, c1, c2)
     d = minibatch(runs)
 
     def step():
         for critic, opt in ((c1, opts[1]), (c2, opts[2])):
-            stacked.clipped_step(opt, critic, critic_loss(critic, d), MAX_NORM)
-        stacked.clipped_step(opts[0], actor, actor_loss(actor, d), MAX_NORM)
+            opt.step(critic_loss(critic, d))
+        opts[0].step(actor_loss(actor, d))
     return step
 
 

@@ -39,9 +39,12 @@ import torch
 from cohort_speed import gemm_gflops  # bench/, the same GEMM timing
 from torch import nn
 
+from agents.cohort import Cohort
 from agents.config import TrainConfig
+from agents.evaluation import evaluate_together
 from agents.methods import EgoConfig, RunSpec
-from agents.train import Cohort, evaluate_together, opponent_factory, train_cohort
+from agents.opponents import opponent_factory
+from agents.train import train_cohort
 from duel2d import ACT_DIM, OBS_DIM
 from league.policy import load_opponent
 
@@ -84,11 +87,10 @@ def make_cohort(method: str, hp: TrainConfig, runs: int, opponent: str) -> Cohor
 def time_cohort(cohort: Cohort, iterations: int) -> tuple[float, float, float]:
     """Env steps/s of ``iterations`` iterations over all runs, and the median rollout and update seconds."""
     rollouts, updates = [], []
-    active = cohort.active()
     start = time.perf_counter()
     for _ in range(iterations):
         t0 = time.perf_counter()
-        batch = cohort.collector.collect(cohort.learner.actor, cohort.generators, active)
+        batch = cohort.collector.collect(cohort.learner.actor, cohort.axis)
         t1 = time.perf_counter()
         cohort.learner.update(batch)
         rollouts.append(t1 - t0)

@@ -46,6 +46,7 @@ from agents.config import TrainConfig, differing_keys
 from agents.methods import RunSpec, make_learner
 from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import progress_enabled
+from agents.runaxis import RunAxis
 from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir, write_csv
 from agents.stacked import StackedActor
 from agents.train import (
@@ -287,7 +288,7 @@ def exploiter_runs(seed: int, k: int, cfg: HardeningConfig) -> list[RunSpec]:
 
 def fresh_b_state(b_hp: TrainConfig, run: RunSpec, actor: Actor, duel_config: DuelConfig) -> dict[str, Any]:
     """Round 1's warm start: the start's actor, and the critic and optimisers B's run would start with."""
-    learner = make_learner("ppo", b_hp, None, [run.seed], [torch.Generator()], duel_config)
+    learner = make_learner("ppo", b_hp, None, RunAxis([run.seed]), duel_config)
     state = learner.run_state(0)
     state["components"]["actor"] = {k: v.detach().clone() for k, v in actor.state_dict().items()}
     return state

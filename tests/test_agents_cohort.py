@@ -1,4 +1,4 @@
-"""Cohort training (agents/train.py): runs trained together give exactly what each gives alone,
+"""Cohort training (agents/cohort.py, agents/train.py): runs trained together give exactly what each gives alone,
 resume exactly after a kill, and a run that fails stops alone."""
 
 from __future__ import annotations
@@ -9,8 +9,9 @@ import shutil
 import pytest
 import torch
 
+from agents.cohort import Cohort
 from agents.methods import METHODS, EgoConfig, RunSpec
-from agents.train import Cohort, train_cohort, train_ego
+from agents.train import train_cohort, train_ego
 
 TINY = """num_envs = 4
 num_steps = 32

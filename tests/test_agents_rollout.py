@@ -12,6 +12,7 @@ from torch.distributions import Normal
 
 from agents.networks import Actor, Critic
 from agents.rollout import RolloutCollector
+from agents.runaxis import RunAxis
 from agents.stacked import StackedActor
 from duel2d import DuelConfig, DuelVectorEnv
 from duel2d.scripted import make_policy
@@ -67,7 +68,7 @@ def test_rollout_stores_final_observations_and_flags():
     torch.manual_seed(0)
     actor = Actor(28, 2)
     stacked = StackedActor.from_actors([actor])
-    cohort = collector.collect(stacked, [torch.Generator().manual_seed(0)], np.ones(1, dtype=bool))
+    cohort = collector.collect(stacked, RunAxis([0]))
     assert cohort.obs.shape == (1, 12, 3, 28) and cohort.next_obs.shape == (1, 12, 3, 28)
     batch = SimpleNamespace(**{k: getattr(cohort, k)[0] for k in ("obs", "actions", "logprobs", "rewards", "terminated",
                                                                "truncated", "next_obs", "episodes_per_step",
@@ -104,12 +105,11 @@ def test_collector_state_round_trip_continues_exactly():
     config = DuelConfig(max_cycles=40)  # episodes end inside the rollouts
     a = RolloutCollector(DuelVectorEnv(3, config, seed=5), [make_policy("bouncing", 1)], num_steps=50)
     actor = StackedActor.from_actors([Actor(28, 2, hidden_units=16, hidden_layers=1)])
-    active = np.ones(1, dtype=bool)
-    a.collect(actor, [torch.Generator().manual_seed(0)], active)
+    a.collect(actor, RunAxis([0]))
     state = a.run_state(0)
     b = RolloutCollector(DuelVectorEnv(3, config, seed=99), [make_policy("bouncing", 7)], num_steps=50)
     b.load_run_state(0, state)
-    first, second = (c.collect(actor, [torch.Generator().manual_seed(1)], active) for c in (a, b))
+    first, second = (c.collect(actor, RunAxis([1])) for c in (a, b))
     for name in ("obs", "actions", "rewards", "terminated", "truncated", "next_obs"):
         assert torch.equal(getattr(first, name), getattr(second, name)), name
     assert first.truncated.sum() > 0

@@ -18,10 +18,11 @@ from torch import nn
 from agents.bsrs import BSRS, BSRSConfig, bsrs_reward
 from agents.config import TrainConfig
 from agents.critic import values
+from agents.optim import StackedAdam
 from agents.pbrs import PBRSConfig, attack_angle_and_distance, pbrs_reward, potential
 from agents.rnd import RND, RNDConfig
 from agents.rollout import Rollout
-from agents.stacked import adam
+from agents.runaxis import RunAxis
 from agents.vbrs import VBRS, BetaSchedule, VBRSConfig, VBRSFixed, beta_step, shaped_reward
 from duel2d.physics import DuelConfig
 
@@ -57,7 +58,16 @@ def make_batch(seed: int = 0, terminated=None, truncated=None) -> Rollout:
 
 def learner_of(klass, hp, cfg, seed: int = 0):
     """A cohort of one run of ``klass``, its networks initialised from ``seed``."""
-    return klass(hp, cfg, [seed], [torch.Generator().manual_seed(0)], DuelConfig())
+    return klass(hp, cfg, RunAxis([seed]), DuelConfig())
+
+
+def start(beta0: float = 0.0) -> BetaSchedule:
+    return BetaSchedule.start(1, beta0)
+
+
+def step_one_run(state: BetaSchedule, loss: float, cfg: VBRSConfig, fixed: bool = False) -> BetaSchedule:
+    """beta_step for a cohort of one, L_k = ``loss``."""
+    return beta_step(state, torch.tensor([loss], dtype=torch.float64), cfg, fixed)
 
 
 class Probe(nn.Module):
@@ -90,51 +100,51 @@ def test_beta_schedule_by_hand():
         step = TAU * (target[k] - beta[-1])  # all below dbeta = 0.0005 here, so no clipping
         assert abs(step) < DBETA
         beta.append(beta[-1] + step)
-    state = BetaSchedule()
+    state = start()
     for k, loss in enumerate(losses):
-        state = beta_step(state, loss, cfg)
-        assert state.k == k + 1
-        assert state.lbar == pytest.approx(lbar[k], rel=1e-12)
-        assert state.confidence == pytest.approx(conf[k], rel=1e-12)
-        assert state.target == pytest.approx(target[k], rel=1e-12)
-        assert state.beta == pytest.approx(beta[k + 1], rel=1e-12)
+        state = step_one_run(state, loss, cfg)
+        assert int(state.k[0]) == k + 1
+        assert float(state.lbar[0]) == pytest.approx(lbar[k], rel=1e-12)
+        assert float(state.confidence[0]) == pytest.approx(conf[k], rel=1e-12)
+        assert float(state.target[0]) == pytest.approx(target[k], rel=1e-12)
+        assert float(state.beta[0]) == pytest.approx(beta[k + 1], rel=1e-12)
     assert lbar[2] == pytest.approx(1.8775)
     assert beta[1] == pytest.approx(0.1 * 0.01 * math.exp(-2.0))
 
 
 def test_beta_is_rate_limited_both_ways():
     cfg = VBRSConfig(beta_max=0.05)
-    state = BetaSchedule()
+    state = start()
     # A tiny loss: confidence ~1, target ~0.05; tau (0.05 - beta) > dbeta while beta < 0.045,
     # so beta climbs by exactly dbeta = 0.0005 per iteration.
     for k in range(1, 21):
-        state = beta_step(state, 1e-9, cfg)
-        assert state.beta == pytest.approx(k * DBETA, rel=1e-9)
-    assert state.beta == pytest.approx(0.01)
+        state = step_one_run(state, 1e-9, cfg)
+        assert float(state.beta[0]) == pytest.approx(k * DBETA, rel=1e-9)
+    assert float(state.beta[0]) == pytest.approx(0.01)
     # A huge loss: Lbar = 0.95 Lbar + 0.05 * 1e6 makes the confidence and the target 0;
     # tau (0 - beta) = -0.001 is clipped to -dbeta while beta > 0.005, then beta shrinks by 10%.
     for k in range(1, 11):
-        state = beta_step(state, 1e6, cfg)
-        assert state.target == 0.0
-        assert state.beta == pytest.approx(0.01 - k * DBETA, rel=1e-9)
-    state = beta_step(state, 1e6, cfg)
-    assert state.beta == pytest.approx(0.005 - 0.1 * 0.005, rel=1e-9)
+        state = step_one_run(state, 1e6, cfg)
+        assert float(state.target[0]) == 0.0
+        assert float(state.beta[0]) == pytest.approx(0.01 - k * DBETA, rel=1e-9)
+    state = step_one_run(state, 1e6, cfg)
+    assert float(state.beta[0]) == pytest.approx(0.005 - 0.1 * 0.005, rel=1e-9)
 
 
 def test_beta_moves_a_tenth_of_the_way_below_the_limit():
     cfg = VBRSConfig(beta_max=0.002)
-    state = beta_step(BetaSchedule(), 0.0, cfg)  # c = 1, target 0.002, tau * 0.002 = 0.0002 < dbeta
-    assert state.beta == pytest.approx(0.0002)
-    state = beta_step(state, 0.0, cfg)
-    assert state.beta == pytest.approx(0.0002 + 0.1 * (0.002 - 0.0002))
+    state = step_one_run(start(), 0.0, cfg)  # c = 1, target 0.002, tau * 0.002 = 0.0002 < dbeta
+    assert float(state.beta[0]) == pytest.approx(0.0002)
+    state = step_one_run(state, 0.0, cfg)
+    assert float(state.beta[0]) == pytest.approx(0.0002 + 0.1 * (0.002 - 0.0002))
 
 
 def test_vbrs_fixed_keeps_beta_max():
     cfg = VBRSConfig()
-    state = BetaSchedule()
+    state = start()
     for loss in [5.0, 0.0, 100.0, 0.3]:
-        state = beta_step(state, loss, cfg, fixed=True)
-        assert state.beta == BETA_MAX
+        state = step_one_run(state, loss, cfg, fixed=True)
+        assert float(state.beta[0]) == BETA_MAX
 
 
 def test_shaped_reward_formula():
@@ -149,7 +159,8 @@ def vbrs_with_probes(fixed=False):
     learner = learner_of(VBRSFixed if fixed else VBRS, hp, VBRSConfig())
     learner.main, learner.critic = Probe(), Probe()
     learner.critic.w.data.fill_(0.5)  # V_x = 0.5 (s_0 + 2 s_1), V_m = s_0 + 2 s_1
-    learner.main_opt, learner.critic_opt = adam(learner.main, 0.0), adam(learner.critic, 0.0)
+    learner.main_opt, learner.critic_opt = (StackedAdam(critic, 0.0, hp.max_grad_norm, learner.axis)
+                                            for critic in (learner.main, learner.critic))
     return learner
 
 
@@ -194,7 +205,7 @@ def test_vbrs_update_targets_shaped_reward_and_advantages_by_hand():
     learner.update(batch2)
     lbar_2 = 0.95 * loss_1 + 0.05 * loss_2
     beta_2 = beta_1 + max(min(TAU * (BETA_MAX * math.exp(-lbar_2) - beta_1), DBETA), -DBETA)
-    assert learner.schedules[0].lbar == pytest.approx(lbar_2, rel=1e-5)
+    assert float(learner.schedule.lbar[0]) == pytest.approx(lbar_2, rel=1e-5)
     assert float(learner.beta[0]) == pytest.approx(beta_2, rel=1e-6)
 
 
@@ -292,7 +303,7 @@ def test_rnd_novelty_falls_on_familiar_states_and_stays_high_on_new_ones():
     learner = learner_of(RND, hp, RNDConfig())
     g = torch.Generator().manual_seed(1)
     familiar = torch.rand((1, 1024, 28), generator=g) * 0.5          # one corner of observation space
-    learner.obs_rms.update(familiar)
+    learner.obs_rms = learner.obs_rms.updated(familiar)
     x_familiar = learner.normalise(familiar)
     with torch.no_grad():
         start = learner.prediction_error(x_familiar).mean().item()
@@ -323,7 +334,7 @@ def test_rnd_reward_is_r_plus_scaled_intrinsic():
     for t in range(T):
         running = 0.99 * running + e[0, t]
         returns[t] = running
-    std = torch.sqrt(learner.return_rms.var)
-    assert learner.return_rms.mean.item() == pytest.approx(returns.mean().item() * 10 / (10 + 1e-4), rel=1e-4)
+    std = torch.sqrt(learner.int_returns.rms.var)
+    assert learner.int_returns.rms.mean.item() == pytest.approx(returns.mean().item() * 10 / (10 + 1e-4), rel=1e-4)
     expected = batch.rewards + 0.1 * (e / std).float()
     assert torch.allclose(learner.last["reward"], expected, rtol=1e-3, atol=1e-4)

@@ -1,4 +1,5 @@
-"""agents/stacked.py: R runs of one network as one computation (the cohort's foundation).
+"""agents/stacked.py and agents/optim.py: R runs of one network and its optimiser as one computation
+(the cohort's foundation).
 
 (a) run r starts exactly where today's single run starts; (b) the fp32 stack computes what R
 separate modules do (to the tolerance measured below); (c) run r's numbers are bitwise the same
@@ -16,6 +17,8 @@ from agents.config import TrainConfig
 from agents.gae import td_target
 from agents.methods import make_learner
 from agents.networks import Actor, Critic, mlp
+from agents.optim import StackedAdam, clip_grad_norm_
+from agents.runaxis import RunAxis
 from agents.stacked import ALIGN, StackedActor, StackedCritic, StackedMLP
 from agents.vbrs import VBRSConfig
 from duel2d.physics import DuelConfig
@@ -84,27 +87,33 @@ def stacked_pair(seeds, precision="fp32"):
             StackedCritic.from_critics([n[1] for n in nets], precision))
 
 
-def train(seeds, precision, steps=2, scale=None, active=None):
-    """Steps of the stacked actor and critic on their runs' minibatches; every intermediate, per run."""
+def train(seeds, precision, steps=2, scale=None, stopped=()):
+    """Steps of the stacked actor and critic on their runs' minibatches; every intermediate, per run.
+    Runs ``stopped`` are stopped on the run axis from the start."""
     actor, critic = stacked_pair(seeds, precision)
+    axis = RunAxis(seeds)
+    for r in stopped:
+        axis.stop(r)
     d = stack_data(seeds)
     trace = []
     for module, loss_fn, lr in ((critic, critic_loss, 1e-3), (actor, actor_loss, 3e-4)):
-        opt = stacked.adam(module, lr)
+        opt = StackedAdam(module, lr, MAX_NORM, axis)
+        grads: list[torch.Tensor] = []  # each parameter's gradient before the clip
+        hooks = [p.register_post_accumulate_grad_hook(lambda p, into=grads: into.append(p.grad.clone()))
+                 for p in module.parameters()]
         for _ in range(steps):
             loss = loss_fn(module, d)
             if scale is not None:
                 loss = loss * scale
-            opt.zero_grad(set_to_none=True)
-            loss.sum().backward()
-            grads = [p.grad.clone() for p in module.parameters()]
-            norms = stacked.clip_grad_norm_(module.parameters(), MAX_NORM)
+            grads.clear()
+            norms = opt.step(loss)
             clipped = [p.grad.clone() for p in module.parameters()]
-            stacked.masked_step(opt, active)
-            trace.append({"loss": loss.detach(), "norms": norms, "grads": grads, "clipped": clipped,
+            trace.append({"loss": loss.detach(), "norms": norms, "grads": list(grads), "clipped": clipped,
                           "params": [p.detach().clone() for p in module.parameters()],
-                          "moments": [opt.state[p][k].clone() for p in module.parameters()
+                          "moments": [opt.adam.state[p][k].clone() for p in module.parameters()
                                       for k in ("exp_avg", "exp_avg_sq")]})
+        for hook in hooks:
+            hook.remove()
         with torch.no_grad():
             trace.append({"out": list(module(d["obs"])) if module is actor else [module(d["obs"])]})
     return trace
@@ -138,7 +147,7 @@ def test_seeded_networks_are_those_of_a_single_run():
     """A run seeded s always built, under torch.manual_seed(s), VBRS's actor, V_x, V_m in that order;
     a cohort's learner starts each run there."""
     seeds = [0, 5]
-    learner = make_learner("vbrs", TrainConfig(), VBRSConfig(), seeds, [torch.Generator() for _ in seeds])
+    learner = make_learner("vbrs", TrainConfig(), VBRSConfig(), RunAxis(seeds))
     for r, seed in enumerate(seeds):
         torch.manual_seed(seed)
         single = (Actor(OBS, ACT), Critic(OBS), Critic(OBS))
@@ -192,10 +201,9 @@ def test_fp32_stack_trains_as_separate_modules():
             assert close(critic(d["obs"])[r], solo_critic(d["obs"][r]))
     for module, solos, loss_fn, lr in ((critic, [n[1] for n in nets], critic_loss, 1e-3),
                                        (actor, [n[0] for n in nets], actor_loss, 3e-4)):
-        opt = stacked.adam(module, lr)
+        opt = StackedAdam(module, lr, MAX_NORM, RunAxis(seeds))
         loss = loss_fn(module, d)
-        loss.sum().backward()
-        stacked.clip_grad_norm_(module.parameters(), MAX_NORM)
+        opt.step(loss)  # its gradients stay as clipped
         for r, solo in enumerate(solos):
             solo_opt = torch.optim.Adam(solo.parameters(), lr=lr, eps=1e-5, fused=True)  # a run's own Adam
             solo_loss = loss_fn(solo, {k: v[r] for k, v in d.items()})
@@ -204,8 +212,6 @@ def test_fp32_stack_trains_as_separate_modules():
             torch.nn.utils.clip_grad_norm_(solo.parameters(), MAX_NORM)
             assert_close(module, r, [p.grad for p in solo.parameters()], grads=True)
             solo_opt.step()
-        opt.step()
-        for r, solo in enumerate(solos):
             assert_close(module, r, list(solo.parameters()), atol=STEP_TOL * lr)
 
 
@@ -263,7 +269,7 @@ def test_clip_grad_norm_per_run_is_torchs_on_each_run():
     net = StackedMLP.from_seeds([1, 2], OBS, 1)
     net(torch.randn(2, B, OBS)).square().mul(torch.tensor([100.0, 0.01]).view(2, 1, 1)).sum().backward()
     per_run = [[p.grad[r].clone() for p in net.parameters()] for r in range(2)]
-    norms = stacked.clip_grad_norm_(net.parameters(), MAX_NORM)
+    norms = clip_grad_norm_(list(net.parameters()), MAX_NORM)
     for r, grads in enumerate(per_run):
         params = [torch.nn.Parameter(torch.zeros_like(g)) for g in grads]
         for p, g in zip(params, grads):
@@ -276,7 +282,7 @@ def test_clip_grad_norm_per_run_is_torchs_on_each_run():
 
 def test_a_masked_run_stays_put_and_the_others_step_as_unmasked():
     free = train([1, 2, 3], "fp32")
-    masked = train([1, 2, 3], "fp32", active=torch.tensor([True, False, True]))
+    masked = train([1, 2, 3], "fp32", stopped=[1])
     for r in (0, 2):
         assert all(torch.equal(a, b) for a, b in zip(run_slices(free, r), run_slices(masked, r)))
     actor, critic = stacked_pair([1, 2, 3])

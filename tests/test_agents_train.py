@@ -15,10 +15,13 @@ import pytest
 import torch
 
 from agents.cli import add_train_ego_parser
+from agents.cohort import Cohort
 from agents.config import TrainConfig
+from agents.evaluation import evaluate
 from agents.methods import EgoConfig, RunSpec
+from agents.opponents import opponent_factory
 from agents.progress import Progress
-from agents.train import Cohort, evaluate, opponent_factory, train_ego
+from agents.train import train_ego
 from tomlconfig import ConfigError
 
 TINY = """

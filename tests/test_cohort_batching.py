@@ -1,4 +1,4 @@
-"""A cohort's shared batches (agents/rollout.py, agents/train.py): one DuelVectorEnv holds every
+"""A cohort's shared batches (agents/rollout.py, agents/evaluation.py): one DuelVectorEnv holds every
 run's arenas, copies of one opponent network act in one forward, evaluations play in one batch;
 each run's numbers are those it gets alone."""
 
@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import torch
 
+from agents.evaluation import evaluate, evaluate_together
 from agents.methods import EgoConfig
 from agents.networks import Actor, ActorPolicy, act_together, copies_of_one_actor
 from agents.rollout import PolicyBlocks, RolloutCollector
+from agents.runaxis import RunAxis
 from agents.stacked import StackedActor
-from agents.train import evaluate, evaluate_together
 from duel2d import DuelConfig, DuelVectorEnv
 from duel2d.scripted import make_policy
 
@@ -117,10 +118,8 @@ def test_two_runs_in_one_collector_collect_what_each_collects_alone():
     assert both.opponents.batched
     alone = [RolloutCollector(DuelVectorEnv(3, config, seed=s), [opponent(o)], 50) for s, o in ((0, 4), (30, 5))]
     for _ in range(2):
-        batch = both.collect(StackedActor.from_actors(actors), [torch.Generator().manual_seed(s) for s in (8, 9)],
-                             np.ones(2, dtype=bool))
-        singles = [c.collect(StackedActor.from_actors([a]), [torch.Generator().manual_seed(s)], np.ones(1, dtype=bool))
-                   for c, a, s in zip(alone, actors, (8, 9))]
+        batch = both.collect(StackedActor.from_actors(actors), RunAxis([8, 9]))
+        singles = [c.collect(StackedActor.from_actors([a]), RunAxis([s])) for c, a, s in zip(alone, actors, (8, 9))]
         for name in ("obs", "actions", "rewards", "terminated", "truncated", "next_obs"):
             for r in range(2):
                 assert torch.equal(getattr(batch, name)[r], getattr(singles[r], name)[0]), name
@@ -130,9 +129,8 @@ def test_two_runs_in_one_collector_collect_what_each_collects_alone():
     # Run 1's state goes on exactly in another collector's run 0.
     moved = RolloutCollector(DuelVectorEnv(3, config, seed=77), [opponent(0)], 50)
     moved.load_run_state(0, both.run_state(1))
-    generators = [torch.Generator().manual_seed(2) for _ in range(3)]
-    expected = both.collect(StackedActor.from_actors(actors), generators[:2], np.ones(2, dtype=bool))
-    got = moved.collect(StackedActor.from_actors([actors[1]]), [generators[2]], np.ones(1, dtype=bool))
+    expected = both.collect(StackedActor.from_actors(actors), RunAxis([2, 2]))
+    got = moved.collect(StackedActor.from_actors([actors[1]]), RunAxis([2]))
     assert torch.equal(expected.obs[1], got.obs[0]) and torch.equal(expected.rewards[1], got.rewards[0])
 
 

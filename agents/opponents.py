@@ -1,0 +1,55 @@
+"""A run's frozen opponent: built from its name (scripted) or file, and its identity.
+
+A run names its opponent by a scripted policy's name (duel2d.scripted) or by an opponent
+file. Opponent files belong to the layer above (league.policy), so their loader is passed in
+(:data:`OpponentLoader`): agents never imports the layers built on it. The opponent's
+identity, the sha256 of its network's weights, is what ``[run] opponent_sha256`` records, so
+that a run is never resumed against another opponent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+from agents.methods import TrainError
+from agents.networks import weights_digest
+from agents.rollout import Policy
+from duel2d.physics import DuelConfig
+from duel2d.scripted import SCRIPTED, make_policy
+
+OpponentLoader = Callable[[Path, int], Policy]  # (opponent file, sampling seed) -> policy
+
+
+def opponent_factory(spec: str, duel_config: DuelConfig | None = None,
+                     load_file: OpponentLoader | None = None) -> Callable[[int], Policy]:
+    """``seed -> policy`` for a scripted name (duel2d.scripted) or, with ``load_file``, an opponent file.
+
+    A missing file, or one ``load_file`` refuses, is a :class:`TrainError` now, before
+    anything is written.
+    """
+    if spec in SCRIPTED:
+        return lambda seed: make_policy(spec, seed, duel_config)
+    path = Path(spec)
+    if load_file is None:
+        raise TrainError(f"opponent {spec!r}: not a scripted opponent ({', '.join(SCRIPTED)})")
+    if not path.exists():
+        raise TrainError(f"opponent {spec!r}: no such file (scripted opponents: {', '.join(SCRIPTED)})")
+
+    def load(seed: int) -> Policy:
+        try:
+            return load_file(path, seed)
+        except ValueError as err:  # the loader's refusal names the file and the reason
+            raise TrainError(str(err)) from None
+
+    load(0)
+    return load
+
+
+def opponent_identity(make_opponent: Callable[[int], Policy]) -> str:
+    """What ``[run] opponent_sha256`` records: the sha256 of the opponent network's weights, or ""
+    for an opponent without one (a scripted policy)."""
+    actor = getattr(make_opponent(0), "actor", None)
+    return weights_digest(actor) if isinstance(actor, torch.nn.Module) else ""

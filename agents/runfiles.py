@@ -1,0 +1,194 @@
+"""One run's files while a cohort trains it: resumed or started, appended to, checkpointed.
+
+:class:`RunFiles` writes a run's directory (its files and their formats: agents/rundir.py)
+exactly as the run would write it trained alone: it starts the files anew, resumes from the
+checkpoint (each CSV cut to the rows the checkpoint knows) or extends a finished run from the
+state before its last rollout; then, every iteration, it appends the run's rows and writes its
+checkpoint, and a finished run's final actor. A run of another config or opponent is refused
+(:func:`check_resumable`). :class:`TrainedRun` is what a run ended with. TensorBoard's scalars,
+when asked for, are written beside (:func:`write_scalars`).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from agents.cohort import Counters, Row
+from agents.config import TrainConfig
+from agents.methods import RunSpec, TrainError, resolved_toml
+from agents.networks import Actor
+from agents.rundir import (
+    CsvLog,
+    RunDir,
+    atomic_write,
+    load_checkpoint,
+    resume_differences,
+    save_actor,
+    save_checkpoint,
+)
+from duel2d import ACT_DIM, OBS_DIM
+from duel2d.physics import DuelConfig
+from tomlconfig import TomlConfig
+
+CHECKPOINT_VERSION = 3  # of the checkpoint layout below: a checkpoint of another version is refused
+
+
+def check_resumable(run_dir: RunDir, config_text: str) -> str:
+    """What ``run_dir`` holds for a run of ``config_text``: "new" (nothing to resume), "resume", or
+    "extend" (the same run, stored with fewer episodes: a run's first N episodes do not depend on
+    its length); TrainError if it holds a different run."""
+    if not run_dir.config_path.exists():
+        return "new"
+    stored, requested = run_dir.read_config(), tomllib.loads(config_text)
+    differences, extends = resume_differences(stored, requested)
+    stored_opponent = stored.get("run", {}).get("opponent_sha256")
+    requested_opponent = requested.get("run", {}).get("opponent_sha256")
+    if stored_opponent is not None and stored_opponent != requested_opponent:
+        raise TrainError(f"{run_dir.path} trained against another opponent (weights sha256 "
+                         f"{stored_opponent[:12] or 'none: a scripted one'}, now "
+                         f"{str(requested_opponent)[:12] or 'none: a scripted one'}); refusing to resume. "
+                         f"Use another --out, or delete it to start over.")
+    if differences:
+        raise TrainError(f"{run_dir.path} holds a run with a different config; refusing to resume. Differences: "
+                         + "; ".join(differences) + ". Use another --out, or delete it to start over.")
+    if not run_dir.checkpoint_path.exists():
+        return "new"
+    return "extend" if extends else "resume"
+
+
+@dataclass
+class TrainedRun:
+    """What a run ended with: its status, counters, actor and learner state (a warm start's input)."""
+
+    run: RunSpec
+    out: Path
+    status: str                  # "done" or "failed"
+    counters: Counters
+    learner_state: dict[str, Any] | None
+    actor: Actor | None
+    error: str | None = None
+
+    @property
+    def episodes(self) -> int:
+        return self.counters.episodes
+
+    @property
+    def env_steps(self) -> int:
+        return self.counters.env_steps
+
+
+class RunFiles:
+    """One run's directory while a cohort trains it: its CSV logs, checkpoint, final actor and wall time."""
+
+    def __init__(self, run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path,
+                 duel_config: DuelConfig | None):
+        self.run, self.hp, self.dir = run, hp, RunDir(out)
+        self.config_text = resolved_toml(run, hp, method_cfg, duel_config)
+        self.eval_log, self.train_log = CsvLog(self.dir.eval_path), CsvLog(self.dir.train_path)
+        self.wall_before, self.last_win = 0.0, math.nan
+        self.state: dict[str, Any] | None = None   # the checkpoint's run state, when resuming
+        self.done = False
+        self.saved: dict[str, Any] = self._point()  # where the last checkpoint stands
+
+    @property
+    def counters(self) -> Counters:
+        """Where the run stands (all 0 before its first iteration)."""
+        return Counters(**self.state["counters"]) if self.state is not None else Counters()
+
+    def _point(self) -> dict[str, Any]:
+        """Where the run stands now, as a checkpoint records it."""
+        return {"run": self.state, "eval_rows": self.eval_log.rows, "train_rows": self.train_log.rows,
+                "wall_s": self.wall_before, "last_win_rate": self.last_win}
+
+    def _go_to(self, point: dict[str, Any]) -> None:
+        self.eval_log.keep(point["eval_rows"])
+        self.train_log.keep(point["train_rows"])
+        self.state, self.wall_before, self.last_win = point["run"], point["wall_s"], point["last_win_rate"]
+        self.saved = point
+
+    def open(self) -> None:
+        """Resume from the checkpoint (CSV rows cut to those it knows), extend a finished run from the
+        point before its last rollout, or start the files anew."""
+        how = check_resumable(self.dir, self.config_text)
+        if how == "new":
+            for log in (self.eval_log, self.train_log):
+                log.keep(0)
+            atomic_write(self.dir.config_path, self.config_text.encode())
+            return
+        saved = load_checkpoint(self.dir.checkpoint_path, weights_only=False)
+        if not isinstance(saved, dict) or saved.get("version") != CHECKPOINT_VERSION:
+            raise TrainError(f"{self.dir.checkpoint_path} is not a checkpoint of this version; delete "
+                             f"{self.dir.path} to start over")
+        self._go_to({k: saved[k] for k in ("run", "eval_rows", "train_rows", "wall_s", "last_win_rate")})
+        self.done = saved["done"]
+        if how == "extend":
+            if self.done:  # its last rollout ended the run without an update: redo it under the new length
+                if "before_last" not in saved:
+                    raise TrainError(f"{self.dir.path} finished without the state an extension needs (an "
+                                     f"older checkpoint); train it anew in another --out")
+                self._go_to(saved["before_last"])
+                self.done = False
+            self.dir.actor_path.unlink(missing_ok=True)
+            atomic_write(self.dir.config_path, self.config_text.encode())
+
+    def record(self, train_row: Row | None, eval_rows: list[Row], wall: float, state: dict[str, Any],
+               done: bool) -> None:
+        """Append the iteration's rows, then checkpoint (rows first: a kill between the two redoes
+        the iteration, which gives the same rows); a finished run also writes its final actor."""
+        before = self.saved
+        for row in eval_rows:
+            row["wall_s"] = self.wall_before + wall
+            self.eval_log.append(row)
+            self.last_win = row["win_rate"]
+        if train_row is not None:
+            train_row["wall_s"] = self.wall_before + wall
+            self.train_log.append(train_row)
+        self.state, self.done = state, done
+        self.saved = {**self._point(), "wall_s": self.wall_before + wall}
+        checkpoint = {"version": CHECKPOINT_VERSION, "config": self.config_text, **self.saved, "done": done}
+        if done:  # an extension goes on from before the last rollout, which a longer run would update on
+            checkpoint["before_last"] = before
+            save_actor(self.dir.actor_path, self.actor(), episodes=state["counters"]["episodes"])
+        save_checkpoint(self.dir.checkpoint_path, checkpoint)
+
+    def actor(self) -> Actor:
+        hp = self.hp
+        actor = Actor(OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
+        assert self.state is not None
+        actor.load_state_dict(self.state["learner"]["components"]["actor"])
+        return actor
+
+    def result(self, error: str | None = None) -> TrainedRun:
+        """The run as its last recorded state left it (a run that failed before any: no actor)."""
+        status = "failed" if error else "done"
+        if self.state is None:
+            return TrainedRun(self.run, self.dir.path, status, self.counters, None, None, error)
+        return TrainedRun(self.run, self.dir.path, status, self.counters, self.state["learner"], self.actor(), error)
+
+
+def tensorboard_writer(logdir: str | None) -> Any:
+    """A SummaryWriter for ``logdir``, or None; TrainError when tensorboard is not installed."""
+    if logdir is None:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise TrainError("--tensorboard needs the tensorboard package: pip install 'duel2d-league[tensorboard]'"
+                         ) from None
+    return SummaryWriter(logdir)
+
+
+def write_scalars(writer: Any, train_row: Row | None, eval_rows: list[Row], env_steps: int) -> None:
+    """One iteration's rows as TensorBoard scalars, over env steps (and the win rate over episodes too)."""
+    if train_row is not None:
+        for key, value in train_row.items():
+            if key not in ("iteration", "env_steps"):
+                writer.add_scalar(f"train/{key}", value, env_steps)
+    for row in eval_rows:
+        for key in ("win_rate", "loss_rate", "draw_rate", "j_hat", "beta"):
+            writer.add_scalar(f"eval/{key}", row[key], row["env_steps"])
+        writer.add_scalar("eval/win_rate_by_episode", row["win_rate"], row["episode"])
