@@ -1,10 +1,12 @@
-"""Progress on a terminal: one rule for when to show it, one status line."""
+"""Progress on a terminal: one rule for when to show it, a status line, a training run's bar (tqdm)."""
 
 from __future__ import annotations
 
 import os
 import sys
 import time
+
+from tqdm import tqdm
 
 
 def hms(seconds: float) -> str:
@@ -19,37 +21,34 @@ def progress_enabled(quiet: bool) -> bool:
 
 
 class StatusLine:
-    """A status line on stderr, rewritten in place (carriage returns) while ``enabled``."""
+    """A status line on stderr, rewritten in place while ``enabled`` (a tqdm bar showing its text alone)."""
 
     def __init__(self, quiet: bool):
         self.enabled = progress_enabled(quiet)
-        self.width = 0
+        self.bar = tqdm(file=sys.stderr, bar_format="{desc}", disable=not self.enabled, dynamic_ncols=True)
 
     def write(self, line: str) -> None:
-        if self.enabled:
-            self.width = max(self.width, len(line))
-            sys.stderr.write("\r" + line.ljust(self.width))
-            sys.stderr.flush()
+        self.bar.set_description_str(line)
 
     def message(self, text: str) -> None:
         """A line of its own (printed whether or not the status line is shown), above the status line."""
-        if self.enabled:
-            sys.stderr.write("\r" + " " * self.width + "\r")
-        print(text, file=sys.stderr, flush=True)
+        tqdm.write(text, file=sys.stderr)
+        sys.stderr.flush()
 
     def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        self.bar.close()
 
 
-class Progress(StatusLine):
-    """The progress bar of one training run: episodes, last evaluation's win rate, beta, speed."""
+class Progress:
+    """The progress bar of training runs: their episodes of ``total`` (``done`` of them before this
+    process), the last evaluation's win rate, beta, and env steps per second."""
 
-    def __init__(self, total: int, label: str, quiet: bool):
-        super().__init__(quiet)
-        self.total, self.label = total, label
-        self.start, self.start_steps = time.perf_counter(), None
+    def __init__(self, total: int, label: str, quiet: bool, done: int = 0):
+        self.enabled = progress_enabled(quiet)
+        self.bar = tqdm(total=total, initial=done, desc=label, unit="episode", file=sys.stderr,
+                        disable=not self.enabled, dynamic_ncols=True, mininterval=0)
+        self.start = time.perf_counter()
+        self.start_steps: int | None = None  # env steps at the first show, where the rate counts from
 
     def show(self, episodes: int, env_steps: int, win_rate: float, beta: float) -> None:
         if not self.enabled:
@@ -59,5 +58,8 @@ class Progress(StatusLine):
             rate = 0.0
         else:
             rate = (env_steps - self.start_steps) / max(time.perf_counter() - self.start, 1e-9)
-        self.write(f"{self.label}: episodes {episodes}/{self.total} | win {win_rate:.2f} | beta {beta:.5f} | "
-                  f"{rate:,.0f} steps/s")
+        self.bar.set_postfix_str(f"win {win_rate:.2f}, beta {beta:.5f}, {rate:,.0f} steps/s", refresh=False)
+        self.bar.update(episodes - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()

@@ -89,7 +89,8 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
                 reports[i] = "".join(traceback.format_exception(err))
         progress = Progress(sum(run.episodes for run in runs),
                             label or f"{runs[0].method} vs {runs[0].opponent} "
-                                     + ",".join(f"s{run.seed}" for run in runs), quiet)
+                                     + ",".join(f"s{run.seed}" for run in runs), quiet,
+                            done=sum(f.counters.episodes for f in files))
         try:
             while True:
                 pending = [i for i, f in enumerate(files) if not f.done and i not in errors]

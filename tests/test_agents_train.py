@@ -275,11 +275,13 @@ def test_progress_bar_only_on_a_terminal_outside_ci(monkeypatch):
     fake.isatty = lambda: True
     monkeypatch.setattr(sys, "stderr", fake)
     monkeypatch.delenv("CI", raising=False)
-    bar = Progress(100, "ppo", quiet=False)
-    bar.show(10, 4096, 0.5, 0.001)
-    bar.show(20, 8192, 0.6, 0.002)
-    assert fake.getvalue().count("\r") == 2 and "episodes 20/100" in fake.getvalue()
-    assert "win 0.60" in fake.getvalue() and "steps/s" in fake.getvalue()
+    bar = Progress(100, "ppo", quiet=False, done=10)
+    bar.show(20, 4096, 0.5, 0.001)
+    bar.show(30, 8192, 0.6, 0.002)
+    bar.close()
+    shown = fake.getvalue().split("\r")[-1]  # the bar rewritten in place, as it was left
+    assert shown.startswith("ppo:") and "30/100" in shown and "win 0.60" in shown and "beta 0.00200" in shown
+    assert "steps/s" in shown and shown.endswith("\n")
     for quiet, ci in ((True, None), (False, "true")):
         if ci:
             monkeypatch.setenv("CI", ci)
@@ -287,3 +289,8 @@ def test_progress_bar_only_on_a_terminal_outside_ci(monkeypatch):
     monkeypatch.delenv("CI", raising=False)
     fake.isatty = lambda: False
     assert not Progress(100, "ppo", quiet=False).enabled
+    before = fake.getvalue()
+    off = Progress(100, "ppo", quiet=False)
+    off.show(50, 4096, 0.5, 0.0)
+    off.close()
+    assert fake.getvalue() == before  # off a terminal, nothing is written
