@@ -1,16 +1,32 @@
-"""A run directory: the files one training run writes, and the one place that reads them.
+"""A run directory: the files one training run writes, their formats, and the one place that reads them.
 
-``train-ego`` (agents/train.py) writes, into its ``--out``:
+``train-ego`` (agents/train.py, a run's files written by agents/runfiles.py) writes, into its ``--out``:
 
-- ``config.toml``: the resolved config (agents/methods.py, ``resolved_toml``);
-- ``eval.csv``: one row per evaluation point, at episodes 0, e, 2e, ... (e = ``eval_every``)
-  up to the run's last multiple of e (docs/model.md §4);
-- ``train.csv``: one row per update, iterations 1, 2, ...;
-- ``checkpoint.pt``: everything a resume needs, written atomically after every iteration;
+- ``config.toml``: the resolved config (agents/methods.py, ``resolved_toml``): the shared keys,
+  ``[run]`` (with ``opponent_sha256``, the sha256 of the opponent's weights, "" for a scripted
+  one) and the method's table;
+- ``eval.csv``: one row per evaluation point (agents/evaluation.py), at episodes 0, e, 2e, ...
+  (e = ``eval_every``) up to the run's last multiple of e: an evaluation runs each time the
+  count of finished training episodes reaches a multiple of e, at episode 0 too (the untrained
+  policy); ``env_steps`` is the training steps taken when it was reached (the policy changes
+  only between rollouts, so evaluating after the rollout gives what evaluating at that step
+  would). Columns :data:`EVAL_COLUMNS` and ``wall_s``: win, loss and draw rates, ``j_hat`` (the
+  mean discounted return under the preset reward) and the ``beta`` of the last update (0 for a
+  method without one);
+- ``train.csv``: one row per update, iterations 1, 2, ...: ``iteration``, ``episodes``,
+  ``env_steps``, ``beta``, the learner's statistics (losses, entropy, approx KL, clip fraction,
+  each critic's explained variance, ...: agents/learner.py), ``train_win_rate``,
+  ``episode_length`` and ``wall_s``;
+- ``checkpoint.pt``: everything a resume needs, written after every iteration: the run's state
+  (its learner's networks, optimisers and method state in single-run layouts, its generator,
+  its arenas and opponent, its counters), the CSV rows written so far and, for a finished
+  run, the state before its last rollout (which ended the run without the update that a longer
+  run makes, so that a larger ``episodes`` extends the run). Rerunning the same command resumes
+  from it, in any cohort, and gives the same files as an uninterrupted run;
 - ``actor.pt``: the final actor of a finished run, weights only (``league.load_policy`` and
   ``play --a RUN_DIR`` play it; a published study keeps it);
-- ``error.txt``: the traceback of a run that failed under a sweep;
-- ``.run.lock``: held (``flock``) by the one process that writes the run.
+- ``error.txt``: why a run failed (a non-finite loss, or a refusal under a sweep);
+- ``.run.lock``: held (:class:`DirLock`) by the one process that writes the run.
 
 What a finished, intact run is, is decided here once, from the files a published study
 keeps (``config.toml`` and the CSVs), and both the sweep and the report ask
@@ -44,6 +60,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from filelock import FileLock, Timeout
 
 from agents.config import differing_keys
 from agents.networks import Actor
@@ -129,70 +146,22 @@ def save_actor(path: Path, actor: Actor, *, episodes: int) -> None:
 
 
 class DirLock:
-    """An exclusive, non-blocking ``flock`` on ``path``, released by the kernel when its holder dies."""
+    """An exclusive lock of a directory (``filelock``: ``flock`` on POSIX, released when its holder
+    dies), taken without waiting: :class:`RunBusy` if another holds it."""
 
     def __init__(self, path: Path, what: str):
-        self.path, self.what, self.fh = Path(path), what, None
+        self.lock, self.what = FileLock(path, timeout=0), what
 
     def __enter__(self) -> DirLock:
         try:
-            import fcntl
-        except ImportError:  # not POSIX: no locking
-            return self
-        self.fh = self.path.open("a")
-        try:
-            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self.fh.close()
-            self.fh = None
-            raise RunBusy(f"{self.what} is in use by another process ({self.path} is locked); wait for it to "
-                          f"finish, or stop it") from None
+            self.lock.acquire()
+        except Timeout:
+            raise RunBusy(f"{self.what} is in use by another process ({self.lock.lock_file} is locked); wait for it "
+                          f"to finish, or stop it") from None
         return self
 
-    def __exit__(self, *exc) -> None:
-        if self.fh is not None:
-            self.fh.close()
-            self.fh = None
-
-
-class CsvLog:
-    """An append-only CSV whose header is fixed by its first row."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.rows = 0
-        self.columns: list[str] | None = None
-
-    def append(self, row: dict[str, Any]) -> None:
-        new = self.columns is None
-        if new:
-            self.columns = list(row)
-        with self.path.open("a", newline="") as fh:
-            writer = csv.DictWriter(fh, self.columns)
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-        self.rows += 1
-
-    def keep(self, rows: int) -> None:
-        """Keep the header and the first ``rows`` rows, those the checkpoint knows (0: an empty file)."""
-        lines: list[list[str]] = []
-        if rows:
-            remedy = f"delete {self.path.parent} to start that run from nothing"
-            text_lines = self.path.read_text().splitlines(keepends=True)[:rows + 1] if self.path.exists() else []
-            lines = list(csv.reader(text_lines))
-            if len(lines) < rows + 1:
-                raise DamagedFileError(f"{self.path} has {max(len(lines) - 1, 0)} rows, its checkpoint expects "
-                                       f"{rows}; {remedy}")
-            for number, (raw, cells) in enumerate(zip(text_lines, lines), start=1):
-                if not raw.endswith("\n") or len(cells) != len(lines[0]):  # cut short after it was checkpointed
-                    raise DamagedFileError(f"{self.path}, line {number}: a row cut short, which its checkpoint "
-                                           f"recorded whole; {remedy}")
-        self.rows = rows
-        self.columns = lines[0] if lines else None
-        text = io.StringIO(newline="")
-        csv.writer(text).writerows(lines)
-        atomic_write(self.path, text.getvalue().encode())
+    def __exit__(self, *exc: object) -> None:
+        self.lock.release()
 
 
 def resume_differences(stored: dict[str, Any], requested: dict[str, Any]) -> tuple[list[str], bool]:
@@ -368,11 +337,12 @@ class RunDir:
         """(eval.csv rows, train.csv rows) that a resume from the checkpoint keeps; DamagedFileError
         for a checkpoint that is damaged or holds no such counts."""
         saved = load_checkpoint(self.checkpoint_path, weights_only=False)
-        rows = (saved.get("eval_rows"), saved.get("train_rows")) if isinstance(saved, dict) else (None, None)
-        if not all(isinstance(n, int) and n >= 0 for n in rows):
+        eval_rows, train_rows = (saved.get("eval_rows"), saved.get("train_rows")) if isinstance(saved, dict) else (
+            None, None)
+        if not (isinstance(eval_rows, int) and isinstance(train_rows, int) and min(eval_rows, train_rows) >= 0):
             raise DamagedFileError(f"{self.checkpoint_path}: no row counts of eval.csv and train.csv; delete "
                                    f"{self.path} to start that run from nothing")
-        return rows
+        return eval_rows, train_rows
 
     def status(self, config_text: str | None = None, *, episodes: int | None = None,
                eval_every: int | None = None) -> RunStatus:

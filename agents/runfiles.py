@@ -5,12 +5,15 @@ exactly as the run would write it trained alone: it starts the files anew, resum
 checkpoint (each CSV cut to the rows the checkpoint knows) or extends a finished run from the
 state before its last rollout; then, every iteration, it appends the run's rows and writes its
 checkpoint, and a finished run's final actor. A run of another config or opponent is refused
-(:func:`check_resumable`). :class:`TrainedRun` is what a run ended with. TensorBoard's scalars,
-when asked for, are written beside (:func:`write_scalars`).
+(:func:`check_resumable`). Its CSVs are append-only (:class:`CsvLog`). :class:`TrainedRun` is
+what a run ended with. TensorBoard's scalars, when asked for, are written beside
+(:func:`write_scalars`).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 import tomllib
 from dataclasses import dataclass
@@ -22,7 +25,7 @@ from agents.config import TrainConfig
 from agents.methods import RunSpec, TrainError, resolved_toml
 from agents.networks import Actor
 from agents.rundir import (
-    CsvLog,
+    DamagedFileError,
     RunDir,
     atomic_write,
     load_checkpoint,
@@ -58,6 +61,45 @@ def check_resumable(run_dir: RunDir, config_text: str) -> str:
     if not run_dir.checkpoint_path.exists():
         return "new"
     return "extend" if extends else "resume"
+
+
+class CsvLog:
+    """An append-only CSV whose header is fixed by its first row."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.rows = 0
+        self.columns: list[str] | None = None
+
+    def append(self, row: dict[str, Any]) -> None:
+        new = self.columns is None
+        columns = self.columns = list(row) if self.columns is None else self.columns
+        with self.path.open("a", newline="") as fh:
+            writer = csv.DictWriter(fh, columns)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        self.rows += 1
+
+    def keep(self, rows: int) -> None:
+        """Keep the header and the first ``rows`` rows, those the checkpoint knows (0: an empty file)."""
+        lines: list[list[str]] = []
+        if rows:
+            remedy = f"delete {self.path.parent} to start that run from nothing"
+            text_lines = self.path.read_text().splitlines(keepends=True)[:rows + 1] if self.path.exists() else []
+            lines = list(csv.reader(text_lines))
+            if len(lines) < rows + 1:
+                raise DamagedFileError(f"{self.path} has {max(len(lines) - 1, 0)} rows, its checkpoint expects "
+                                       f"{rows}; {remedy}")
+            for number, (raw, cells) in enumerate(zip(text_lines, lines), start=1):
+                if not raw.endswith("\n") or len(cells) != len(lines[0]):  # cut short after it was checkpointed
+                    raise DamagedFileError(f"{self.path}, line {number}: a row cut short, which its checkpoint "
+                                           f"recorded whole; {remedy}")
+        self.rows = rows
+        self.columns = lines[0] if lines else None
+        text = io.StringIO(newline="")
+        csv.writer(text).writerows(lines)
+        atomic_write(self.path, text.getvalue().encode())
 
 
 @dataclass

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import csv
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from agents.networks import Actor
-from agents.rundir import RunDir
+from agents.rundir import RunBusy, RunDir
 from duel2d import ACT_DIM, OBS_DIM, DuelConfig
 from league.policy import OpponentFileError, load_policy, save_policy
 from study.cli import main
@@ -54,6 +56,21 @@ def test_a_second_writer_of_a_run_directory_is_refused(tmp_path, tiny, capsys):
         assert "in use by another process" in one_line_error(capsys)
     assert not (out / "eval.csv").exists()
     assert train(out, tiny) == 0  # once the lock is free the run goes ahead
+
+
+def test_a_run_directory_held_by_another_process_is_busy_until_it_dies(tmp_path):
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom agents.rundir import RunDir\n"
+                               f"with RunDir({str(tmp_path)!r}).lock():\n    print('held', flush=True)\n"
+                               "    time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(RunBusy, match="in use by another process"), RunDir(tmp_path).lock():
+            pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with RunDir(tmp_path).lock():  # the kernel released it with its holder
+        pass
 
 
 def flip_two_bytes(path):
