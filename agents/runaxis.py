@@ -49,7 +49,7 @@ class RunAxis:
         self.seeds = list(seeds)
         self.generators = [torch.Generator().manual_seed(derive_seed(seed, 2)) for seed in self.seeds]
         self.active = torch.ones(len(self.seeds), dtype=torch.bool)
-        self._weight_streams = []  # the global RNG's state of each run's initial weights, where the next draws
+        self._weight_streams = []  # per run, the global RNG state its next network draws its weights from
         for seed in self.seeds:
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(seed)

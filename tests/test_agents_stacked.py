@@ -1,7 +1,7 @@
 """agents/stacked.py and agents/optim.py: R runs of one network and its optimiser as one computation
 (the cohort's foundation).
 
-(a) run r starts exactly where today's single run starts; (b) the fp32 stack computes what R
+(a) run r starts exactly where a single run of its seed starts; (b) the fp32 stack computes what R
 separate modules do (to the tolerance measured below); (c) run r's numbers are bitwise the same
 in a stack of 1 and a stack of 3, fp32 and bf16; (d) clipping and masking stay within a run;
 (e) bf16 is close to fp32. The networks are those of docs/model.md §2 (5 x 128 ReLU), minibatch 1024.
