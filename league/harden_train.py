@@ -28,6 +28,7 @@ from agents.config import TrainConfig, differing_keys
 from agents.methods import RunSpec, make_learner
 from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import progress_enabled
+from agents.runaxis import RunAxis
 from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
 from agents.train import TrainedRun, TrainError, derive_seed, train_cohort, train_ego
 from duel2d.physics import DuelConfig
@@ -81,7 +82,7 @@ def exploiter_runs(seed: int, k: int, cfg: HardeningConfig) -> list[RunSpec]:
 
 def fresh_b_state(b_hp: TrainConfig, run: RunSpec, actor: Actor, duel_config: DuelConfig) -> dict[str, Any]:
     """Round 1's warm start: the start's actor, and the critic and optimisers B's run would start with."""
-    learner = make_learner("ppo", b_hp, None, [run.seed], [torch.Generator()], duel_config)
+    learner = make_learner("ppo", b_hp, None, RunAxis([run.seed]), duel_config)
     state = learner.run_state(0)
     state["components"]["actor"] = {k: v.detach().clone() for k, v in actor.state_dict().items()}
     return state
