@@ -29,19 +29,14 @@ import torch
 
 from agents.cohort import Cohort
 from agents.config import TrainConfig
-from agents.evaluation import evaluate_together
 from agents.methods import RunSpec, TrainError
-from agents.opponents import OpponentLoader, opponent_factory, opponent_identity
+from agents.opponents import opponent_factory, opponent_identity
 from agents.progress import Progress
 from agents.rollout import Policy
-from agents.runaxis import derive_seed
 from agents.rundir import RunDirError, writable_dir
 from agents.runfiles import RunFiles, TrainedRun, tensorboard_writer, write_scalars
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig
-
-__all__ = ["Cohort", "OpponentLoader", "TrainError", "TrainedRun", "derive_seed", "evaluate_together",
-           "opponent_factory", "opponent_identity", "train_cohort", "train_ego"]
 
 
 def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None, outs: Sequence[str | Path], *,

@@ -42,10 +42,12 @@ from typing import Any
 import numpy as np
 
 from agents.config import TrainConfig
-from agents.methods import RunSpec
+from agents.methods import RunSpec, TrainError
 from agents.networks import Actor, ActorPolicy
+from agents.runaxis import derive_seed
 from agents.rundir import DirLock, RunDir, RunDirError, writable_dir, write_csv
-from agents.train import TrainedRun, TrainError, derive_seed, train_ego
+from agents.runfiles import TrainedRun
+from agents.train import train_ego
 from duel2d.match import reset_policy
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy

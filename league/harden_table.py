@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from agents.config import TrainConfig
+from agents.evaluation import evaluate_together
 from agents.networks import Actor, ActorPolicy
 from agents.rundir import write_csv
-from agents.train import evaluate_together
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
 from league.harden import SCRIPTED_PARTNERS, HardeningConfig
@@ -41,7 +41,7 @@ def exploiter_row(k: int, rates: list[dict[str, float]]) -> dict[str, Any]:
 def b_row(k: int, actor: Actor, episodes: int, b0: Actor, b_hp: TrainConfig, cfg: HardeningConfig,
           duel_config: DuelConfig) -> dict[str, Any]:
     """B_k in seat b against the start and each scripted partner: evaluation 0 of ``eval_episodes`` arenas
-    (agents.train.evaluate_together), the same arenas and partner seeds for every k."""
+    (agents.evaluation.evaluate_together), the same arenas and partner seeds for every k."""
     hp = b_hp.replace(eval_episodes=cfg.eval_episodes)
     row: dict[str, Any] = {"round": k, "b": f"b_{k:02d}", "b_episodes": episodes}
     for partner in PARTNERS:

@@ -25,12 +25,13 @@ import numpy as np
 import torch
 
 from agents.config import TrainConfig, differing_keys
-from agents.methods import RunSpec, make_learner
+from agents.methods import RunSpec, TrainError, make_learner
 from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import progress_enabled
-from agents.runaxis import RunAxis
+from agents.runaxis import RunAxis, derive_seed
 from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
-from agents.train import TrainedRun, TrainError, derive_seed, train_cohort, train_ego
+from agents.runfiles import TrainedRun
+from agents.train import train_cohort, train_ego
 from duel2d.physics import DuelConfig
 from league.harden import SCRIPTED_PARTNERS, HardeningConfig, LeagueMix, Pool, exploiter_weights
 from league.harden_table import b_row, exploiter_row, plot_rounds, summary_line, write_rounds_csv

@@ -170,5 +170,5 @@ def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | No
 
 
 def load_opponent(path: Path, seed: int) -> ActorPolicy:
-    """The opponent loader the trainer takes (agents.train.OpponentLoader): sampling with ``seed``."""
+    """The opponent loader the trainer takes (agents.opponents.OpponentLoader): sampling with ``seed``."""
     return load_policy(path, seed=seed)

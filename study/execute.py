@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 from agents.methods import resolved_toml
+from agents.opponents import opponent_factory
 from agents.progress import StatusLine, hms
 from agents.rundir import DamagedFileError, RunDir, RunStatus
-from agents.train import opponent_factory, train_cohort
+from agents.train import train_cohort
 from league.policy import load_opponent
 from study.grid import RunTask, SweepError
 

@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from agents.config import TrainConfig, differing_keys
-from agents.methods import METHODS, EgoConfig, RunSpec
-from agents.train import TrainError, opponent_factory, opponent_identity
+from agents.methods import METHODS, EgoConfig, RunSpec, TrainError
+from agents.opponents import opponent_factory, opponent_identity
 from agents.vbrs import VBRSConfig
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
@@ -201,7 +201,7 @@ class Grid:
     beta_max: dict[str, float] = field(default_factory=dict)   # dynamic-VBRS group -> beta_max
     env_config_path: str | None = None      # --env-config: an arena other than configs/duel2d.toml's
     duel_config: DuelConfig | None = None
-    opponent_sha256: str = ""               # the opponent's identity (agents.train.opponent_identity)
+    opponent_sha256: str = ""               # the opponent's identity (agents.opponents.opponent_identity)
 
     def tasks(self, out: Path) -> list[RunTask]:
         opponent = self.opponent if self.opponent in SCRIPTED else str(Path(self.opponent).resolve())

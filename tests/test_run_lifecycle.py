@@ -13,9 +13,9 @@ import pytest
 import torch
 
 from agents.critic import mean_over_minibatches
-from agents.methods import EgoConfig, RunSpec
+from agents.methods import EgoConfig, RunSpec, TrainError
 from agents.networks import Actor, weights_digest
-from agents.train import TrainError, train_cohort, train_ego
+from agents.train import train_cohort, train_ego
 from duel2d.physics import DuelConfig
 from league.policy import load_opponent, load_policy, save_policy
 from study.cli.ego import add_train_ego_parser

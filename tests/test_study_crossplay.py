@@ -16,10 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+from studyfiles import tiny_actor, write_run
 
-from agents.networks import Actor, ActorPolicy, weights_digest
-from agents.rundir import EVAL_COLUMNS, save_actor
+from agents.networks import ActorPolicy, weights_digest
 from duel2d.match import play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
@@ -29,24 +28,6 @@ from study.crossplay import OPPONENT_STRIDE, Run, collect_field, sampling_seeds
 
 EPISODES = 4
 FILES = ("opp_a", "opp_b", "snapshot_01")   # the field's networks, in field order
-
-
-def tiny_actor(seed: int) -> Actor:
-    torch.manual_seed(seed)
-    return Actor(28, 2, 16, 2)
-
-
-def write_run(root: Path, group: str, seed: int, opponent: str, sha: str, actor: Actor | None) -> Path:
-    """A finished run: two evaluation points (episodes 0 and 50 of 50), its config and, if given, its actor."""
-    run = root / group / f"seed{seed:02d}"
-    run.mkdir(parents=True)
-    (run / "config.toml").write_text(f'eval_every = 50\n[run]\nmethod = "{group}"\nseed = {seed}\nepisodes = 50\n'
-                                     f'opponent = "{opponent}"\nopponent_sha256 = "{sha}"\n')
-    rows = [",".join(EVAL_COLUMNS)] + [f"{episode},0,0.0,0.0,1.0,0.0,0.0" for episode in (0, 50)]
-    (run / "eval.csv").write_text("\n".join(rows) + "\n")
-    if actor is not None:
-        save_actor(run / "actor.pt", actor, episodes=50)
-    return run
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,10 @@ import argparse
 import sys
 
 from agents.config import TrainConfig
-from agents.methods import METHODS, EgoConfig, RunSpec
+from agents.methods import METHODS, EgoConfig, RunSpec, TrainError
+from agents.opponents import OpponentLoader, opponent_factory
 from agents.rundir import RunDir, RunDirError
-from agents.train import OpponentLoader, TrainError, opponent_factory, train_ego
+from agents.train import train_ego
 from duel2d.scripted import SCRIPTED
 from study.cli.options import config_option, seed_arg
 from tomlconfig import ConfigError

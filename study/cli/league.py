@@ -8,10 +8,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from agents.methods import SEED_MAX, RunSpec
+from agents.methods import SEED_MAX, RunSpec, TrainError
 from agents.progress import StatusLine
 from agents.rundir import RunDirError
-from agents.train import TrainError
 from duel2d.scripted import SCRIPTED
 from league import curriculum, harden, harden_train, play, tournament
 from league.policy import OpponentFileError

@@ -1,7 +1,8 @@
-"""``duel2d-league report STUDY``: Tables 2 and 3 and the figures of docs/model.md §4, from a sweep's runs.
+"""``duel2d-league report STUDY``: Tables 2 and 3 and the figures of docs/model.md §4, from a sweep's runs;
+``duel2d-league gifs STUDY``: a GIF of each method's final policy, which the report links.
 
-The report's subcommand (study.report makes it): it writes REPORT.md and its figures into the study directory
-and says what it wrote and which damaged runs ``--skip-damaged`` left out.
+The report's subcommands (study.report and study.watch do the work): ``report`` writes REPORT.md and
+its figures into the study directory and says what it wrote and which damaged runs ``--skip-damaged`` left out.
 """
 
 from __future__ import annotations
@@ -9,7 +10,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from study import stats
+from league.play import PlayError
+from study import stats, watch
+from study.cli.options import count, seed_arg
 from study.report.load import StudyError, damaged_runs
 from study.report.markdown import REPORT_FILE, write_report
 from study.report.text import plural
@@ -44,4 +47,30 @@ def run_report_command(args: argparse.Namespace) -> int:
     finished = sum(len(study.finished(g)) for g in study.groups)
     print(f"report: wrote {study.root / REPORT_FILE} and {plural(len(data['figures']), 'figure')} "
           f"({plural(finished, 'finished run')} of {plural(len(study.groups), 'method')})")
+    return 0
+
+
+def add_gifs_parser(subparsers) -> None:
+    """Register ``gifs`` on the main parser's subparsers."""
+    parser = subparsers.add_parser("gifs", help="a GIF of each method's final policy against the study's opponent",
+                                   description=(watch.__doc__ or "").split("\n\n")[0])
+    parser.add_argument("study", metavar="STUDY", help="the study directory (the --out of duel2d-league sweep)")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="whose run of each method plays (default seed 0)")
+    parser.add_argument("--episodes", type=count(1), default=3, help="episodes per GIF (default 3)")
+    parser.add_argument("--env-seed", type=seed_arg, default=0, help="env seed of the first episode (default 0)")
+    parser.set_defaults(handler=run_gifs_command)
+
+
+def run_gifs_command(args: argparse.Namespace) -> int:
+    def tell(group: str, result) -> None:
+        tally = ", ".join(f"{result.tally[k]} {k}" for k in ("win", "lose", "draw"))
+        print(f"gifs: {group}: {tally} -> {result.gif}", flush=True)
+
+    try:
+        written = watch.write_gifs(args.study, seed=args.seed, episodes=args.episodes, env_seed=args.env_seed,
+                                   on_gif=tell)
+    except (StudyError, PlayError) as err:
+        print(f"duel2d-league gifs: error: {err}", file=sys.stderr)
+        return 2
+    print(f"gifs: wrote {plural(len(written), 'GIF')}; duel2d-league report {args.study} links them")
     return 0

@@ -1,5 +1,5 @@
 """The study's subcommands: ``sweep`` (study.sweep), ``compare`` (study.compare), ``crossplay``
-(study.crossplay) and ``quickstart`` (study.quickstart); ``report`` registers itself (study.report)."""
+(study.crossplay) and ``quickstart`` (study.quickstart)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ import sys
 from pathlib import Path
 
 from agents.config import TrainConfig
-from agents.methods import METHODS, RunSpec
+from agents.methods import METHODS, RunSpec, TrainError
 from agents.rundir import RunDirError
-from agents.train import TrainError
 from agents.vbrs import VBRSConfig
 from duel2d.scripted import SCRIPTED
 from study import compare, crossplay, quickstart, sweep

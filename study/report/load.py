@@ -24,6 +24,7 @@ from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
 from study.report.text import plural
 
 SEED_DIR = re.compile(r"^seed(\d+)$")
+GIF_DIR = "gifs"   # STUDY/gifs/<method>.gif, written by study.watch, linked by the report
 DEFAULT_BETA_MAX = VBRSConfig().beta_max   # for a `vbrs` run whose config is not at hand
 
 

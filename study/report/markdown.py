@@ -8,6 +8,7 @@ from study import stats
 from study.report.aggregate import render_aggregate
 from study.report.figures import Figure, make_figures
 from study.report.load import (
+    GIF_DIR,
     Study,
     check_one_opponent,
     damaged_runs,
@@ -121,8 +122,20 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     for i, fig in enumerate(figures, 1):
         out += [f"![Figure {i}]({fig.file})", "", f"*Figure {i}.* {fig.caption}", ""]
     out += [f"- Not drawn: {gap}." for gap in figure_gaps]
+    out += render_gifs(study)
     data = {"final": rates, "table2": t2, "table3": t3}
     return "\n".join(out).rstrip() + "\n", data
+
+
+def render_gifs(study: Study) -> list[str]:
+    """Links to the GIFs of ``duel2d-league gifs`` (study.watch), where they have been written."""
+    gifs = [(g, f"{GIF_DIR}/{g}.gif") for g in study.groups if (study.root / GIF_DIR / f"{g}.gif").is_file()]
+    if not gifs:
+        return []
+    return ["", "## Watch them", "",
+            "Each method's final policy in seat a (seed 0's `actor.pt`) against the study's opponent, a few "
+            "episodes from fixed env seeds (`duel2d-league gifs`):", "",
+            *[f"- `{g}`: [{path}]({path})" for g, path in gifs]]
 
 
 def write_report(root: str | Path, last: int = stats.FINAL_POINTS, skip_damaged: bool = False) -> dict:
