@@ -35,7 +35,7 @@ def time_parallel(env, actions, steps: int) -> float:
 
 
 def time_bare_pymunk(env, steps: int, with_bodies: bool) -> float:
-    space, (body_a, body_b) = env.space, env._bodies
+    space, (body_a, body_b) = env.world.space, env.world.contacts.bodies
     dt = env.config.dt
     pa, pb = body_a.position, body_b.position
     start = time.perf_counter()

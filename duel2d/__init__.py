@@ -1,7 +1,8 @@
 """duel2d: a PettingZoo environment for two-agent 2D duels (docs/model.md §1).
 
 ``duel2d.duel_v0`` is the env module (``parallel_env``, ``env``, ``raw_env``);
-``DuelVectorEnv`` steps many arenas at once for training; ``EgoEnv`` is the
+``DuelVectorEnv`` steps many arenas at once for training; both stand on :mod:`duel2d.world`,
+the arenas' dynamics, geometry, rewards and observations, written once. ``EgoEnv`` is the
 Gymnasium single-agent view, registered as ``duel2d/Ego-v0``. ``Outcome`` names the codes of
 ``infos[agent]["outcome"]``; :mod:`duel2d.layout` defines the observation layout
 (``OBS_DIM``, ``ACT_DIM``, ``STATE_DIM`` and a slice per field, all exported here).

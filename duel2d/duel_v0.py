@@ -75,24 +75,12 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import OrderEnforcingWrapper
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from duel2d.layout import ACT_DIM, ENCODING, KINEMATICS, OBS_DIM
+from duel2d.layout import ACT_DIM
 from duel2d.outcome import Outcome
-from duel2d.physics import (
-    LINE_OF_SIGHT_FILTER,
-    Contacts,
-    DuelConfig,
-    build_space,
-    draw_spawns,
-    encoding,
-    initial_heading,
-    observation_bounds,
-    shaping_reward,
-    state_bounds,
-)
+from duel2d.physics import DuelConfig, observation_bounds, state_bounds
+from duel2d.world import SingleWorld, draw_spawns, encoding
 
 AGENTS = ("a", "b")
-# Seat b's frame is the world rotated by 180 degrees: every vector negated.
-FRAME_SIGN = {"a": 1.0, "b": -1.0}
 OPTIONS = ("positions", "velocities", "headings")
 # PettingZoo's api_test and parallel_api_test call reset(options={"options": 1}) to probe the signature.
 PROBE_OPTIONS = ("options",)
@@ -109,13 +97,16 @@ def raw_env(render_mode: str | None = None, config: DuelConfig | None = None, **
     return DuelAECEnv(parallel_env(render_mode=render_mode, config=config, **overrides))
 
 
-def env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
+def env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any) -> OrderEnforcingWrapper:
     return OrderEnforcingWrapper(raw_env(render_mode=render_mode, config=config, **overrides))
 
 
 class DuelEnv(ParallelEnv):
-    metadata = {"render_modes": ["human", "rgb_array"], "name": "duel_v0", "is_parallelizable": True,
-                "render_fps": 10}
+    """The PettingZoo front-end of one arena: ``world`` is its :class:`duel2d.world.SingleWorld`, whose
+    ``positions``, ``velocities`` and ``headings`` are world-frame ``[[x, y], [x, y]]`` (seat a, then b)."""
+
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "name": "duel_v0", "is_parallelizable": True,
+                                "render_fps": 10}
     possible_agents = list(AGENTS)
 
     def __init__(self, render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
@@ -131,21 +122,11 @@ class DuelEnv(ParallelEnv):
         self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in AGENTS}
         self.action_spaces = {a: spaces.Box(-config.a_max, config.a_max, (ACT_DIM,), np.float32) for a in AGENTS}
         self.state_space = spaces.Box(*state_bounds(config), dtype=np.float32)
-        self.space, (body_a, body_b) = build_space(config, 2)
-        self._bodies = (body_a, body_b)
-        self._contacts = Contacts(self.space, [body_a, body_b], config.eta)
-        # Both seats' observation rows; every step writes their KINEMATICS entries into a copy.
-        self._obs_template = np.zeros((2, OBS_DIM), dtype=np.float32)
-        self._obs_template[0, ENCODING] = encoding(config, FRAME_SIGN["a"])
-        self._obs_template[1, ENCODING] = encoding(config, FRAME_SIGN["b"])
-        self._cos_phi_max = math.cos(math.radians(config.phi_max))
-        self._renderer = None
-        self._np_random = None
+        self.world = SingleWorld(config)
+        self._encoding = encoding(config, 1.0)
+        self._renderer: Any = None
+        self._np_random: np.random.Generator | None = None
         self.agents: list[str] = []
-        self._p = [[0.0, 0.0], [0.0, 0.0]]
-        self._v = [[0.0, 0.0], [0.0, 0.0]]
-        self._h = [[1.0, 0.0], [-1.0, 0.0]]
-        self._steps = 0
         self.last_outcome: dict[str, str] | None = None
 
     @property
@@ -173,26 +154,14 @@ class DuelEnv(ParallelEnv):
         placed = self._parse_options({} if options is None else options)
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
-        positions = draw_spawns(self._np_random, self.config)
-        self._p = [list(p) for p in positions]
-        self._v = [[0.0, 0.0], [0.0, 0.0]]
-        for i, pair in placed["positions"].items():
-            self._p[i] = pair
-        for i, pair in placed["velocities"].items():
-            self._v[i] = pair
-        self._h = [list(initial_heading(*p)) for p in self._p]
-        for i, pair in placed["headings"].items():
-            self._h[i] = pair
-        for body, p, v in zip(self._bodies, self._p, self._v):
-            body.position, body.velocity = p, v
-        self._steps = 0
+        positions = [placed["positions"].get(i, p) for i, p in enumerate(draw_spawns(self._np_random, self.config))]
+        velocities = [placed["velocities"].get(i, [0.0, 0.0]) for i in range(2)]
+        self.world.start(0, positions, velocities, [placed["headings"].get(i) for i in range(2)])
         self.agents = list(AGENTS)
-        geometry = self._geometry()
-        observations = self._observations()
-        infos = self._infos(geometry, 0.0, 0.0, _NONE, _NONE)
+        infos = self._infos(self.world.sight(), 0.0, 0.0, _NONE, _NONE)
         if self.render_mode == "human":
             self.render()
-        return observations, infos
+        return self._observations(), infos
 
     @staticmethod
     def _option_pairs(options: dict, key: str):
@@ -245,80 +214,32 @@ class DuelEnv(ParallelEnv):
             raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         if len(actions) != 2 or "a" not in actions or "b" not in actions:
             _check_action_keys(actions)
-        cfg = self.config
-        body_a, body_b = self._bodies
-        (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
         # Both actions are checked before anything moves: a refused step leaves the state as it was.
-        uax, uay = _action_pair("a", actions["a"])
-        ubx, uby = _action_pair("b", actions["b"])
-        body_a.velocity = _accelerate(va, uax, uay, cfg.a_max, cfg.dt, cfg.v_max)
-        # Seat b's frame is rotated by 180 degrees.
-        body_b.velocity = _accelerate(vb, -ubx, -uby, cfg.a_max, cfg.dt, cfg.v_max)
-        self.space.step(cfg.dt)
-        pa[0], pa[1] = body_a.position
-        pb[0], pb[1] = body_b.position
-        if self._contacts.has_contacts():
-            self._resolve_contacts()
-        _update_heading(ha, va, cfg.heading_eps)
-        _update_heading(hb, vb, cfg.heading_eps)
-        self._steps += 1
-
-        geometry = self._geometry()
-        cos_a, cos_b, distance, _, _, can_a, can_b, _ = geometry
-        shaping = shaping_reward(cos_a, cos_b, distance, cfg)
-        terminal = 0.0
-        if can_a or can_b:
-            if can_a != can_b:
-                terminal = cfg.win_reward if can_a else -cfg.win_reward
-            terminated, truncated = True, False
-        else:
-            terminated, truncated = False, self._steps >= cfg.max_cycles
+        step = self.world.step((_action_pair("a", actions["a"]), _action_pair("b", actions["b"])))
+        terminated, truncated = step.terminated, step.truncated
         if terminated or truncated:
-            outcome = Outcome.DRAW if can_a == can_b else (Outcome.WIN if can_a else Outcome.LOSS)
+            outcome = Outcome.of_result(step.result)
             outcome_a, outcome_b = int(outcome), int(outcome.opposite)
             self.last_outcome = {"a": outcome.label, "b": outcome.opposite.label}
             self.agents = []
         else:
             outcome_a = outcome_b = _NONE
-        infos = self._infos(geometry, terminal, shaping, outcome_a, outcome_b)
+        infos = self._infos(step.sight, step.terminal, step.shaping, outcome_a, outcome_b)
         if self.render_mode == "human":
             self.render()
-        reward = shaping + terminal
+        reward = step.reward
         return (self._observations(), {"a": reward, "b": -reward}, {"a": terminated, "b": terminated},
                 {"a": truncated, "b": truncated}, infos)
 
-    def _resolve_contacts(self) -> None:
-        for i in self._contacts.resolve(self._p, self._v):
-            self._bodies[i].position = self._p[i]
-            self._bodies[i].velocity = self._v[i]
-
     # --- what the agents see -----------------------------------------------------------
 
-    def _geometry(self) -> tuple:
-        """(cos theta_a, cos theta_b, distance, theta_a, theta_b, can_fire_a, can_fire_b, line_of_sight)."""
-        (pax, pay), (pbx, pby) = self._p
-        (hax, hay), (hbx, hby) = self._h
-        dx, dy = pbx - pax, pby - pay
-        distance = math.hypot(dx, dy)
-        if distance > 0.0:
-            dx, dy = dx / distance, dy / distance
-            cos_a = min(max(hax * dx + hay * dy, -1.0), 1.0)
-            cos_b = min(max(-(hbx * dx + hby * dy), -1.0), 1.0)
-            clear = self.space.segment_query_first((pax, pay), (pbx, pby), 0.0, LINE_OF_SIGHT_FILTER) is None
-        else:
-            cos_a = cos_b = 1.0
-            clear = True
-        in_range = clear and distance <= self.config.d_max
-        can_a = in_range and cos_a >= self._cos_phi_max
-        can_b = in_range and cos_b >= self._cos_phi_max
-        return cos_a, cos_b, distance, math.acos(cos_a), math.acos(cos_b), can_a, can_b, clear
-
     @staticmethod
-    def _infos(geometry: tuple, terminal: float, shaping: float, outcome_a: int, outcome_b: int) -> dict[str, dict]:
-        """Each seat's info: its view of the geometry, its reward split (docs/model.md §1.4) and its Outcome code.
-
-        The same keys on every step, reset's infos included, each holding a number."""
-        _, _, distance, theta_a, theta_b, can_a, can_b, clear = geometry
+    def _infos(sight: tuple, terminal: float, shaping: float, outcome_a: int, outcome_b: int) -> dict[str, dict]:
+        """Each seat's info: its view of the sight (:meth:`SingleWorld.sight`), its reward split
+        (docs/model.md §1.4) and its Outcome code. The same keys on every step, reset's infos
+        included, each holding a number."""
+        cos_a, cos_b, distance, clear, can_a, can_b = sight
+        theta_a, theta_b = math.acos(cos_a), math.acos(cos_b)
         return {"a": {"theta_self": theta_a, "theta_opp": theta_b, "distance": distance, "line_of_sight": clear,
                       "can_fire": can_a, "reward_terminal": terminal, "reward_shaping": shaping,
                       "outcome": outcome_a},
@@ -327,23 +248,16 @@ class DuelEnv(ParallelEnv):
                       "outcome": outcome_b}}
 
     def _observations(self) -> dict[str, np.ndarray]:
-        (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
-        w = 1.0 / self.config.v_max
-        pax, pay, pbx, pby = pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1
-        vax, vay, vbx, vby = va[0] * w, va[1] * w, vb[0] * w, vb[1] * w
-        obs = self._obs_template.copy()
-        # Seat b sees the world rotated by 180 degrees: its vectors negated.
-        obs[:, KINEMATICS] = ((pax, pay, vax, vay, ha[0], ha[1], pbx, pby, vbx, vby, hb[0], hb[1]),
-                              (-pbx, -pby, -vbx, -vby, -hb[0], -hb[1], -pax, -pay, -vax, -vay, -ha[0], -ha[1]))
+        obs = self.world.observations()
         return {"a": obs[0], "b": obs[1]}
 
     def state(self) -> np.ndarray:
         """World-frame state: positions / 10, velocities / v_max and headings of a then b, then e
         (``duel2d.layout``'s ``STATE_POSITIONS``, ``STATE_VELOCITIES``, ``STATE_HEADINGS``, ``STATE_ENCODING``)."""
-        (pa, pb), (va, vb), (ha, hb) = self._p, self._v, self._h
+        (pa, pb), (va, vb), (ha, hb) = self.world.positions, self.world.velocities, self.world.headings
         w = 1.0 / self.config.v_max
         return np.array([pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1, va[0] * w, va[1] * w,
-                         vb[0] * w, vb[1] * w, *ha, *hb, *self._obs_template[0, ENCODING]], dtype=np.float32)
+                         vb[0] * w, vb[1] * w, *ha, *hb, *self._encoding], dtype=np.float32)
 
     # --- rendering ---------------------------------------------------------------------
 
@@ -355,9 +269,9 @@ class DuelEnv(ParallelEnv):
             from duel2d.render import Renderer
             self._renderer = Renderer(self.config, human=self.render_mode == "human",
                                       fps=self.metadata["render_fps"])
-        geometry = self._geometry()
-        return self._renderer.draw(self._p, self._h, line_of_sight=geometry[7], can_fire=geometry[5:7],
-                                   step=self._steps)
+        _, _, _, clear, can_a, can_b = self.world.sight()
+        return self._renderer.draw(self.world.positions, self.world.headings, line_of_sight=clear,
+                                   can_fire=(can_a, can_b), step=self.world.steps)
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -385,27 +299,7 @@ class DuelAECEnv(parallel_to_aec_wrapper):
         super().step(action)
 
 
-def _accelerate(v: list[float], ux: float, uy: float, a_max: float, dt: float, v_max: float) -> list[float]:
-    """Semi-implicit Euler's velocity half, in place: ``v += clip(u, -a_max, a_max) dt``, then
-    the speed clamp ``|v| <= v_max`` (docs/model.md §1.1)."""
-    ax = a_max if ux > a_max else (-a_max if ux < -a_max else ux)
-    ay = a_max if uy > a_max else (-a_max if uy < -a_max else uy)
-    vx, vy = v[0] + ax * dt, v[1] + ay * dt
-    speed = math.hypot(vx, vy)
-    if speed > v_max:
-        vx, vy = vx * (v_max / speed), vy * (v_max / speed)
-    v[0], v[1] = vx, vy
-    return v
-
-
-def _update_heading(h: list[float], v: list[float], eps: float) -> None:
-    """``h = v / |v|`` while ``|v| > heading_eps``, else the last heading (docs/model.md §1.3)."""
-    speed = math.hypot(v[0], v[1])
-    if speed > eps:
-        h[0], h[1] = v[0] / speed, v[1] / speed
-
-
-def _check_action_keys(actions: dict) -> None:
+def _check_action_keys(actions: Mapping) -> None:
     for agent in actions:
         if agent not in AGENTS:
             raise ValueError(f"action for unknown agent {agent!r}; agents are {list(AGENTS)}")

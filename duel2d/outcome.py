@@ -19,6 +19,12 @@ class Outcome(enum.IntEnum):
     LOSS = 2
     DRAW = 3
 
+    @classmethod
+    def of_result(cls, result: int) -> Outcome:
+        """The code of a finished episode's signed result from one seat's view, +1 win, -1 loss, 0 draw:
+        the encoding the world, DuelVectorEnv and the learners keep (this code is duel_v0's infos')."""
+        return _OF_RESULT[result]
+
     @property
     def label(self) -> str:
         return _LABELS[self]
@@ -30,4 +36,5 @@ class Outcome(enum.IntEnum):
 
 
 _LABELS = {Outcome.NONE: "none", Outcome.WIN: "win", Outcome.LOSS: "lose", Outcome.DRAW: "draw"}
+_OF_RESULT = {1: Outcome.WIN, -1: Outcome.LOSS, 0: Outcome.DRAW}
 _OPPOSITES = {Outcome.WIN: Outcome.LOSS, Outcome.LOSS: Outcome.WIN}

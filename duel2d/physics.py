@@ -1,6 +1,7 @@
-"""The arena's constants and physics, shared by the parallel env and the vector env.
+"""The arena's constants and its pymunk space: walls, obstacles and agent discs, contacts, line of sight.
 
-Everything here follows ``docs/model.md`` §1. The motion of one step is, per agent:
+Everything here follows ``docs/model.md`` §1; :mod:`duel2d.world` steps it. The motion of one step is,
+per agent:
 
 1. ``a = clip(u, -a_max, a_max)``; ``v' = v + a dt``, clamped to ``|v'| <= v_max`` (§1.1);
 2. ``p' = p + v' dt``, integrated by pymunk's ``Space.step(dt)``, which also finds the contacts;
@@ -23,7 +24,6 @@ import pymunk
 import pymunk.batch
 
 from duel2d.layout import (
-    NUM_OBSTACLES,
     OBS_DIM,
     OPP_HEADING,
     OPP_VELOCITY,
@@ -201,7 +201,7 @@ class Contacts:
         """(agent index, outward unit normal x and y (surface to agent), signed gap) of each contact."""
         floats = memoryview(self._buffer.float_buf()).cast("d").tolist()
         ids = memoryview(self._buffer.int_buf()).cast("P").tolist()
-        rows = []
+        rows: list[tuple[int, float, float, float]] = []
         for k in range(len(floats) // 3):
             nx, ny, gap = floats[3 * k:3 * k + 3]
             id_a, id_b = ids[2 * k], ids[2 * k + 1]
@@ -240,47 +240,14 @@ def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict) -> N
     flag["touched"] = True
 
 
-# --- rewards and observations ----------------------------------------------------------
+# --- line of sight ----------------------------------------------------------------------
 
-def shaping_reward(cos_self, cos_opp, distance, config: DuelConfig, exp=math.exp):
-    """Per-step preset shaping ``k_ang r_ang + k_dist w(d) r_ang`` (docs/model.md §1.5).
-
-    ``r_ang = (cos theta_self - cos theta_opp) / 2`` and
-    ``w(d) = exp(-(d - d_safe)^2 / (2 sigma^2))``. Works on floats (``exp=math.exp``)
-    and on arrays (``exp=np.exp``).
-    """
-    r_ang = (cos_self - cos_opp) * 0.5
-    window = exp(-((distance - config.d_safe) ** 2) / (2.0 * config.sigma ** 2))
-    return config.k_ang * r_ang + config.k_dist * window * r_ang
+def line_of_sight(space: pymunk.Space, obstacles: tuple[Box, ...], a, b) -> bool:
+    """Whether no obstacle blocks the segment from a to b (docs/model.md §1.4): pymunk's segment query."""
+    return space.segment_query_first(tuple(a), tuple(b), 0.0, LINE_OF_SIGHT_FILTER) is None
 
 
-def encoding(config: DuelConfig, sign: float) -> np.ndarray:
-    """The environment encoding ``e`` in a frame rotated by 0 (sign +1) or 180 degrees (sign -1).
-
-    Each obstacle's (xmin, xmax, ymin, ymax) / 10, boxes sorted by (xmin, ymin), then the
-    arena's corners / 10 counter-clockwise from the one of smallest x and y (docs/model.md §1.6).
-    The observation layout (``duel2d.layout``) has room for exactly ``NUM_OBSTACLES`` boxes.
-    """
-    if len(config.obstacles) != NUM_OBSTACLES:
-        raise ValueError(f"the duel2d envs need exactly {NUM_OBSTACLES} obstacles (the observation layout encodes "
-                         f"{NUM_OBSTACLES} boxes), got {len(config.obstacles)}")
-    boxes = []
-    for xmin, xmax, ymin, ymax in config.obstacles:
-        xs, ys = sorted((sign * xmin, sign * xmax)), sorted((sign * ymin, sign * ymax))
-        boxes.append((xs[0], xs[1], ys[0], ys[1]))
-    boxes.sort(key=lambda b: (b[0], b[2]))
-    low, high = sorted((sign * config.arena[0], sign * config.arena[1]))
-    corners = [(low, low), (high, low), (high, high), (low, high)]
-    return np.array([v / 10.0 for box in boxes for v in box] + [v / 10.0 for c in corners for v in c])
-
-
-def draw_spawns(rng: np.random.Generator, config: DuelConfig) -> tuple[list[float], list[float]]:
-    """Start positions of seats a and b, uniform in their spawn boxes (docs/model.md §1), drawn in that order."""
-    spawns = []
-    for xmin, xmax, ymin, ymax in (config.spawn_a, config.spawn_b):
-        spawns.append(rng.uniform((xmin, ymin), (xmax, ymax)).tolist())
-    return spawns[0], spawns[1]
-
+# --- bounds of the observation and state spaces -----------------------------------------
 
 def observation_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of the OBS_DIM observation entries: positions and e scale with the arena, the rest is unit."""
@@ -296,9 +263,3 @@ def state_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
     high[STATE_VELOCITIES] = 1.0
     high[STATE_HEADINGS] = 1.0
     return -high, high
-
-
-def initial_heading(x: float, y: float) -> tuple[float, float]:
-    """Unit vector from (x, y) toward the arena centre, the origin (docs/model.md §1.3); +x at the centre itself."""
-    norm = math.hypot(x, y)
-    return (-x / norm, -y / norm) if norm > 0.0 else (1.0, 0.0)

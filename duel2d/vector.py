@@ -1,16 +1,16 @@
 """DuelVectorEnv: many duel_v0 arenas stepped at once with batched numpy arrays.
 
-All arenas share one pymunk space (their agents never touch each other, see
-:func:`duel2d.physics.build_space`), so one ``Space.step`` moves every agent, and the
-motion, rewards and observations of docs/model.md §1 are computed for all arenas in one go.
+The arenas are those of one :class:`duel2d.world.World`, so one ``Space.step`` moves every
+agent and the motion, rewards and observations of docs/model.md §1 are computed for all
+arenas in one go; this class adds seeding, auto-reset and the infos.
 
-Arena ``i`` of ``DuelVectorEnv(n, seed=s)`` plays exactly the episodes of a
+Arena ``i`` of ``DuelVectorEnv(n, seed=s)`` plays the episodes of a
 ``duel_v0.parallel_env()`` reset once with ``seed=s + i`` and then reset without a seed
-after every episode: the same spawns, the same observations and rewards. ``seed`` may
-instead list one seed per arena, so that one env can hold several runs' arenas (a
-cohort's, agents/rollout.py): an arena's episodes depend on its own seed alone, never on
-the arenas beside it, and :meth:`DuelVectorEnv.arena_state` saves and restores a range of
-arenas exactly.
+after every episode: the same spawns, observations and rewards (to the last bit of numpy's
+``exp`` and ``hypot``, see :mod:`duel2d.world`). ``seed`` may instead list one seed per
+arena, so that one env can hold several runs' arenas (a cohort's, agents/rollout.py): an
+arena's episodes depend on its own seed alone, never on the arenas beside it, and
+:meth:`DuelVectorEnv.arena_state` saves and restores a range of arenas exactly.
 """
 
 from __future__ import annotations
@@ -18,27 +18,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import pymunk
-import pymunk.batch
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from duel2d.layout import ACT_DIM, ENCODING, OBS_DIM, OPP, OWN
-from duel2d.physics import (
-    LINE_OF_SIGHT_FILTER,
-    Contacts,
-    DuelConfig,
-    body_order,
-    build_space,
-    draw_spawns,
-    encoding,
-    initial_heading,
-    observation_bounds,
-    shaping_reward,
-)
-
-_STATE_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
-_POSITION_FIELD = pymunk.batch.BodyFields.POSITION
+from duel2d.layout import ACT_DIM
+from duel2d.physics import DuelConfig, observation_bounds
+from duel2d.world import World, draw_spawns
 
 
 class DuelVectorEnv:
@@ -58,6 +43,8 @@ class DuelVectorEnv:
     ``outcome`` here is the signed result, +1 win, -1 loss, 0 draw, from each seat's view
     (what ``MatchResult.outcome`` and the learners' rollouts store), not duel_v0's
     :class:`duel2d.Outcome` code (0 none, 1 win, 2 loss, 3 draw); a win is 1 in both.
+    ``world`` is the :class:`duel2d.world.World` of the arenas; ``positions``, ``velocities``,
+    ``headings`` (world frame, ``(num_envs, 2, 2)``) and ``steps`` are its state.
     """
 
     def __init__(self, num_envs: int, config: DuelConfig | None = None, seed: int | Sequence[int] | None = None):
@@ -69,30 +56,25 @@ class DuelVectorEnv:
         low, high = observation_bounds(config)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.single_action_space = spaces.Box(-config.a_max, config.a_max, (ACT_DIM,), np.float32)
-        self.space, bodies = build_space(config, 2 * self.num_envs)
-        self._contacts = Contacts(self.space, bodies, config.eta)
-        self._index_bodies()
-        layout = pymunk.batch.get_body_layout(_STATE_FIELDS)
-        self._stride = layout.float_stride
-        self._pos_col = layout[pymunk.batch.BodyFields.POSITION][0]
-        self._vel_col = layout[pymunk.batch.BodyFields.VELOCITY][0]
-        self._encoding = np.stack([encoding(config, 1.0), encoding(config, -1.0)])
-        self._cos_phi_max = np.cos(np.radians(config.phi_max))
-        n = self.num_envs
-        self.positions = np.zeros((n, 2, 2))
-        self.velocities = np.zeros((n, 2, 2))
-        self.headings = np.zeros((n, 2, 2))
-        self.steps = np.zeros(n, dtype=np.int64)
+        self.world = World(config, self.num_envs)
         self._rngs: list[np.random.Generator] = []
         self._seed = seed
 
-    def _index_bodies(self) -> None:
-        # Body 2 i + s is arena i, seat s; pymunk's batch records list it at its own row.
-        self._records, self._rows, self._agents = body_order(self.space, self._contacts.bodies)
+    @property
+    def positions(self) -> np.ndarray:
+        return self.world.positions
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._index_bodies()  # pymunk gives bodies new ids (and maybe a new order) when unpickled
+    @property
+    def velocities(self) -> np.ndarray:
+        return self.world.velocities
+
+    @property
+    def headings(self) -> np.ndarray:
+        return self.world.headings
+
+    @property
+    def steps(self) -> np.ndarray:
+        return self.world.steps
 
     def _arena_seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
         """One seed per arena: seed + i for an integer (None: unseeded), else the listed ones (checked)."""
@@ -110,15 +92,8 @@ class DuelVectorEnv:
             seeds = self._arena_seeds(seed if seed is not None else self._seed)
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         for i in range(self.num_envs):
-            self._reset_arena(i)
-        return self._observations(), {}
-
-    def _reset_arena(self, i: int) -> None:
-        spawn_a, spawn_b = draw_spawns(self._rngs[i], self.config)
-        self.positions[i] = spawn_a, spawn_b
-        self.velocities[i] = 0.0
-        self.headings[i] = initial_heading(*spawn_a), initial_heading(*spawn_b)
-        self.steps[i] = 0
+            self.world.start(i, draw_spawns(self._rngs[i], self.config))
+        return self.world.observations(), {}
 
     def arena_state(self, arenas: slice) -> dict:
         """The state of arenas ``arenas`` (positions, velocities, headings, step counts and spawn
@@ -145,91 +120,28 @@ class DuelVectorEnv:
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         if not self._rngs:
             raise ValueError("step() called before reset()")
-        cfg = self.config
-        u = np.array(actions, dtype=np.float64)
+        u = np.asarray(actions, dtype=np.float64)
         if u.shape != (self.num_envs, 2, ACT_DIM):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2, {ACT_DIM}), got {u.shape}")
         finite = np.isfinite(u).all(axis=2)
         if not finite.all():
             arena, seat = np.argwhere(~finite)[0]
             raise ValueError(f"action of arena {arena}, seat {'ab'[seat]!r} is not finite: {u[arena, seat]}")
-        u[:, 1] *= -1.0  # seat b acts in its own frame, rotated by 180 degrees
-
-        v = self.velocities + np.clip(u, -cfg.a_max, cfg.a_max) * cfg.dt
-        speed = np.hypot(v[..., 0], v[..., 1])
-        too_fast = speed > cfg.v_max
-        v[too_fast] *= (cfg.v_max / speed[too_fast])[:, None]
-        self.velocities = v
-        self._push_state()
-        self.space.step(cfg.dt)
-        self._pull_positions()
-        if self._contacts.has_contacts():
-            self._contacts.resolve(self.positions.reshape(-1, 2), self.velocities.reshape(-1, 2))
-        speed = np.hypot(self.velocities[..., 0], self.velocities[..., 1])
-        moving = speed > cfg.heading_eps
-        self.headings[moving] = self.velocities[moving] / speed[moving][:, None]
-        self.steps += 1
-
-        cos_a, cos_b, distance, can_a, can_b = self._geometry()
-        shaping = shaping_reward(cos_a, cos_b, distance, cfg, np.exp)
-        terminated = can_a | can_b
-        truncated = ~terminated & (self.steps >= cfg.max_cycles)
-        terminal = cfg.win_reward * (can_a.astype(np.float64) - can_b)
-        reward_a = shaping + terminal
-        rewards = np.stack([reward_a, -reward_a], axis=1)
-        observations = self._observations()
-        outcome_a = can_a.astype(np.int8) - can_b.astype(np.int8)
-        done = terminated | truncated
-        infos = {"reward_terminal": np.stack([terminal, -terminal], axis=1),
-                 "reward_shaping": np.stack([shaping, -shaping], axis=1),
-                 "final_observation": observations.copy(),
-                 "outcome": np.stack([outcome_a, -outcome_a], axis=1),
+        step = self.world.step(u)
+        observations = self.world.observations()
+        infos = {"reward_terminal": _both_seats(step.terminal), "reward_shaping": _both_seats(step.shaping),
+                 "final_observation": observations.copy(), "outcome": _both_seats(step.result),
                  "episode_length": self.steps.copy()}
+        done = step.terminated | step.truncated
         if done.any():
             for i in np.flatnonzero(done).tolist():
-                self._reset_arena(i)
-            observations[done] = self._observations()[done]
-        return observations, rewards, terminated, truncated, infos
+                self.world.start(i, draw_spawns(self._rngs[i], self.config))
+            observations[done] = self.world.observations()[done]
+        return observations, _both_seats(step.reward), step.terminated, step.truncated, infos
 
-    def _push_state(self) -> None:
-        """Write every agent's position and velocity into pymunk, in its native body order."""
-        records = np.zeros((self._records, self._stride))
-        records[self._rows, self._pos_col:self._pos_col + 2] = self.positions.reshape(-1, 2)[self._agents]
-        records[self._rows, self._vel_col:self._vel_col + 2] = self.velocities.reshape(-1, 2)[self._agents]
-        buffer = pymunk.batch.Buffer()
-        buffer.set_float_buf(records.ravel())
-        pymunk.batch.set_space_bodies(self.space, _STATE_FIELDS, buffer)
 
-    def _pull_positions(self) -> None:
-        buffer = pymunk.batch.Buffer()
-        pymunk.batch.get_space_bodies(self.space, _POSITION_FIELD, buffer)
-        native = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
-        self.positions.reshape(-1, 2)[self._agents] = native[self._rows]
-
-    def _geometry(self):
-        """cos of both attack angles, distance and who can fire (docs/model.md §1.3, §1.4), per arena."""
-        cfg = self.config
-        delta = self.positions[:, 1] - self.positions[:, 0]
-        distance = np.hypot(delta[:, 0], delta[:, 1])
-        apart = distance > 0.0
-        unit = np.zeros_like(delta)
-        unit[apart] = delta[apart] / distance[apart][:, None]
-        cos_a = np.where(apart, np.clip((self.headings[:, 0] * unit).sum(axis=1), -1.0, 1.0), 1.0)
-        cos_b = np.where(apart, np.clip(-(self.headings[:, 1] * unit).sum(axis=1), -1.0, 1.0), 1.0)
-        aimed_a, aimed_b = cos_a >= self._cos_phi_max, cos_b >= self._cos_phi_max
-        in_range = (distance <= cfg.d_max) & (aimed_a | aimed_b)
-        # Only arenas where a shot is otherwise possible need the (pymunk) line-of-sight query.
-        for i in np.flatnonzero(in_range & apart).tolist():
-            (pax, pay), (pbx, pby) = self.positions[i].tolist()
-            if self.space.segment_query_first((pax, pay), (pbx, pby), 0.0, LINE_OF_SIGHT_FILTER) is not None:
-                in_range[i] = False
-        return cos_a, cos_b, distance, in_range & aimed_a, in_range & aimed_b
-
-    def _observations(self) -> np.ndarray:
-        own = np.concatenate([self.positions * 0.1, self.velocities * (1.0 / self.config.v_max), self.headings],
-                             axis=2)
-        obs = np.empty((self.num_envs, 2, OBS_DIM), dtype=np.float32)
-        obs[:, 0, OWN], obs[:, 0, OPP] = own[:, 0], own[:, 1]
-        obs[:, 1, OWN], obs[:, 1, OPP] = -own[:, 1], -own[:, 0]
-        obs[:, :, ENCODING] = self._encoding
-        return obs
+def _both_seats(seat_a: np.ndarray) -> np.ndarray:
+    """Seat a's numbers and seat b's, their negations, as ``(num_envs, 2)``."""
+    both = np.empty(seat_a.shape + (2,), dtype=seat_a.dtype)
+    both[:, 0], both[:, 1] = seat_a, -seat_a
+    return both

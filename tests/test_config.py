@@ -127,7 +127,7 @@ def test_eta_override_changes_the_bounce():
     env.reset(seed=0, options={"positions": {"a": (9.75, 0.0), "b": (-9.0, 9.0)}, "velocities": {"a": (2.0, 0.0)}})
     env.step({"a": (0.0, 0.0), "b": (0.0, 0.0)})
     # eta (v - 2 (v.n) n) with n = (-1, 0): 0.5 * (-2, 0).
-    assert env._v[0] == pytest.approx([-1.0, 0.0], abs=1e-9)
+    assert env.world.velocities[0] == pytest.approx([-1.0, 0.0], abs=1e-9)
 
 
 def test_config_and_overrides_combine():

@@ -224,12 +224,12 @@ def test_pickled_env_continues_identically(dumps, loads):
     for _ in range(2):
         act(env)
     clone = loads(dumps(env))
-    assert clone is not env and clone.space is not env.space
+    assert clone is not env and clone.world.space is not env.world.space
     # The clone must find the coming wall contact itself: 9.0 -> 9.2 -> 9.4 -> 9.6 -> 9.8 (bounce).
     for _ in range(5):
         for e in (env, clone):
             act(e)
-    assert clone._p[0][0] <= 10.0 - 0.2 + 1e-6 and clone._v[0][0] < 0.0
+    assert clone.world.positions[0][0] <= 10.0 - 0.2 + 1e-6 and clone.world.velocities[0][0] < 0.0
     t1 = play(env, np.random.default_rng(99), 300)
     t2 = play(clone, np.random.default_rng(99), 300)
     assert_same_trace(t1, t2)
@@ -268,8 +268,8 @@ def test_state_space_contains_the_state_in_a_larger_arena():
     np.testing.assert_allclose(state[:4], [-0.8, -0.8, 1.5, 1.5], atol=1e-7)
     assert env.state_space.contains(state)
     np.testing.assert_array_equal(env.state_space.high[:12], [2.0] * 4 + [1.0] * 8)
-    observations = env._observations()
-    assert env.observation_space("a").contains(observations["a"])
+    observations = env.world.observations()
+    assert env.observation_space("a").contains(observations[0])
 
 
 def test_observation_layout_by_hand():
@@ -393,7 +393,7 @@ def test_reset_refuses_bad_options(options):
 def test_reset_accepts_positions_touching_a_surface():
     # 0.2 m from O1's left face x = -5 and from two walls: allowed (the disc only touches).
     env, *_ = place({"a": (-5.2, 0.0), "b": (9.8, -9.8)})
-    assert env._p == [[-5.2, 0.0], [9.8, -9.8]]
+    assert env.world.positions == [[-5.2, 0.0], [9.8, -9.8]]
 
 
 def test_bad_render_mode_is_refused():
@@ -408,13 +408,15 @@ def test_a_refused_step_changes_nothing(bad_seat, bad):
     # Both agents are moving, so an action applied before the refusal would show in the state.
     env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, velocities={"a": (0.5, 0.25), "b": (-1.0, 0.0)})
     act(env, (1.0, 1.0), (1.0, -1.0))
-    before = (env.state(), [list(p) for p in env._p], [list(v) for v in env._v], [list(h) for h in env._h],
-              env._steps, [tuple(b.position) for b in env._bodies], [tuple(b.velocity) for b in env._bodies])
+    world = env.world
+    before = (env.state(), [list(p) for p in world.positions], [list(v) for v in world.velocities],
+              [list(h) for h in world.headings], world.steps, [tuple(b.position) for b in world.contacts.bodies],
+              [tuple(b.velocity) for b in world.contacts.bodies])
     actions = {"a": np.array([2.0, -2.0], np.float32), "b": np.array([-2.0, 2.0], np.float32), bad_seat: bad}
     with pytest.raises(ValueError, match=f"'{bad_seat}'"):
         env.step(actions)
-    after = (env.state(), env._p, env._v, env._h, env._steps, [tuple(b.position) for b in env._bodies],
-             [tuple(b.velocity) for b in env._bodies])
+    after = (env.state(), world.positions, world.velocities, world.headings, world.steps,
+             [tuple(b.position) for b in world.contacts.bodies], [tuple(b.velocity) for b in world.contacts.bodies])
     np.testing.assert_array_equal(after[0], before[0])
     assert after[1:] == before[1:]
     # The episode goes on as if the refused step had never been tried.
@@ -431,7 +433,7 @@ def test_actions_that_are_no_dict_are_refused_with_one_clear_error(actions):
     with pytest.raises(TypeError, match=r"^actions must be a dict \{agent: action\}, got "):
         env.step(actions)
     np.testing.assert_array_equal(env.state(), before)
-    assert env._steps == 0
+    assert env.world.steps == 0
     twin, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, velocities={"a": (0.5, 0.25), "b": (-1.0, 0.0)})
     np.testing.assert_array_equal(act(env, (1.0, 0.5))[0]["a"], act(twin, (1.0, 0.5))[0]["a"])
 
@@ -466,13 +468,13 @@ def test_aec_env_refuses_a_bad_action_at_its_own_turn_and_changes_nothing(bad_se
         env.step(draw_env())
         twin.step(draw_twin())
     assert env.agent_selection == bad_seat
-    before = (env.state(), env.unwrapped._steps, dict(env._cumulative_rewards), env.observe("a"), env.observe("b"))
+    before = (env.state(), env.unwrapped.world.steps, dict(env._cumulative_rewards), env.observe("a"), env.observe("b"))
     for _ in range(2):  # the second try too: nothing was stored by the first
         with pytest.raises(ValueError, match=f"^action for agent '{bad_seat}' "):
             env.step(bad)
         assert env.agent_selection == bad_seat
     np.testing.assert_array_equal(env.state(), before[0])
-    assert env.unwrapped._steps == before[1] and env._cumulative_rewards == before[2]
+    assert env.unwrapped.world.steps == before[1] and env._cumulative_rewards == before[2]
     np.testing.assert_array_equal(env.observe("a"), before[3])
     np.testing.assert_array_equal(env.observe("b"), before[4])
     # The episode then runs to its end exactly as the twin's, which never saw the bad action.
@@ -487,7 +489,7 @@ def test_aec_env_refuses_a_bad_action_at_its_own_turn_and_changes_nothing(bad_se
         twin.step(None if done else draw_twin())
         turns += 1
     assert not env.agents and not twin.agents
-    assert env.unwrapped._steps == twin.unwrapped._steps > before[1]
+    assert env.unwrapped.world.steps == twin.unwrapped.world.steps > before[1]
     assert turns >= 2
 
 
@@ -540,6 +542,9 @@ def test_outcome_codes():
     assert [(o.name, int(o)) for o in Outcome] == [("NONE", 0), ("WIN", 1), ("LOSS", 2), ("DRAW", 3)]
     assert [o.label for o in Outcome] == ["none", "win", "lose", "draw"]
     assert [o.opposite for o in Outcome] == [Outcome.NONE, Outcome.LOSS, Outcome.WIN, Outcome.DRAW]
+    # The world's one encoding, a seat's signed result, converts to the code at duel_v0's edge.
+    assert [Outcome.of_result(r) for r in (1, -1, 0)] == [Outcome.WIN, Outcome.LOSS, Outcome.DRAW]
+    assert all(Outcome.of_result(-r) == Outcome.of_result(r).opposite for r in (1, -1, 0))
 
 
 def test_infos_have_the_same_numeric_keys_on_every_step_from_reset_on():

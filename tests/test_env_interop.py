@@ -24,7 +24,8 @@ def vector_actions(rng, n):
     return rng.uniform(-3.5, 3.5, (n, 2, 2)).astype(np.float32)
 
 
-# --- DuelVectorEnv == parallel_env, step for step ----------------------------------------
+# --- DuelVectorEnv == parallel_env step for step: a World of n arenas against n SingleWorlds ------
+# (to rounding: the one computes with numpy, the other with the math module, duel2d.world)
 
 # A large heading_eps makes the "keep the heading" branch common, also right after bounces.
 SLUGGISH_HEADING = DuelConfig(heading_eps=0.5, phi_max=60.0, d_max=8.0)
@@ -246,9 +247,9 @@ def test_supersuit_frame_skip(num_frames):
         for _ in range(120):
             if not env.agents:
                 env.reset()
-            before = env.unwrapped._steps
+            before = env.unwrapped.world.steps
             observations, rewards, term, trunc, infos = env.step({a: rng.uniform(-2, 2, 2) for a in ("a", "b")})
-            counts.append(env.unwrapped._steps - before if not (term["a"] or trunc["a"]) else None)
+            counts.append(env.unwrapped.world.steps - before if not (term["a"] or trunc["a"]) else None)
             out.append((observations["a"], rewards["a"], infos["a"]["outcome"]))
         return out, counts
 

@@ -1,7 +1,7 @@
 """Physics, geometry, outcomes and rewards of duel_v0 against hand-computed cases (docs/model.md §1.1-§1.5).
 
-States are placed with ``reset(options=...)`` in the world frame and read back from the
-private lists ``env._p``, ``env._v``, ``env._h`` (index 0 = seat a, 1 = seat b) or from infos.
+States are placed with ``reset(options=...)`` in the world frame and read back from the world's
+lists ``env.world.positions``, ``.velocities``, ``.headings`` (index 0 = seat a, 1 = seat b) or from infos.
 Expected values are computed here from the formulas of docs/model.md, never copied from a run.
 """
 
@@ -56,23 +56,23 @@ def test_free_flight_is_semi_implicit_euler_over_several_steps():
             v[i] = v[i] + np.array(a) * DT      # v' = v + a dt
             p[i] = p[i] + v[i] * DT             # p' = p + v' dt
         for i in range(2):
-            np.testing.assert_allclose(env._v[i], v[i], atol=TOL)
-            np.testing.assert_allclose(env._p[i], p[i], atol=TOL)
+            np.testing.assert_allclose(env.world.velocities[i], v[i], atol=TOL)
+            np.testing.assert_allclose(env.world.positions[i], p[i], atol=TOL)
     # Closed form after k = 5 steps from rest: v = k a dt, p = p0 + a dt^2 k (k + 1) / 2.
-    np.testing.assert_allclose(env._v[0], (0.5, 0.25), atol=TOL)
-    np.testing.assert_allclose(env._p[0], (-8.0 + 0.15, -8.0 + 0.075), atol=TOL)
-    np.testing.assert_allclose(env._p[1], (8.0 - 0.075, 8.0 + 0.15), atol=TOL)
+    np.testing.assert_allclose(env.world.velocities[0], (0.5, 0.25), atol=TOL)
+    np.testing.assert_allclose(env.world.positions[0], (-8.0 + 0.15, -8.0 + 0.075), atol=TOL)
+    np.testing.assert_allclose(env.world.positions[1], (8.0 - 0.075, 8.0 + 0.15), atol=TOL)
 
 
 def test_acceleration_is_clipped_per_component():
     env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
     act(env, (5.0, -0.5), (-7.0, 3.0))
     # a: clip((5, -0.5)) = (2, -0.5) -> v = (0.2, -0.05), p = p0 + (0.02, -0.005).
-    np.testing.assert_allclose(env._v[0], (0.2, -0.05), atol=TOL)
-    np.testing.assert_allclose(env._p[0], (-8.0 + 0.02, -8.0 - 0.005), atol=TOL)
+    np.testing.assert_allclose(env.world.velocities[0], (0.2, -0.05), atol=TOL)
+    np.testing.assert_allclose(env.world.positions[0], (-8.0 + 0.02, -8.0 - 0.005), atol=TOL)
     # b: clip((-7, 3)) = (-2, 2) in its frame, (2, -2) in the world -> v = (0.2, -0.2).
-    np.testing.assert_allclose(env._v[1], (0.2, -0.2), atol=TOL)
-    np.testing.assert_allclose(env._p[1], (8.02, 7.98), atol=TOL)
+    np.testing.assert_allclose(env.world.velocities[1], (0.2, -0.2), atol=TOL)
+    np.testing.assert_allclose(env.world.positions[1], (8.02, 7.98), atol=TOL)
 
 
 def test_speed_is_clamped_at_v_max():
@@ -80,26 +80,26 @@ def test_speed_is_clamped_at_v_max():
     act(env, (2.0, 2.0))
     # v' = (1.9 + 0.2, 0 + 0.2) = (2.1, 0.2), |v'| = sqrt(4.45) > 2 -> v = 2 (2.1, 0.2) / sqrt(4.45).
     expected_v = 2.0 * np.array([2.1, 0.2]) / math.sqrt(4.45)
-    np.testing.assert_allclose(env._v[0], expected_v, atol=TOL)
-    np.testing.assert_allclose(env._p[0], np.array([-8.0, -8.0]) + expected_v * DT, atol=TOL)
-    assert math.hypot(*env._v[0]) == pytest.approx(V_MAX, abs=1e-12)
+    np.testing.assert_allclose(env.world.velocities[0], expected_v, atol=TOL)
+    np.testing.assert_allclose(env.world.positions[0], np.array([-8.0, -8.0]) + expected_v * DT, atol=TOL)
+    assert math.hypot(*env.world.velocities[0]) == pytest.approx(V_MAX, abs=1e-12)
 
 
 def test_speed_never_exceeds_v_max_under_full_thrust():
     env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
     for _ in range(20):
         act(env, (2.0, 2.0), (0.0, 0.0))
-        assert math.hypot(*env._v[0]) <= V_MAX + 1e-12
+        assert math.hypot(*env.world.velocities[0]) <= V_MAX + 1e-12
     # 20 steps of (0.2, 0.2) would give |v| = 4 sqrt 2 without the clamp.
-    assert math.hypot(*env._v[0]) == pytest.approx(V_MAX, abs=1e-12)
+    assert math.hypot(*env.world.velocities[0]) == pytest.approx(V_MAX, abs=1e-12)
 
 
 def test_seat_b_action_is_applied_rotated_by_180_degrees():
     env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)})
     observations, *_ = act(env, (0.0, 0.0), (1.0, 0.5))
     # Own-frame (1, 0.5) is world (-1, -0.5): v = (-0.1, -0.05), p = (8 - 0.01, 8 - 0.005).
-    np.testing.assert_allclose(env._v[1], (-0.1, -0.05), atol=TOL)
-    np.testing.assert_allclose(env._p[1], (7.99, 7.995), atol=TOL)
+    np.testing.assert_allclose(env.world.velocities[1], (-0.1, -0.05), atol=TOL)
+    np.testing.assert_allclose(env.world.positions[1], (7.99, 7.995), atol=TOL)
     # In its own frame b sees itself at -p and moving along its action: v / v_max = (0.05, 0.025).
     np.testing.assert_allclose(observations["b"][:4], (-0.799, -0.7995, 0.05, 0.025), atol=1e-6)
     # Seat a sees b in world coordinates.
@@ -110,12 +110,12 @@ def test_reset_without_options_spawns_in_the_spawn_boxes_at_rest_facing_the_cent
     env = duel_v0.parallel_env()
     for seed in range(10):
         env.reset(seed=seed)
-        (ax, ay), (bx, by) = env._p
+        (ax, ay), (bx, by) = env.world.positions
         assert -9.0 <= ax <= -6.0 and -9.0 <= ay <= -6.0
         assert 6.0 <= bx <= 9.0 and 6.0 <= by <= 9.0
-        assert env._v == [[0.0, 0.0], [0.0, 0.0]]
-        np.testing.assert_allclose(env._h[0], unit(-ax, -ay), atol=TOL)
-        np.testing.assert_allclose(env._h[1], unit(-bx, -by), atol=TOL)
+        assert env.world.velocities == [[0.0, 0.0], [0.0, 0.0]]
+        np.testing.assert_allclose(env.world.headings[0], unit(-ax, -ay), atol=TOL)
+        np.testing.assert_allclose(env.world.headings[1], unit(-bx, -by), atol=TOL)
 
 
 # --- contacts (docs/model.md §1.2) --------------------------------------------------------------
@@ -150,20 +150,20 @@ def test_wall_reflection_ends_touching_with_damped_mirror_velocity(name, p0, v0,
     expected_p = free.copy()
     expected_p[axis] = wall + n[axis] * RADIUS   # centre at wall -/+ radius
     expected_v = reflect(v0, n)
-    np.testing.assert_allclose(env._p[0], expected_p, atol=1e-9)
-    np.testing.assert_allclose(env._v[0], expected_v, atol=1e-9)
-    np.testing.assert_allclose(env._h[0], expected_v / np.linalg.norm(expected_v), atol=1e-9)
+    np.testing.assert_allclose(env.world.positions[0], expected_p, atol=1e-9)
+    np.testing.assert_allclose(env.world.velocities[0], expected_v, atol=1e-9)
+    np.testing.assert_allclose(env.world.headings[0], expected_v / np.linalg.norm(expected_v), atol=1e-9)
 
 
 @pytest.mark.parametrize("name,p0,v0,n", WALL_CASES[:4], ids=[c[0] for c in WALL_CASES[:4]])
 def test_after_a_wall_bounce_the_agent_flies_off_freely(name, p0, v0, n):
     env, *_ = place({"a": p0, "b": far_from(p0)}, velocities={"a": v0})
     act(env)
-    p1, v1 = np.array(env._p[0]), np.array(env._v[0])
+    p1, v1 = np.array(env.world.positions[0]), np.array(env.world.velocities[0])
     act(env)
     # No second correction: a plain free-flight step away from the wall.
-    np.testing.assert_allclose(env._v[0], v1, atol=1e-12)
-    np.testing.assert_allclose(env._p[0], p1 + v1 * DT, atol=1e-9)
+    np.testing.assert_allclose(env.world.velocities[0], v1, atol=1e-12)
+    np.testing.assert_allclose(env.world.positions[0], p1 + v1 * DT, atol=1e-9)
 
 
 # (name, start p0, start v0, outward face normal n, face coordinate along n's axis)
@@ -187,8 +187,8 @@ def test_obstacle_face_reflection(name, p0, v0, n, face):
     assert abs(free[axis] - face) < RADIUS
     expected_p = free.copy()
     expected_p[axis] = face + n[axis] * RADIUS
-    np.testing.assert_allclose(env._p[0], expected_p, atol=1e-9)
-    np.testing.assert_allclose(env._v[0], reflect(v0, n), atol=1e-9)
+    np.testing.assert_allclose(env.world.positions[0], expected_p, atol=1e-9)
+    np.testing.assert_allclose(env.world.velocities[0], reflect(v0, n), atol=1e-9)
 
 
 @pytest.mark.parametrize("p0,v0,corner", [
@@ -205,8 +205,8 @@ def test_obstacle_corner_reflection_uses_the_normal_from_the_vertex(p0, v0, corn
     # The free end point lies in the vertex's region and inside the contact radius.
     assert np.linalg.norm(offset) < RADIUS
     n = offset / np.linalg.norm(offset)
-    np.testing.assert_allclose(env._p[0], np.array(corner) + RADIUS * n, atol=1e-9)
-    np.testing.assert_allclose(env._v[0], reflect(v0, n), atol=1e-9)
+    np.testing.assert_allclose(env.world.positions[0], np.array(corner) + RADIUS * n, atol=1e-9)
+    np.testing.assert_allclose(env.world.velocities[0], reflect(v0, n), atol=1e-9)
 
 
 def test_worked_corner_example_by_hand():
@@ -215,8 +215,8 @@ def test_worked_corner_example_by_hand():
     env, *_ = place({"a": (5.3, 2.1), "b": FAR["nw"]}, velocities={"a": (-2.0, 0.0)})
     act(env)
     s = RADIUS / math.sqrt(2.0)
-    np.testing.assert_allclose(env._p[0], (5.0 + s, 2.0 + s), atol=1e-9)
-    np.testing.assert_allclose(env._v[0], (0.0, 1.6), atol=1e-9)
+    np.testing.assert_allclose(env.world.positions[0], (5.0 + s, 2.0 + s), atol=1e-9)
+    np.testing.assert_allclose(env.world.velocities[0], (0.0, 1.6), atol=1e-9)
 
 
 @pytest.mark.parametrize("p0,v0,normals", [
@@ -232,9 +232,9 @@ def test_arena_corner_applies_both_reflections(p0, v0, normals):
     for n in normals:
         v = reflect(v, n)
     np.testing.assert_allclose(v, -ETA ** 2 * np.array(v0), atol=1e-12)
-    np.testing.assert_allclose(env._v[0], v, atol=1e-9)
+    np.testing.assert_allclose(env.world.velocities[0], v, atol=1e-9)
     corner = np.sign(p0) * (HALF - RADIUS)
-    np.testing.assert_allclose(env._p[0], corner, atol=1e-9)
+    np.testing.assert_allclose(env.world.positions[0], corner, atol=1e-9)
 
 
 def _inside_and_clear(p, tol=1e-6):
@@ -262,9 +262,10 @@ def test_no_tunnelling_at_v_max(start, thrust, target):
     closest = math.inf
     for _ in range(150):
         act(env, thrust)
-        assert _inside_and_clear(env._p[0]), f"agent left the free space at {env._p[0]} ({target})"
-        walls = HALF - max(abs(env._p[0][0]), abs(env._p[0][1]))
-        closest = min(closest, walls, *(box_distance(env._p[0], b) for b in OBSTACLES))
+        position = env.world.positions[0]
+        assert _inside_and_clear(position), f"agent left the free space at {position} ({target})"
+        walls = HALF - max(abs(env.world.positions[0][0]), abs(env.world.positions[0][1]))
+        closest = min(closest, walls, *(box_distance(env.world.positions[0], b) for b in OBSTACLES))
     assert closest == pytest.approx(RADIUS, abs=0.05), f"the agent never reached the {target}"
 
 
@@ -273,8 +274,8 @@ def test_no_tunnelling_at_v_max(start, thrust, target):
 def test_initial_heading_points_to_the_centre():
     env, *_ = place({"a": (-8.0, -6.0), "b": (6.0, 8.0)})
     # (8, 6)/10 and (-6, -8)/10.
-    np.testing.assert_allclose(env._h[0], (0.8, 0.6), atol=TOL)
-    np.testing.assert_allclose(env._h[1], (-0.6, -0.8), atol=TOL)
+    np.testing.assert_allclose(env.world.headings[0], (0.8, 0.6), atol=TOL)
+    np.testing.assert_allclose(env.world.headings[1], (-0.6, -0.8), atol=TOL)
 
 
 @pytest.mark.parametrize("speed", [0.0, 0.0005, HEADING_EPS])
@@ -282,8 +283,8 @@ def test_heading_is_kept_at_or_below_heading_eps(speed):
     env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, velocities={"a": (speed, 0.0)},
                     headings={"a": (0.0, 1.0)})
     act(env)
-    assert math.hypot(*env._v[0]) <= HEADING_EPS
-    np.testing.assert_allclose(env._h[0], (0.0, 1.0), atol=TOL)
+    assert math.hypot(*env.world.velocities[0]) <= HEADING_EPS
+    np.testing.assert_allclose(env.world.headings[0], (0.0, 1.0), atol=TOL)
 
 
 def test_heading_is_kept_when_a_bounce_leaves_the_agent_slower_than_heading_eps():
@@ -294,9 +295,9 @@ def test_heading_is_kept_when_a_bounce_leaves_the_agent_slower_than_heading_eps(
     env, *_ = place({"a": (9.8 - 5e-5, 0.0), "b": FAR["sw"]}, velocities={"a": (1.2e-3, 0.0)},
                     headings={"a": (0.0, 1.0)})
     act(env)
-    np.testing.assert_allclose(env._p[0], (10.0 - RADIUS, 0.0), atol=1e-9)
-    np.testing.assert_allclose(env._v[0], (-ETA * 1.2e-3, 0.0), atol=1e-12)
-    np.testing.assert_allclose(env._h[0], (0.0, 1.0), atol=TOL)
+    np.testing.assert_allclose(env.world.positions[0], (10.0 - RADIUS, 0.0), atol=1e-9)
+    np.testing.assert_allclose(env.world.velocities[0], (-ETA * 1.2e-3, 0.0), atol=1e-12)
+    np.testing.assert_allclose(env.world.headings[0], (0.0, 1.0), atol=TOL)
 
 
 @pytest.mark.parametrize("v0", [(0.0011, 0.0), (0.3, -0.4), (-1.2, 1.6)])
@@ -304,12 +305,12 @@ def test_heading_follows_velocity_above_heading_eps(v0):
     env, *_ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, velocities={"a": v0},
                     headings={"a": (0.0, 1.0)})
     act(env)
-    np.testing.assert_allclose(env._h[0], unit(*v0), atol=TOL)
+    np.testing.assert_allclose(env.world.headings[0], unit(*v0), atol=TOL)
 
 
 def test_heading_option_is_normalised():
     env, obs, _ = place({"a": (-8.0, -8.0), "b": (8.0, 8.0)}, headings={"a": (3.0, 4.0)})
-    np.testing.assert_allclose(env._h[0], (0.6, 0.8), atol=TOL)
+    np.testing.assert_allclose(env.world.headings[0], (0.6, 0.8), atol=TOL)
     np.testing.assert_allclose(obs["a"][4:6], (0.6, 0.8), atol=1e-7)
 
 

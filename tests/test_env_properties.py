@@ -47,12 +47,12 @@ def start_state(draw):
 
 def assert_invariants(env, observations):
     for i, agent in enumerate(("a", "b")):
-        x, y = env._p[i]
-        assert abs(x) <= HALF - RADIUS + 1e-6 and abs(y) <= HALF - RADIUS + 1e-6, (agent, env._p[i])
+        x, y = env.world.positions[i]
+        assert abs(x) <= HALF - RADIUS + 1e-6 and abs(y) <= HALF - RADIUS + 1e-6, (agent, env.world.positions[i])
         for box in OBSTACLES:
-            assert box_distance(env._p[i], box) >= RADIUS - 1e-6, (agent, env._p[i], box)
-        assert math.hypot(*env._v[i]) <= V_MAX + 1e-9, (agent, env._v[i])
-        assert abs(math.hypot(*env._h[i]) - 1.0) < 1e-9, (agent, env._h[i])
+            assert box_distance(env.world.positions[i], box) >= RADIUS - 1e-6, (agent, env.world.positions[i], box)
+        assert math.hypot(*env.world.velocities[i]) <= V_MAX + 1e-9, (agent, env.world.velocities[i])
+        assert abs(math.hypot(*env.world.headings[i]) - 1.0) < 1e-9, (agent, env.world.headings[i])
         obs = observations[agent]
         assert np.all(np.isfinite(obs))
         assert env.observation_space(agent).contains(obs), (agent, obs)

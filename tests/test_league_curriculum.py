@@ -28,8 +28,8 @@ def run_partner(policy, steps, options=None, seed=0):
         obs, *_ = env.step({"a": policy(obs["a"][None])[0], "b": np.zeros(2)})
         if not env.agents:
             break
-        positions.append(list(env._p[0]))
-        velocities.append(list(env._v[0]))
+        positions.append(list(env.world.positions[0]))
+        velocities.append(list(env.world.velocities[0]))
     return np.array(positions), np.array(velocities)
 
 

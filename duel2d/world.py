@@ -1,0 +1,350 @@
+"""The world under both envs: arenas x seats of docs/model.md §1 in one pymunk space, one set of formulas.
+
+``DuelVectorEnv`` steps a :class:`World` of n arenas and ``duel_v0`` a :class:`SingleWorld` (one
+arena), as MPE2's ``core.World`` sits under its envs; the envs add only their APIs (seeding and
+auto-reset; agents, dicts, infos and rendering).
+
+Every formula of a step (motion §1.1-1.2, heading §1.3, aim and firing §1.4, reward §1.5,
+observation §1.6) is written once, on each seat's x and y, with ``xp`` for the functions that
+depend on how the numbers are held. A ``World`` holds numpy arrays, one entry per arena, and its
+``xp`` is numpy; a ``SingleWorld`` holds Python floats and its ``xp`` the math module: on one
+arena numpy's cost per call would be most of a step. numpy's ``exp`` and ``hypot`` may differ from
+the math module's in the last bit, so the two worlds agree to rounding, each exactly reproducible.
+
+The outcome has one encoding: ``Step.result``, seat a's signed result (+1 win, -1 loss, 0 draw;
+seat b's is its negation), read on the steps that end an episode. duel_v0's infos turn it into a
+:class:`duel2d.Outcome` code.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from types import SimpleNamespace
+from typing import Any, NamedTuple
+
+import numpy as np
+import pymunk
+import pymunk.batch
+
+from duel2d.layout import ENCODING, KINEMATICS, NUM_OBSTACLES, OBS_DIM
+from duel2d.physics import Contacts, DuelConfig, body_order, build_space, line_of_sight
+
+# A number of the world: a float in a SingleWorld, an array with one entry per arena in a World.
+Number = Any
+Pair = tuple[Number, Number]
+
+
+def _clip(x: float, low: float, high: float) -> float:
+    return low if x < low else (high if x > high else x)
+
+
+def _where(condition: bool, x: Any, y: Any) -> Any:
+    return x if condition else y
+
+
+def _clip_array(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    return np.minimum(np.maximum(x, low), high)  # np.clip's values, without its Python-level dispatch
+
+
+def _signed_array(flag: np.ndarray) -> np.ndarray:
+    return flag.astype(np.int8)
+
+
+NUMPY = SimpleNamespace(hypot=np.hypot, exp=np.exp, cos=np.cos, radians=np.radians, clip=_clip_array, where=np.where,
+                        maximum=np.maximum, logical_not=np.logical_not, signed=_signed_array)
+SCALAR = SimpleNamespace(hypot=math.hypot, exp=math.exp, cos=math.cos, radians=math.radians, clip=_clip,
+                         where=_where, maximum=max, logical_not=operator.not_, signed=int)
+
+
+class Step(NamedTuple):
+    """One step of every arena, from seat a's view (seat b's reward, shaping, terminal and result are
+    the negations)."""
+
+    reward: Number        # shaping + terminal (docs/model.md §1.5)
+    shaping: Number
+    terminal: Number      # +win_reward, -win_reward or 0
+    result: Number        # +1 a won, -1 a lost, 0 a draw (or the episode goes on)
+    terminated: Number    # someone can fire
+    truncated: Number     # max_cycles reached with no shot
+    sight: tuple          # World.sight() after the move
+
+
+# --- the formulas: plain floats or arrays over arenas, with xp ---------------------------
+
+def accelerate(vx: Number, vy: Number, ux: Number, uy: Number, config: DuelConfig, xp) -> Pair:
+    """§1.1: ``v' = v + clip(u, -a_max, a_max) dt``, then the speed clamp ``|v'| <= v_max``."""
+    a_max, v_max = config.a_max, config.v_max
+    vx = vx + xp.clip(ux, -a_max, a_max) * config.dt
+    vy = vy + xp.clip(uy, -a_max, a_max) * config.dt
+    scale = v_max / xp.maximum(xp.hypot(vx, vy), v_max)  # 1 unless too fast
+    return vx * scale, vy * scale
+
+
+def turn(hx: Number, hy: Number, vx: Number, vy: Number, eps: float, xp) -> Pair:
+    """§1.3: the heading is the unit velocity while the speed exceeds ``heading_eps``, else the last heading."""
+    speed = xp.hypot(vx, vy)
+    moving = speed > eps
+    speed = speed + xp.logical_not(moving)  # never 0: where the agent is not moving the quotient is not used
+    return xp.where(moving, (vx / speed, vy / speed), (hx, hy))
+
+
+def shaping_reward(cos_self: Number, cos_opp: Number, distance: Number, config: DuelConfig, exp=math.exp) -> Number:
+    """§1.5: the per-step shaping ``k_ang r_ang + k_dist w(d) r_ang``, with
+    ``r_ang = (cos theta_self - cos theta_opp) / 2`` and ``w(d) = exp(-(d - d_safe)^2 / (2 sigma^2))``."""
+    r_ang = (cos_self - cos_opp) * 0.5
+    window = exp(-((distance - config.d_safe) ** 2) / (2.0 * config.sigma ** 2))
+    return config.k_ang * r_ang + config.k_dist * window * r_ang
+
+
+def initial_heading(x: float, y: float) -> tuple[float, float]:
+    """§1.3: the unit vector from (x, y) toward the arena centre, the origin; +x at the centre itself."""
+    norm = math.hypot(x, y)
+    return (-x / norm, -y / norm) if norm > 0.0 else (1.0, 0.0)
+
+
+def draw_spawns(rng: np.random.Generator, config: DuelConfig) -> tuple[list[float], list[float]]:
+    """§1: start positions of seats a and b, uniform in their spawn boxes, drawn in that order."""
+    spawns = []
+    for xmin, xmax, ymin, ymax in (config.spawn_a, config.spawn_b):
+        spawns.append(rng.uniform((xmin, ymin), (xmax, ymax)).tolist())
+    return spawns[0], spawns[1]
+
+
+def encoding(config: DuelConfig, sign: float) -> np.ndarray:
+    """§1.6: the environment encoding ``e`` in a frame rotated by 0 (sign +1) or 180 degrees (sign -1).
+
+    Each obstacle's (xmin, xmax, ymin, ymax) / 10, boxes sorted by (xmin, ymin), then the
+    arena's corners / 10 counter-clockwise from the one of smallest x and y. The observation
+    layout (``duel2d.layout``) has room for exactly ``NUM_OBSTACLES`` boxes.
+    """
+    if len(config.obstacles) != NUM_OBSTACLES:
+        raise ValueError(f"the duel2d envs need exactly {NUM_OBSTACLES} obstacles (the observation layout encodes "
+                         f"{NUM_OBSTACLES} boxes), got {len(config.obstacles)}")
+    boxes = []
+    for xmin, xmax, ymin, ymax in config.obstacles:
+        xs, ys = sorted((sign * xmin, sign * xmax)), sorted((sign * ymin, sign * ymax))
+        boxes.append((xs[0], xs[1], ys[0], ys[1]))
+    boxes.sort(key=lambda b: (b[0], b[2]))
+    low, high = sorted((sign * config.arena[0], sign * config.arena[1]))
+    corners = [(low, low), (high, low), (high, high), (low, high)]
+    return np.array([v / 10.0 for box in boxes for v in box] + [v / 10.0 for c in corners for v in c])
+
+
+# --- the world ---------------------------------------------------------------------------
+
+class World:
+    """``num_arenas`` arenas of two seats in one pymunk space (agents never touch, so arenas never meet).
+
+    ``positions``, ``velocities`` and ``headings`` are world-frame arrays ``(num_arenas, 2, 2)``
+    indexed [arena, seat (0 = a, 1 = b), x or y]; ``steps`` ``(num_arenas,)`` counts each arena's
+    steps in its episode. pymunk keeps nothing across steps: every step writes the agents into it anew.
+    """
+
+    xp = NUMPY
+    # The state: arrays here, lists of floats and an int in a SingleWorld.
+    positions: Any
+    velocities: Any
+    headings: Any
+    steps: Any
+
+    def __init__(self, config: DuelConfig, num_arenas: int):
+        self.config, self.num_arenas = config, num_arenas
+        self.space, bodies = build_space(config, 2 * num_arenas)
+        self.contacts = Contacts(self.space, bodies, config.eta)
+        self.cos_phi_max = self.xp.cos(self.xp.radians(config.phi_max))
+        self._init_state()
+        self._frames[..., 0, ENCODING] = encoding(config, 1.0)
+        self._frames[..., 1, ENCODING] = encoding(config, -1.0)  # seat b's frame: the world rotated by 180 degrees
+
+    def _init_state(self) -> None:
+        n = self.num_arenas
+        self.positions, self.velocities, self.headings = np.zeros((n, 2, 2)), np.zeros((n, 2, 2)), np.zeros((n, 2, 2))
+        self.steps = np.zeros(n, dtype=np.int64)
+        self._frames = np.zeros((n, 2, OBS_DIM), dtype=np.float32)  # each seat's observation, e filled in
+        self._index_bodies()
+
+    def _index_bodies(self) -> None:
+        # Body 2 i + s is arena i, seat s; pymunk's batch records list it at its own row.
+        count, self._record_rows, self._record_agents = body_order(self.space, self.contacts.bodies)
+        self._records = np.zeros((count, _LAYOUT.float_stride))
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._index_bodies()  # pymunk gives bodies new ids (and maybe a new order) when unpickled
+
+    # --- how the numbers are held ----------------------------------------------------------
+
+    @staticmethod
+    def seats(array: Any) -> tuple[Pair, Pair]:
+        """((a's x, a's y), (b's x, b's y)) of an array laid out as ``positions``: views, one entry per arena."""
+        return (array[:, 0, 0], array[:, 0, 1]), (array[:, 1, 0], array[:, 1, 1])
+
+    @staticmethod
+    def _set_seats(array: Any, a: Pair, b: Pair) -> None:
+        array[:, 0, 0], array[:, 0, 1] = a
+        array[:, 1, 0], array[:, 1, 1] = b
+
+    @staticmethod
+    def _both_rows(row_a: tuple, row_b: tuple) -> Any:
+        """Seat a's and seat b's rows, ``(num_arenas, 2, len)``, from each seat's tuple of entries."""
+        return np.array((row_a, row_b)).transpose(2, 0, 1)
+
+    def _move(self) -> None:
+        """§1.1-1.2: ``Space.step`` moves every agent by ``v' dt``, then the contacts move them back out."""
+        records = self._records
+        records[self._record_rows, _POSITION_COLUMNS] = self.positions.reshape(-1, 2)[self._record_agents]
+        records[self._record_rows, _VELOCITY_COLUMNS] = self.velocities.reshape(-1, 2)[self._record_agents]
+        buffer = pymunk.batch.Buffer()
+        buffer.set_float_buf(records.ravel())
+        pymunk.batch.set_space_bodies(self.space, _STATE_FIELDS, buffer)
+        self.space.step(self.config.dt)
+        buffer = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self.space, _POSITION, buffer)
+        moved = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(-1, 2)
+        self.positions.reshape(-1, 2)[self._record_agents] = moved[self._record_rows]
+        if self.contacts.has_contacts():
+            self.contacts.resolve(self.positions.reshape(-1, 2), self.velocities.reshape(-1, 2))
+
+    def _line_of_sight(self, pa: Pair, pb: Pair, apart: Number, in_range: Number) -> Number:
+        """Whether no obstacle blocks the segment a-b, asked only where a shot is otherwise possible."""
+        clear = np.ones(self.num_arenas, dtype=bool)
+        for i in np.flatnonzero(apart & in_range).tolist():
+            a, b = (float(pa[0][i]), float(pa[1][i])), (float(pb[0][i]), float(pb[1][i]))
+            clear[i] = line_of_sight(self.space, self.config.obstacles, a, b)
+        return clear
+
+    # --- episodes and steps ----------------------------------------------------------------
+
+    def start(self, arena: int, positions, velocities=((0.0, 0.0), (0.0, 0.0)), headings=(None, None)) -> None:
+        """Begin an episode in ``arena``: both seats' world-frame positions, velocities (at rest unless
+        given) and headings (toward the centre where not given, §1.3)."""
+        self.positions[arena] = positions
+        self.velocities[arena] = velocities
+        self.headings[arena] = [h if h is not None else initial_heading(*p) for p, h in zip(positions, headings)]
+        self.steps[arena] = 0
+
+    def step(self, actions) -> Step:
+        """One step of every arena with own-frame actions, laid out as ``positions`` and checked finite."""
+        cfg, xp = self.config, self.xp
+        (uax, uay), (ubx, uby) = self.seats(actions)
+        va, vb = self.seats(self.velocities)  # these stay current: every write below is in place
+        ha, hb = self.seats(self.headings)
+        self._set_seats(self.velocities, accelerate(va[0], va[1], uax, uay, cfg, xp),
+                        accelerate(vb[0], vb[1], -ubx, -uby, cfg, xp))  # seat b's frame is rotated by 180 degrees
+        self._move()
+        self._set_seats(self.headings, turn(ha[0], ha[1], va[0], va[1], cfg.heading_eps, xp),
+                        turn(hb[0], hb[1], vb[0], vb[1], cfg.heading_eps, xp))
+        self.steps += 1
+
+        sight = self.sight()
+        cos_a, cos_b, distance, _, can_a, can_b = sight
+        shaping = shaping_reward(cos_a, cos_b, distance, cfg, xp.exp)
+        result = xp.signed(can_a) - xp.signed(can_b)
+        terminal = cfg.win_reward * result
+        terminated = can_a | can_b
+        truncated = xp.logical_not(terminated) & (self.steps >= cfg.max_cycles)
+        return Step(shaping + terminal, shaping, terminal, result, terminated, truncated, sight)
+
+    def sight(self) -> tuple:
+        """§1.3-1.4 per arena: (cos theta_a, cos theta_b, distance, line of sight, can_fire_a, can_fire_b).
+
+        ``theta_i`` is the angle between i's heading and the line to the other (0 where they share a
+        point); i can fire when ``theta_i <= phi_max``, the distance is at most ``d_max`` and no
+        obstacle blocks the line."""
+        cfg, xp = self.config, self.xp
+        pa, pb = self.seats(self.positions)
+        (hax, hay), (hbx, hby) = self.seats(self.headings)
+        dx, dy = pb[0] - pa[0], pb[1] - pa[1]
+        distance = xp.hypot(dx, dy)
+        apart = distance > 0.0
+        length = distance + xp.logical_not(apart)  # 1 where the seats share a point (and dx = dy = 0)
+        dx, dy = dx / length, dy / length
+        cos_a = xp.where(apart, xp.clip(hax * dx + hay * dy, -1.0, 1.0), 1.0)
+        cos_b = xp.where(apart, xp.clip(-(hbx * dx + hby * dy), -1.0, 1.0), 1.0)
+        aimed_a, aimed_b = cos_a >= self.cos_phi_max, cos_b >= self.cos_phi_max
+        in_range = (distance <= cfg.d_max) & (aimed_a | aimed_b)
+        clear = self._line_of_sight(pa, pb, apart, in_range)
+        in_range = in_range & clear
+        return cos_a, cos_b, distance, clear, in_range & aimed_a, in_range & aimed_b
+
+    def observations(self) -> np.ndarray:
+        """§1.6: each seat's own-frame observation, ``(num_arenas, 2, OBS_DIM)`` (``(2, OBS_DIM)`` in a
+        SingleWorld): own position / 10, velocity / v_max and heading, the other's, then e."""
+        w = 1.0 / self.config.v_max
+        pa, pb = self.seats(self.positions)
+        va, vb = self.seats(self.velocities)
+        (hax, hay), (hbx, hby) = self.seats(self.headings)
+        pax, pay, pbx, pby = pa[0] * 0.1, pa[1] * 0.1, pb[0] * 0.1, pb[1] * 0.1
+        vax, vay, vbx, vby = va[0] * w, va[1] * w, vb[0] * w, vb[1] * w
+        obs = self._frames.copy()
+        # Seat b sees the world rotated by 180 degrees: every vector negated.
+        obs[..., KINEMATICS] = self._both_rows((pax, pay, vax, vay, hax, hay, pbx, pby, vbx, vby, hbx, hby),
+                                               (-pbx, -pby, -vbx, -vby, -hbx, -hby, -pax, -pay, -vax, -vay, -hax, -hay))
+        return obs
+
+
+_POSITION, _VELOCITY = pymunk.batch.BodyFields.POSITION, pymunk.batch.BodyFields.VELOCITY
+_STATE_FIELDS = _POSITION | _VELOCITY
+_LAYOUT = pymunk.batch.get_body_layout(_STATE_FIELDS)
+_POSITION_COLUMNS = slice(_LAYOUT[_POSITION][0], _LAYOUT[_POSITION][0] + 2)
+_VELOCITY_COLUMNS = slice(_LAYOUT[_VELOCITY][0], _LAYOUT[_VELOCITY][0] + 2)
+
+
+class SingleWorld(World):
+    """The world of one arena, in Python floats: ``positions``, ``velocities`` and ``headings`` are
+    ``[[x, y], [x, y]]`` (seat a, then b) and ``steps`` an int. Its two pymunk bodies keep their state
+    between steps, and only what changed is written to them."""
+
+    xp = SCALAR
+
+    def __init__(self, config: DuelConfig):
+        super().__init__(config, 1)
+
+    def _init_state(self) -> None:
+        self.positions, self.velocities = [[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]]
+        self.headings = [[1.0, 0.0], [-1.0, 0.0]]
+        self.steps = 0
+        self._frames = np.zeros((2, OBS_DIM), dtype=np.float32)
+
+    def _index_bodies(self) -> None:
+        pass  # the two bodies are read and written one by one
+
+    @staticmethod
+    def seats(array: Any) -> tuple[Pair, Pair]:
+        return array[0], array[1]  # the [x, y] lists themselves
+
+    @staticmethod
+    def _set_seats(array: Any, a: Pair, b: Pair) -> None:
+        array[0][0], array[0][1] = a
+        array[1][0], array[1][1] = b
+
+    @staticmethod
+    def _both_rows(row_a: tuple, row_b: tuple) -> Any:
+        return row_a, row_b
+
+    def _move(self) -> None:
+        body_a, body_b = self.contacts.bodies
+        (pa, pb), (va, vb) = self.positions, self.velocities
+        body_a.velocity, body_b.velocity = va, vb
+        self.space.step(self.config.dt)
+        pa[0], pa[1] = body_a.position
+        pb[0], pb[1] = body_b.position
+        if self.contacts.has_contacts():
+            for i in self.contacts.resolve(self.positions, self.velocities):
+                self.contacts.bodies[i].position = self.positions[i]
+                self.contacts.bodies[i].velocity = self.velocities[i]
+
+    def _line_of_sight(self, pa: Pair, pb: Pair, apart: Number, in_range: Number) -> Number:
+        """Asked wherever the seats are apart: duel_v0's infos report it on every step."""
+        return line_of_sight(self.space, self.config.obstacles, pa, pb) if apart else True
+
+    def start(self, arena: int, positions, velocities=((0.0, 0.0), (0.0, 0.0)), headings=(None, None)) -> None:
+        """Begin the episode (``arena`` is 0), as :meth:`World.start`."""
+        self.positions = [[float(x), float(y)] for x, y in positions]
+        self.velocities = [[float(x), float(y)] for x, y in velocities]
+        self.headings = [[float(v) for v in (h if h is not None else initial_heading(*p))]
+                         for p, h in zip(self.positions, headings)]
+        self.steps = 0
+        for body, p, v in zip(self.contacts.bodies, self.positions, self.velocities):
+            body.position, body.velocity = p, v
