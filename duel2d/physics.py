@@ -242,9 +242,53 @@ def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict) -> N
 
 # --- line of sight ----------------------------------------------------------------------
 
+# Within this distance (m) of an obstacle's boundary pymunk decides a line of sight; farther away
+# the verdict of _sight_verdict is pymunk's too, since both round at about 1e-14 m.
+SIGHT_MARGIN = 1e-6
+
+
 def line_of_sight(space: pymunk.Space, obstacles: tuple[Box, ...], a, b) -> bool:
-    """Whether no obstacle blocks the segment from a to b (docs/model.md §1.4): pymunk's segment query."""
-    return space.segment_query_first(tuple(a), tuple(b), 0.0, LINE_OF_SIGHT_FILTER) is None
+    """Whether no obstacle blocks the segment from a to b (docs/model.md §1.4): pymunk's segment query.
+
+    Nearly every segment passes each box by more than ``SIGHT_MARGIN`` or crosses one of its edges
+    more than that inside the edge, from more than that outside to more than that past it; on those
+    pymunk's query (chipmunk's ``cpPolyShapeSegmentQuery``, radius 0) surely reports a miss or a hit,
+    so the verdict is taken here, several times faster than the query's Python wrapper. The rest
+    (grazing, corners, endpoints on a boundary) is asked of pymunk.
+    """
+    verdict = _sight_verdict(a[0], a[1], b[0], b[1], obstacles, SIGHT_MARGIN)
+    if verdict is None:
+        return space.segment_query_first(tuple(a), tuple(b), 0.0, LINE_OF_SIGHT_FILTER) is None
+    return verdict
+
+
+def _sight_verdict(ax: float, ay: float, bx: float, by: float, obstacles: tuple[Box, ...],
+                   m: float) -> bool | None:
+    """True: the segment passes every box by more than m; False: it crosses a box's edge as above; None: unsure."""
+    dx, dy = bx - ax, by - ay
+    length = math.hypot(dx, dy)
+    if length < 1e-3:
+        return None  # the direction of so short a segment is too uncertain for the test across it
+    reach = m * length
+    verdict: bool | None = True
+    for xmin, xmax, ymin, ymax in obstacles:
+        # Separated along x or y: both ends beyond the same side.
+        if (ax < xmin - m and bx < xmin - m) or (ax > xmax + m and bx > xmax + m) \
+                or (ay < ymin - m and by < ymin - m) or (ay > ymax + m and by > ymax + m):
+            continue
+        # Separated across the segment: every corner on one side of its line (cross products are length x distance).
+        c1, c2 = (xmin - ax) * dy - (ymin - ay) * dx, (xmax - ax) * dy - (ymin - ay) * dx
+        c3, c4 = (xmin - ax) * dy - (ymax - ay) * dx, (xmax - ax) * dy - (ymax - ay) * dx
+        if min(c1, c2, c3, c4) > reach or max(c1, c2, c3, c4) < -reach:
+            continue
+        # Crossing an edge well inside it, entering from well outside and ending well past its line.
+        if (ax < xmin - m < xmin + m < bx and ymin + m < ay + (xmin - ax) / dx * dy < ymax - m) \
+                or (ax > xmax + m > xmax - m > bx and ymin + m < ay + (xmax - ax) / dx * dy < ymax - m) \
+                or (ay < ymin - m < ymin + m < by and xmin + m < ax + (ymin - ay) / dy * dx < xmax - m) \
+                or (ay > ymax + m > ymax - m > by and xmin + m < ax + (ymax - ay) / dy * dx < xmax - m):
+            return False
+        verdict = None
+    return verdict
 
 
 # --- bounds of the observation and state spaces -----------------------------------------

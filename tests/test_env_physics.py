@@ -29,7 +29,7 @@ from conftest import (
     unit,
 )
 
-from duel2d import Outcome, duel_v0
+from duel2d import DuelConfig, Outcome, duel_v0
 
 TOL = 1e-9
 
@@ -363,6 +363,39 @@ def test_obstacle_blocks_a_shot_within_range_and_angle():
     assert infos["a"]["can_fire"] is False
     assert not term["a"] and not trunc["a"] and infos["a"]["outcome"] == Outcome.NONE
     assert infos["a"]["reward_terminal"] == 0.0
+
+
+@pytest.mark.parametrize("obstacles", [OBSTACLES, ((-3.3, -0.7, -2.9, 4.1), (0.7, 3.3, -4.1, 2.9))],
+                         ids=["default", "fractional"])
+def test_line_of_sight_is_pymunks_segment_query(obstacles):
+    """The verdicts taken without pymunk are pymunk's, on random segments and on the hard ones:
+    through corners, along edges, from an edge, very short; the unsure ones are left to pymunk."""
+    from duel2d.physics import LINE_OF_SIGHT_FILTER, SIGHT_MARGIN, _sight_verdict, build_space, line_of_sight
+
+    space, _ = build_space(DuelConfig(obstacles=obstacles), 2)
+    corners = [(x, y) for box in obstacles for x in box[:2] for y in box[2:]]
+    rng = np.random.default_rng(0)
+    decided = 0
+    for k in range(20_000):
+        ax, ay, bx, by = rng.uniform(-HALF, HALF, 4)
+        box = obstacles[k % 2]
+        if k % 5 == 1:  # on the line through a corner
+            cx, cy = corners[k % 8]
+            t = rng.uniform(-2.0, 2.0)
+            ax, ay = cx + (cx - bx) * t, cy + (cy - by) * t
+        elif k % 5 == 2:  # along (or within a hair of) an edge
+            ay = box[2] if k % 4 < 2 else box[3]
+            by = ay + rng.choice([0.0, 1e-9, -1e-9, 1e-7, 3e-6])
+        elif k % 5 == 3:  # from an edge
+            ax, ay = box[0] + rng.choice([0.0, 1e-7, -1e-7]), rng.uniform(box[2], box[3])
+        elif k % 5 == 4:  # short
+            bx, by = ax + rng.normal() * 1e-3, ay + rng.normal() * 1e-3
+        expected = space.segment_query_first((ax, ay), (bx, by), 0.0, LINE_OF_SIGHT_FILTER) is None
+        verdict = _sight_verdict(ax, ay, bx, by, obstacles, SIGHT_MARGIN)
+        assert verdict in (None, expected), (ax, ay, bx, by)
+        assert line_of_sight(space, obstacles, (ax, ay), (bx, by)) is expected
+        decided += verdict is not None
+    assert decided > 10_000  # most are decided without pymunk
 
 
 def _duel(pa, ha, pb, hb, **overrides):
