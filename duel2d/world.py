@@ -291,6 +291,12 @@ _POSITION_COLUMNS = slice(_LAYOUT[_POSITION][0], _LAYOUT[_POSITION][0] + 2)
 _VELOCITY_COLUMNS = slice(_LAYOUT[_VELOCITY][0], _LAYOUT[_VELOCITY][0] + 2)
 
 
+# pymunk's Body passes every attribute set through a Python-level __setattr__ (a typing aid); setting
+# the velocity through the property itself skips that frame, a tenth of a SingleWorld step.
+_VELOCITY_PROPERTY: property = vars(pymunk.Body)["velocity"]
+_set_velocity = _VELOCITY_PROPERTY.__set__
+
+
 class SingleWorld(World):
     """The world of one arena, in Python floats: ``positions``, ``velocities`` and ``headings`` are
     ``[[x, y], [x, y]]`` (seat a, then b) and ``steps`` an int. Its two pymunk bodies keep their state
@@ -326,7 +332,8 @@ class SingleWorld(World):
     def _move(self) -> None:
         body_a, body_b = self.contacts.bodies
         (pa, pb), (va, vb) = self.positions, self.velocities
-        body_a.velocity, body_b.velocity = va, vb
+        _set_velocity(body_a, va)
+        _set_velocity(body_b, vb)
         self.space.step(self.config.dt)
         pa[0], pa[1] = body_a.position
         pb[0], pb[1] = body_b.position
