@@ -43,7 +43,7 @@ class EgoEnv(gymnasium.Env):
         self.opponent = opponent if opponent is not None else stay_still
         self.observation_space = self.duel.observation_space(seat)
         self.action_space = self.duel.action_space(seat)
-        self._opponent_obs = None
+        self._opponent_obs: Any = None  # the opponent's observation, from the first reset on
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -26,22 +26,29 @@ class Renderer:
         else:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             self.figure = Figure(figsize=(4, 4), dpi=size_px / 4)
-            FigureCanvasAgg(self.figure)
+            self._canvas = FigureCanvasAgg(self.figure)
         ax = self.figure.add_axes((0.0, 0.0, 1.0, 1.0))
         low, high = config.arena
-        ax.set_xlim(low, high), ax.set_ylim(low, high), ax.set_aspect("equal"), ax.axis("off")
+        ax.set_xlim(low, high)
+        ax.set_ylim(low, high)
+        ax.set_aspect("equal")
+        ax.axis("off")
         ax.add_patch(Rectangle((low, low), high - low, high - low, facecolor="#f4f4f0", edgecolor="black", lw=3))
         for xmin, xmax, ymin, ymax in config.obstacles:
             ax.add_patch(Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, facecolor="#777777"))
         self._sight, = ax.plot([], [], lw=1.5, ls="--")
-        self._cones, self._discs, self._noses = [], [], []
+        self._cones: list[Wedge] = []
+        self._discs: list[Circle] = []
+        self._noses: list[Polygon] = []
         for colour in SEAT_COLOURS:
             cone = Wedge((0, 0), config.d_max, 0, 0, facecolor=colour, alpha=0.15)
             disc = Circle((0, 0), max(config.agent_radius, 0.25), facecolor=colour, edgecolor="black")
             nose = Polygon(np.zeros((3, 2)), closed=True, facecolor="black")
             for patch in (cone, disc, nose):
                 ax.add_patch(patch)
-            self._cones.append(cone), self._discs.append(disc), self._noses.append(nose)
+            self._cones.append(cone)
+            self._discs.append(disc)
+            self._noses.append(nose)
         self._label = ax.text(low + 0.3, high - 0.8, "", fontsize=9)
         self._axes = ax
 
@@ -67,8 +74,8 @@ class Renderer:
             self._plt.figure(self.figure.number)
             self._plt.pause(1.0 / self.fps)
             return None
-        self.figure.canvas.draw()
-        return np.asarray(self.figure.canvas.buffer_rgba())[..., :3].copy()
+        self._canvas.draw()
+        return np.asarray(self._canvas.buffer_rgba())[..., :3].copy()
 
     def close(self) -> None:
         if self.human:
