@@ -5,11 +5,13 @@ arena), as MPE2's ``core.World`` sits under its envs; the envs add only their AP
 auto-reset; agents, dicts, infos and rendering).
 
 Every formula of a step (motion §1.1-1.2, heading §1.3, aim and firing §1.4, reward §1.5,
-observation §1.6) is written once, on each seat's x and y, with ``xp`` for the functions that
-depend on how the numbers are held. A ``World`` holds numpy arrays, one entry per arena, and its
-``xp`` is numpy; a ``SingleWorld`` holds Python floats and its ``xp`` the math module: on one
-arena numpy's cost per call would be most of a step. numpy's ``exp`` and ``hypot`` may differ from
-the math module's in the last bit, so the two worlds agree to rounding, each exactly reproducible.
+observation §1.6) is written once, on x and y components, with ``xp`` for the functions that
+depend on how the numbers are held. A ``World`` holds numpy arrays and its ``xp`` is numpy: a
+per-agent formula takes every agent of every arena at once, one between the seats every arena
+at once. A ``SingleWorld`` holds Python floats and its ``xp`` is the math module: the formulas
+take one agent, or the one arena, at a time, since on one arena numpy's cost per call would be
+most of a step. numpy's ``exp`` and ``hypot`` may differ from the math module's in the last bit,
+so the two worlds agree to rounding, each exactly reproducible.
 
 The outcome has one encoding: ``Step.result``, seat a's signed result (+1 win, -1 loss, 0 draw;
 seat b's is its negation), read on the steps that end an episode. duel_v0's infos turn it into a
@@ -173,17 +175,22 @@ class World:
         self.__dict__.update(state)
         self._index_bodies()  # pymunk gives bodies new ids (and maybe a new order) when unpickled
 
-    # --- how the numbers are held ----------------------------------------------------------
+    # --- how the numbers are held: the formulas applied to all agents, pymunk read and written ---
 
     @staticmethod
     def seats(array: Any) -> tuple[Pair, Pair]:
         """((a's x, a's y), (b's x, b's y)) of an array laid out as ``positions``: views, one entry per arena."""
         return (array[:, 0, 0], array[:, 0, 1]), (array[:, 1, 0], array[:, 1, 1])
 
-    @staticmethod
-    def _set_seats(array: Any, a: Pair, b: Pair) -> None:
-        array[:, 0, 0], array[:, 0, 1] = a
-        array[:, 1, 0], array[:, 1, 1] = b
+    def _accelerate(self, actions: Any) -> None:
+        """:func:`accelerate` for every agent of every arena in one go; seat b's frame is rotated by 180 degrees."""
+        v, u = self.velocities, actions * _SEAT_FRAMES
+        v[..., 0], v[..., 1] = accelerate(v[..., 0], v[..., 1], u[..., 0], u[..., 1], self.config, NUMPY)
+
+    def _turn(self) -> None:
+        """:func:`turn` for every agent of every arena in one go."""
+        h, v = self.headings, self.velocities
+        h[..., 0], h[..., 1] = turn(h[..., 0], h[..., 1], v[..., 0], v[..., 1], self.config.heading_eps, NUMPY)
 
     @staticmethod
     def _both_rows(row_a: tuple, row_b: tuple) -> Any:
@@ -227,14 +234,9 @@ class World:
     def step(self, actions) -> Step:
         """One step of every arena with own-frame actions, laid out as ``positions`` and checked finite."""
         cfg, xp = self.config, self.xp
-        (uax, uay), (ubx, uby) = self.seats(actions)
-        va, vb = self.seats(self.velocities)  # these stay current: every write below is in place
-        ha, hb = self.seats(self.headings)
-        self._set_seats(self.velocities, accelerate(va[0], va[1], uax, uay, cfg, xp),
-                        accelerate(vb[0], vb[1], -ubx, -uby, cfg, xp))  # seat b's frame is rotated by 180 degrees
+        self._accelerate(actions)
         self._move()
-        self._set_seats(self.headings, turn(ha[0], ha[1], va[0], va[1], cfg.heading_eps, xp),
-                        turn(hb[0], hb[1], vb[0], vb[1], cfg.heading_eps, xp))
+        self._turn()
         self.steps += 1
 
         sight = self.sight()
@@ -284,6 +286,7 @@ class World:
         return obs
 
 
+_SEAT_FRAMES = np.array([[1.0], [-1.0]])  # per seat, broadcast over (arenas, seat, x or y)
 _POSITION, _VELOCITY = pymunk.batch.BodyFields.POSITION, pymunk.batch.BodyFields.VELOCITY
 _STATE_FIELDS = _POSITION | _VELOCITY
 _LAYOUT = pymunk.batch.get_body_layout(_STATE_FIELDS)
@@ -320,10 +323,16 @@ class SingleWorld(World):
     def seats(array: Any) -> tuple[Pair, Pair]:
         return array[0], array[1]  # the [x, y] lists themselves
 
-    @staticmethod
-    def _set_seats(array: Any, a: Pair, b: Pair) -> None:
-        array[0][0], array[0][1] = a
-        array[1][0], array[1][1] = b
+    def _accelerate(self, actions: Any) -> None:
+        (uax, uay), (ubx, uby) = actions
+        va, vb = self.velocities
+        va[0], va[1] = accelerate(va[0], va[1], uax, uay, self.config, SCALAR)
+        vb[0], vb[1] = accelerate(vb[0], vb[1], -ubx, -uby, self.config, SCALAR)  # seat b's frame, rotated
+
+    def _turn(self) -> None:
+        (ha, hb), (va, vb), eps = self.headings, self.velocities, self.config.heading_eps
+        ha[0], ha[1] = turn(ha[0], ha[1], va[0], va[1], eps, SCALAR)
+        hb[0], hb[1] = turn(hb[0], hb[1], vb[0], vb[1], eps, SCALAR)
 
     @staticmethod
     def _both_rows(row_a: tuple, row_b: tuple) -> Any:
