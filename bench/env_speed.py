@@ -8,7 +8,8 @@ figures are medians over rounds, and the ratio is the median of the per-round ra
 - ``parallel_env``: random actions (a fixed pre-drawn table), resetting when an episode ends.
 - ``bare pymunk``: on the env's own space, ``Space.step(dt)`` plus one segment query (the
   issue's definition), and the same plus what else a step cannot avoid asking pymunk: set
-  two velocities and read two positions.
+  two velocities and read two positions. (The env itself asks the segment query only where
+  its verdict is uncertain, ``duel2d.physics.line_of_sight``.)
 - ``DuelVectorEnv(64)``: random actions, arena-steps per second.
 Goals (issue 2): >= 20,000 steps/s, ratio <= 2.5, >= 100,000 arena-steps/s.
 """
