@@ -235,9 +235,9 @@ class DuelEnv(ParallelEnv):
 
     @staticmethod
     def _infos(sight: tuple, terminal: float, shaping: float, outcome_a: int, outcome_b: int) -> dict[str, dict]:
-        """Each seat's info: its view of the sight (:meth:`SingleWorld.sight`), its reward split
-        (docs/model.md §1.4) and its Outcome code. The same keys on every step, reset's infos
-        included, each holding a number."""
+        """Each seat's info: its view of :meth:`SingleWorld.sight` (angles, distance, line of sight, who can
+        fire), its reward split (docs/model.md §1.4) and its Outcome code. The same keys on every step,
+        reset's infos included, each holding a number."""
         cos_a, cos_b, distance, clear, can_a, can_b = sight
         theta_a, theta_b = math.acos(cos_a), math.acos(cos_b)
         return {"a": {"theta_self": theta_a, "theta_opp": theta_b, "distance": distance, "line_of_sight": clear,

@@ -1,4 +1,8 @@
-"""Outcome: the integer code of how an episode of duel_v0 ended, from one seat's view."""
+"""Outcome: the integer code of how an episode of duel_v0 ended, from one seat's view.
+
+It is the form duel_v0's infos give the world's one encoding of an ending, a seat's signed result
+(+1 win, -1 loss, 0 draw, :mod:`duel2d.world`), which DuelVectorEnv, MatchResult and the learners keep.
+"""
 
 from __future__ import annotations
 
