@@ -1,6 +1,7 @@
-"""The arena's constants and physics, shared by the parallel env and the vector env.
+"""The arena's constants and its pymunk space: walls, obstacles and agent discs, contacts, line of sight.
 
-Everything here follows ``docs/model.md`` §1. The motion of one step is, per agent:
+Everything here follows ``docs/model.md`` §1; :mod:`duel2d.world` steps it. The motion of one step is,
+per agent:
 
 1. ``a = clip(u, -a_max, a_max)``; ``v' = v + a dt``, clamped to ``|v'| <= v_max`` (§1.1);
 2. ``p' = p + v' dt``, integrated by pymunk's ``Space.step(dt)``, which also finds the contacts;
@@ -23,7 +24,6 @@ import pymunk
 import pymunk.batch
 
 from duel2d.layout import (
-    NUM_OBSTACLES,
     OBS_DIM,
     OPP_HEADING,
     OPP_VELOCITY,
@@ -201,7 +201,7 @@ class Contacts:
         """(agent index, outward unit normal x and y (surface to agent), signed gap) of each contact."""
         floats = memoryview(self._buffer.float_buf()).cast("d").tolist()
         ids = memoryview(self._buffer.int_buf()).cast("P").tolist()
-        rows = []
+        rows: list[tuple[int, float, float, float]] = []
         for k in range(len(floats) // 3):
             nx, ny, gap = floats[3 * k:3 * k + 3]
             id_a, id_b = ids[2 * k], ids[2 * k + 1]
@@ -240,47 +240,58 @@ def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict) -> N
     flag["touched"] = True
 
 
-# --- rewards and observations ----------------------------------------------------------
+# --- line of sight ----------------------------------------------------------------------
 
-def shaping_reward(cos_self, cos_opp, distance, config: DuelConfig, exp=math.exp):
-    """Per-step preset shaping ``k_ang r_ang + k_dist w(d) r_ang`` (docs/model.md §1.5).
+# Within this distance (m) of an obstacle's boundary pymunk decides a line of sight; farther away
+# the verdict of _sight_verdict is pymunk's too, since both round at about 1e-14 m.
+SIGHT_MARGIN = 1e-6
 
-    ``r_ang = (cos theta_self - cos theta_opp) / 2`` and
-    ``w(d) = exp(-(d - d_safe)^2 / (2 sigma^2))``. Works on floats (``exp=math.exp``)
-    and on arrays (``exp=np.exp``).
+
+def line_of_sight(space: pymunk.Space, obstacles: tuple[Box, ...], a, b) -> bool:
+    """Whether no obstacle blocks the segment from a to b (docs/model.md §1.4): pymunk's segment query.
+
+    Nearly every segment passes each box by more than ``SIGHT_MARGIN`` or crosses one of its edges
+    more than that inside the edge, from more than that outside to more than that past it; on those
+    pymunk's query (chipmunk's ``cpPolyShapeSegmentQuery``, radius 0) surely reports a miss or a hit,
+    so the verdict is taken here, several times faster than the query's Python wrapper. The rest
+    (grazing, corners, endpoints on a boundary) is asked of pymunk.
     """
-    r_ang = (cos_self - cos_opp) * 0.5
-    window = exp(-((distance - config.d_safe) ** 2) / (2.0 * config.sigma ** 2))
-    return config.k_ang * r_ang + config.k_dist * window * r_ang
+    verdict = _sight_verdict(a[0], a[1], b[0], b[1], obstacles, SIGHT_MARGIN)
+    if verdict is None:
+        return space.segment_query_first(tuple(a), tuple(b), 0.0, LINE_OF_SIGHT_FILTER) is None
+    return verdict
 
 
-def encoding(config: DuelConfig, sign: float) -> np.ndarray:
-    """The environment encoding ``e`` in a frame rotated by 0 (sign +1) or 180 degrees (sign -1).
+def _sight_verdict(ax: float, ay: float, bx: float, by: float, obstacles: tuple[Box, ...],
+                   m: float) -> bool | None:
+    """True: the segment passes every box by more than m; False: it crosses a box's edge as above; None: unsure."""
+    dx, dy = bx - ax, by - ay
+    length = math.hypot(dx, dy)
+    if length < 1e-3:
+        return None  # the direction of so short a segment is too uncertain for the test across it
+    reach = m * length
+    verdict: bool | None = True
+    for xmin, xmax, ymin, ymax in obstacles:
+        # Separated along x or y: both ends beyond the same side.
+        if (ax < xmin - m and bx < xmin - m) or (ax > xmax + m and bx > xmax + m) \
+                or (ay < ymin - m and by < ymin - m) or (ay > ymax + m and by > ymax + m):
+            continue
+        # Separated across the segment: every corner on one side of its line (cross products are length x distance).
+        c1, c2 = (xmin - ax) * dy - (ymin - ay) * dx, (xmax - ax) * dy - (ymin - ay) * dx
+        c3, c4 = (xmin - ax) * dy - (ymax - ay) * dx, (xmax - ax) * dy - (ymax - ay) * dx
+        if min(c1, c2, c3, c4) > reach or max(c1, c2, c3, c4) < -reach:
+            continue
+        # Crossing an edge well inside it, entering from well outside and ending well past its line.
+        if (ax < xmin - m < xmin + m < bx and ymin + m < ay + (xmin - ax) / dx * dy < ymax - m) \
+                or (ax > xmax + m > xmax - m > bx and ymin + m < ay + (xmax - ax) / dx * dy < ymax - m) \
+                or (ay < ymin - m < ymin + m < by and xmin + m < ax + (ymin - ay) / dy * dx < xmax - m) \
+                or (ay > ymax + m > ymax - m > by and xmin + m < ax + (ymax - ay) / dy * dx < xmax - m):
+            return False
+        verdict = None
+    return verdict
 
-    Each obstacle's (xmin, xmax, ymin, ymax) / 10, boxes sorted by (xmin, ymin), then the
-    arena's corners / 10 counter-clockwise from the one of smallest x and y (docs/model.md §1.6).
-    The observation layout (``duel2d.layout``) has room for exactly ``NUM_OBSTACLES`` boxes.
-    """
-    if len(config.obstacles) != NUM_OBSTACLES:
-        raise ValueError(f"the duel2d envs need exactly {NUM_OBSTACLES} obstacles (the observation layout encodes "
-                         f"{NUM_OBSTACLES} boxes), got {len(config.obstacles)}")
-    boxes = []
-    for xmin, xmax, ymin, ymax in config.obstacles:
-        xs, ys = sorted((sign * xmin, sign * xmax)), sorted((sign * ymin, sign * ymax))
-        boxes.append((xs[0], xs[1], ys[0], ys[1]))
-    boxes.sort(key=lambda b: (b[0], b[2]))
-    low, high = sorted((sign * config.arena[0], sign * config.arena[1]))
-    corners = [(low, low), (high, low), (high, high), (low, high)]
-    return np.array([v / 10.0 for box in boxes for v in box] + [v / 10.0 for c in corners for v in c])
 
-
-def draw_spawns(rng: np.random.Generator, config: DuelConfig) -> tuple[list[float], list[float]]:
-    """Start positions of seats a and b, uniform in their spawn boxes (docs/model.md §1), drawn in that order."""
-    spawns = []
-    for xmin, xmax, ymin, ymax in (config.spawn_a, config.spawn_b):
-        spawns.append(rng.uniform((xmin, ymin), (xmax, ymax)).tolist())
-    return spawns[0], spawns[1]
-
+# --- bounds of the observation and state spaces -----------------------------------------
 
 def observation_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
     """Bounds of the OBS_DIM observation entries: positions and e scale with the arena, the rest is unit."""
@@ -296,9 +307,3 @@ def state_bounds(config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
     high[STATE_VELOCITIES] = 1.0
     high[STATE_HEADINGS] = 1.0
     return -high, high
-
-
-def initial_heading(x: float, y: float) -> tuple[float, float]:
-    """Unit vector from (x, y) toward the arena centre, the origin (docs/model.md §1.3); +x at the centre itself."""
-    norm = math.hypot(x, y)
-    return (-x / norm, -y / norm) if norm > 0.0 else (1.0, 0.0)
