@@ -21,7 +21,7 @@ def gif_path(study_root: Path, group: str) -> Path:
     return study_root / GIF_DIR / f"{group}.gif"
 
 
-def write_gifs(root: str | Path, *, seed: int = 0, episodes: int = 3, env_seed: int = 0,
+def write_gifs(root: str | Path, *, seed: int = 0, episodes: int = 2, env_seed: int = 0,
                on_gif: Callable[[str, PlayResult], None] | None = None) -> list[Path]:
     """Write ``STUDY/gifs/<method>.gif`` for every method whose run of ``seed`` has finished with its final
     actor: ``episodes`` episodes against the study's opponent, from env seeds ``env_seed`` on

@@ -56,14 +56,15 @@ def add_gifs_parser(subparsers) -> None:
                                    description=(watch.__doc__ or "").split("\n\n")[0])
     parser.add_argument("study", metavar="STUDY", help="the study directory (the --out of duel2d-league sweep)")
     parser.add_argument("--seed", type=seed_arg, default=0, help="whose run of each method plays (default seed 0)")
-    parser.add_argument("--episodes", type=count(1), default=3, help="episodes per GIF (default 3)")
+    parser.add_argument("--episodes", type=count(1), default=2,
+                        help="episodes per GIF (default 2; one is about 0.8 MB)")
     parser.add_argument("--env-seed", type=seed_arg, default=0, help="env seed of the first episode (default 0)")
     parser.set_defaults(handler=run_gifs_command)
 
 
 def run_gifs_command(args: argparse.Namespace) -> int:
     def tell(group: str, result) -> None:
-        tally = ", ".join(f"{result.tally[k]} {k}" for k in ("win", "lose", "draw"))
+        tally = f"{result.tally['win']} won, {result.tally['lose']} lost, {result.tally['draw']} drawn"
         print(f"gifs: {group}: {tally} -> {result.gif}", flush=True)
 
     try:
