@@ -73,18 +73,17 @@ def test_another_seed_plays_that_seeds_runs(study):
     assert (study / "gifs" / "ppo.gif").read_bytes() == gifs[0]   # fixed env seeds: the same GIF again
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--seed", "5"], "no finished run of seed 5 with its final actor (actor.pt)"),
-    (["--episodes", "0"], None),
-])
-def test_bad_requests_are_refused_in_one_line(study, argv, message):
-    if message is None:
-        with pytest.raises(SystemExit) as exit_info, contextlib.redirect_stderr(io.StringIO()):
-            main(["gifs", str(study), *argv])
-        assert exit_info.value.code == 2
-        return
-    code, _, err = run_cli("gifs", str(study), *argv)
-    assert code == 2 and err.count("\n") == 1 and message in err
+def test_a_seed_without_a_finished_run_is_refused_in_one_line(study):
+    code, _, err = run_cli("gifs", str(study), "--seed", "5")
+    assert code == 2 and err.count("\n") == 1
+    assert "no finished run of seed 5 with its final actor (actor.pt)" in err
+    assert not (study / "gifs").exists()
+
+
+def test_zero_episodes_is_a_usage_error(study):
+    with pytest.raises(SystemExit) as exit_info, contextlib.redirect_stderr(io.StringIO()):
+        main(["gifs", str(study), "--episodes", "0"])
+    assert exit_info.value.code == 2
     assert not (study / "gifs").exists()
 
 
