@@ -3,9 +3,9 @@
 Every sub-run is a ``train-ego`` run directory of its own, so a kill at any point resumes where
 it was and gives the same files. A hardening directory holds:
 
-- ``hardening.toml``: what it was trained with (seed, the start's weights, every table); a
-  rerun with other values is refused, except ``rounds``, ``stop_exploiter_win_rate`` and
-  ``measure_final``, which only decide how many rounds run;
+- ``hardening.toml``: what it was trained with (seed, the start's weights, any given exploiters'
+  weights, every table); a rerun with other values is refused, except ``rounds``,
+  ``stop_exploiter_win_rate`` and ``measure_final``, which only decide how many rounds run;
 - ``harden_kk/exploiters/seedNN/`` and ``harden_kk/b/``: round k's runs;
 - ``b_kk.pt``: B_k as an opponent file (``b_00.pt`` is the start), ``opponent.pt``: the final B;
 - ``rounds.csv`` and ``rounds.png`` (league/harden_table.py).
@@ -16,7 +16,7 @@ from __future__ import annotations
 import copy
 import sys
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -35,7 +35,7 @@ from agents.train import train_cohort, train_ego
 from duel2d.physics import DuelConfig
 from league.harden import SCRIPTED_PARTNERS, HardeningConfig, LeagueMix, Pool, exploiter_weights
 from league.harden_table import b_row, exploiter_row, plot_rounds, summary_line, write_rounds_csv
-from league.policy import OpponentFileError, load_policy, save_policy
+from league.policy import OpponentFileError, load_policy, read_run_actor, save_policy
 from tomlconfig import toml_value
 
 if TYPE_CHECKING:
@@ -100,13 +100,43 @@ def trained_actor(trained: TrainedRun) -> Actor:
     return trained.actor
 
 
-def manifest_text(config: LeagueConfig, seed: int, start: Path, digest: str) -> str:
-    return "\n".join([
-        "# What this hardening directory was trained with (league/harden.py); a rerun must match it,",
-        f"# except [hardening] {', '.join(RESUMABLE_KEYS)}.",
-        f"seed = {seed}", f"start = {toml_value(str(start))}", f"start_weights_sha256 = {toml_value(digest)}",
-        "[hardening]", config.hardening.to_toml(), "[exploiter]", config.exploiter.to_toml(),
-        "[ppo]", config.train.to_toml()])
+def given_exploiters(runs: Sequence[str | Path], b0: Actor) -> list[Exploiter]:
+    """Round 1's exploiters from finished ``train-ego`` runs that trained in seat ``a`` against B_0 (a study's
+    group against the start, say), in the order given."""
+    digest = weights_digest(b0)
+    exploiters = []
+    for run in runs:
+        try:
+            spec = RunDir(run).read_config().get("run", {})
+        except (OSError, RunDirError) as err:
+            raise TrainError(f"{run}: not a train-ego run directory ({err})") from None
+        seat, opponent = spec.get("seat"), spec.get("opponent_sha256", "")
+        if seat != "a" or opponent != digest:
+            raise TrainError(f"{run}: not an exploiter of the start: it trained in seat {seat} against weights "
+                             f"{opponent[:12] or '(a scripted opponent)'}, not in seat a against the start's "
+                             f"({digest[:12]})")
+        if not RunDir(run).actor_path.is_file():
+            raise TrainError(f"{run}: unfinished (no {RunDir(run).actor_path.name}); finish it first")
+        try:  # a run directory does not record its arena: its opponent, the start, vouches for it
+            payload = read_run_actor(run)
+            actor = Actor(**payload["network"])
+            actor.load_state_dict(payload["state_dict"])
+        except (OpponentFileError, TypeError, RuntimeError) as err:
+            raise TrainError(f"{run}: its actor does not load: {err}") from None
+        exploiters.append(Exploiter(actor.eval(), final_rates(Path(run))))
+    return exploiters
+
+
+def manifest_text(config: LeagueConfig, seed: int, start: Path, digest: str,
+                  given: Sequence[str | Path] = (), given_digests: Sequence[str] = ()) -> str:
+    lines = ["# What this hardening directory was trained with (league/harden.py); a rerun must match it,",
+             f"# except [hardening] {', '.join(RESUMABLE_KEYS)}.",
+             f"seed = {seed}", f"start = {toml_value(str(start))}", f"start_weights_sha256 = {toml_value(digest)}"]
+    if given:  # round 1's exploiters, given instead of trained
+        lines += [f"exploiters_from = {toml_value([str(run) for run in given])}",
+                  f"exploiters_from_sha256 = {toml_value(list(given_digests))}"]
+    return "\n".join(lines + ["[hardening]", config.hardening.to_toml(), "[exploiter]", config.exploiter.to_toml(),
+                              "[ppo]", config.train.to_toml()])
 
 
 def check_manifest(out: Path, text: str) -> None:
@@ -119,7 +149,8 @@ def check_manifest(out: Path, text: str) -> None:
             raise TrainError(f"{path}: not readable as TOML ({err}); delete {out} to start over") from None
         requested = tomllib.loads(text)
         for doc in (stored, requested):
-            doc.pop("start", None)  # the same file may be named another way
+            doc.pop("start", None)  # the same files may be named another way
+            doc.pop("exploiters_from", None)
             for key in RESUMABLE_KEYS:
                 doc.get("hardening", {}).pop(key, None)
         differences = differing_keys(stored, requested)
@@ -130,10 +161,13 @@ def check_manifest(out: Path, text: str) -> None:
 
 
 def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str | Path, *, quiet: bool = False,
-                    duel_config: DuelConfig | None = None, on_iteration: OnIteration = None) -> Path:
+                    duel_config: DuelConfig | None = None, on_iteration: OnIteration = None,
+                    exploiters_from: Sequence[str | Path] = ()) -> Path:
     """Run (or resume) the hardening rounds of ``config.hardening`` from the opponent file ``start`` into
     ``out``; returns the path of ``out/opponent.pt``, the final B.
 
+    ``exploiters_from``: finished ``train-ego`` runs in seat ``a`` against ``start`` that are round 1's
+    exploiters instead of fresh ones (:func:`given_exploiters`); later rounds train theirs.
     ``on_iteration(cohort)`` is passed to every sub-run (tests raise from it to kill part-way).
     """
     if config.hardening.rounds < 1:
@@ -141,6 +175,7 @@ def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str
     duel_config = duel_config or DuelConfig()
     start = Path(start)
     b0, start_episodes = start_actor(start, config.train, duel_config)
+    given = given_exploiters(exploiters_from, b0)
     try:
         out = writable_dir(out)
     except RunDirError as err:
@@ -151,14 +186,17 @@ def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str
         raise TrainError(f"{out} is a curriculum directory: without --start-from, train-opponent hardens its "
                          f"opponent into {out / 'hardening'}")
     with DirLock(out / ".league.lock", f"hardening directory {out}"):
-        return _train_hardening(config, seed, out, start, b0, start_episodes, quiet, duel_config, on_iteration)
+        return _train_hardening(config, seed, out, start, b0, start_episodes, quiet, duel_config, on_iteration,
+                                exploiters_from, given)
 
 
 def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0: Actor, start_episodes: int,
-                     quiet: bool, duel_config: DuelConfig, on_iteration: OnIteration) -> Path:
+                     quiet: bool, duel_config: DuelConfig, on_iteration: OnIteration,
+                     exploiters_from: Sequence[str | Path], given: list[Exploiter]) -> Path:
     cfg = config.hardening
     torch.set_num_threads(config.train.torch_threads)  # rounds.csv's evaluations run before any sub-run sets it
-    check_manifest(out, manifest_text(config, seed, start, weights_digest(b0)))
+    check_manifest(out, manifest_text(config, seed, start, weights_digest(b0), exploiters_from,
+                                      [weights_digest(e.actor) for e in given]))
     bs = [b0]  # B_0, B_1, ...
     save_policy(out / "b_00.pt", b0, duel_config, kind="snapshot", stage=STAGE, iteration=0, episodes=start_episodes)
     pool: list[Exploiter] = []
@@ -166,7 +204,8 @@ def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0
     rows = [b_row(0, b0, start_episodes, b0, config.train, cfg, duel_config)]
     last = cfg.rounds + 1 if cfg.measure_final else cfg.rounds
     for k in range(1, last + 1):
-        exploiters = _train_exploiters(config, seed, out, k, bs[-1], quiet, duel_config, on_iteration)
+        exploiters = (given if k == 1 and given
+                      else _train_exploiters(config, seed, out, k, bs[-1], quiet, duel_config, on_iteration))
         row = exploiter_row(k, [e.rates for e in exploiters])
         rows.append(row)
         if k <= cfg.rounds and row["exploiter_win_rate"] > cfg.stop_exploiter_win_rate:

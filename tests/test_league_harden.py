@@ -7,6 +7,7 @@ so that the rounds' bookkeeping is what is tested, not what they learn.
 import csv
 import pickle
 import shutil
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -15,13 +16,13 @@ import torch
 
 from agents.config import TrainConfig
 from agents.methods import EgoConfig
-from agents.networks import Actor, ActorPolicy
+from agents.networks import Actor, ActorPolicy, weights_digest
 from duel2d import DuelConfig
 from duel2d.scripted import Bouncing, Still
 from league.curriculum import CurriculumConfig, LeagueConfig, train_league
 from league.harden import ActorGroup, HardeningConfig, LeagueMix, Pool, apportion, exploiter_weights
 from league.harden_train import train_hardening
-from league.policy import read_policy_file, save_policy
+from league.policy import load_policy, read_policy_file, save_policy
 from study.cli import main
 from study.grid import PRESETS
 from tomlconfig import ConfigError
@@ -150,6 +151,41 @@ def test_the_stop_rule_stops_when_the_exploiters_do_not_win_enough(hardened, tmp
     assert ((out / "harden_01/exploiters/seed00/train.csv").read_text().splitlines()[1].split(",")[:-1]
             == (hardened / "harden_01/exploiters/seed00/train.csv").read_text().splitlines()[1].split(",")[:-1])
 
+
+
+def test_given_exploiters_stand_in_for_round_1s_and_give_the_same_b(hardened, tmp_path):
+    """Round 1's own exploiters, given as finished runs, are exactly what the round would have trained:
+    the same B_01 bit for bit, and no exploiter is trained again."""
+    start, out = hardened.parent / "start.pt", tmp_path / "given"
+    runs = [hardened / "harden_01" / "exploiters" / f"seed{e:02d}" for e in (0, 1)]
+    train_hardening(league(rounds=1, measure_final=False), 0, out, start, quiet=True, duel_config=DC,
+                    exploiters_from=runs)
+    assert not (out / "harden_01" / "exploiters").exists()
+    assert (out / "b_01.pt").read_bytes() == (hardened / "b_01.pt").read_bytes()
+    assert read_rows(out / "rounds.csv")[1] == read_rows(hardened / "rounds.csv")[1]
+    manifest = tomllib.loads((out / "hardening.toml").read_text())
+    assert manifest["exploiters_from"] == [str(r) for r in runs]
+    assert manifest["exploiters_from_sha256"] == [weights_digest(load_policy(r).actor) for r in runs]
+    # Other given exploiters are other settings: a resume with them is refused.
+    with pytest.raises(ValueError, match="exploiters_from_sha256"):
+        train_hardening(league(rounds=1, measure_final=False), 0, out, start, quiet=True, duel_config=DC,
+                        exploiters_from=runs[:1])
+
+
+def test_given_exploiters_of_another_opponent_or_unfinished_are_refused(hardened, tmp_path, capsys):
+    start = hardened.parent / "start.pt"
+    of_b1 = hardened / "harden_02" / "exploiters" / "seed00"  # trained against B_01, not the start
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(hardened / "harden_01" / "exploiters" / "seed00", unfinished)
+    (unfinished / "actor.pt").unlink()
+    for run, message in ((of_b1, "not an exploiter of the start"), (unfinished, "unfinished"),
+                         (tmp_path, "not a train-ego run directory")):
+        with pytest.raises(ValueError, match=message):
+            train_hardening(league(rounds=1), 0, tmp_path / "out", start, quiet=True, duel_config=DC,
+                            exploiters_from=[run])
+    assert not (tmp_path / "out").exists()
+    assert main(["train-opponent", "--exploiters", str(of_b1), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert "--exploiters needs --start-from" in capsys.readouterr().err
 
 def test_apportion_gives_exact_shares_and_breaks_ties_by_seed():
     rng = np.random.default_rng(0)

@@ -37,6 +37,9 @@ def add_train_opponent_parser(subparsers) -> None:
     config_option(parser, harden.HardeningConfig, "rounds", override="the config's [hardening] rounds")
     parser.add_argument("--start-from", default=None, metavar="FILE",
                         help="run only the hardening rounds, from this opponent file, into --out")
+    parser.add_argument("--exploiters", nargs="+", default=[], metavar="RUN",
+                        help="with --start-from: round 1's exploiters are these finished train-ego runs (seat a, "
+                             "against that file; e.g. a sweep group's seedNN directories) instead of fresh ones")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(handler=run_train_opponent)
 
@@ -51,8 +54,11 @@ def run_train_opponent(args: argparse.Namespace) -> int:
             config = dataclasses.replace(config, curriculum=config.curriculum.replace(**overrides))
         if args.rounds is not None:
             config = dataclasses.replace(config, hardening=config.hardening.replace(rounds=args.rounds))
+        if args.exploiters and args.start_from is None:
+            raise TrainError("--exploiters needs --start-from: they are exploiters of that opponent file")
         if args.start_from is not None:
-            opponent = harden_train.train_hardening(config, args.seed, args.out, args.start_from, quiet=args.quiet)
+            opponent = harden_train.train_hardening(config, args.seed, args.out, args.start_from, quiet=args.quiet,
+                                                    exploiters_from=args.exploiters)
         else:
             opponent = curriculum.train_league(config, args.seed, args.out, quiet=args.quiet)
     except (ConfigError, TrainError, RunDirError) as err:
