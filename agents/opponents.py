@@ -49,7 +49,11 @@ def opponent_factory(spec: str, duel_config: DuelConfig | None = None,
 
 
 def opponent_identity(make_opponent: Callable[[int], Policy]) -> str:
-    """What ``[run] opponent_sha256`` records: the sha256 of the opponent network's weights, or ""
-    for an opponent without one (a scripted policy)."""
-    actor = getattr(make_opponent(0), "actor", None)
+    """What ``[run] opponent_sha256`` records: the sha256 of the opponent network's weights (a
+    population's own ``weights_sha256``), or "" for an opponent without one (a scripted policy)."""
+    policy = make_opponent(0)
+    identity = getattr(policy, "weights_sha256", None)
+    if isinstance(identity, str):
+        return identity
+    actor = getattr(policy, "actor", None)
     return weights_digest(actor) if isinstance(actor, torch.nn.Module) else ""

@@ -15,7 +15,7 @@ from agents.methods import SEED_MAX
 from agents.rundir import RunDirError, writable_dir
 from duel2d import duel_v0, save_gif
 from duel2d.scripted import SCRIPTED, make_policy
-from league.policy import OpponentFileError, load_policy
+from league.policy import OpponentFileError, load_opponent_policy
 
 
 class PlayError(ValueError):
@@ -41,13 +41,13 @@ def check_gif_path(path: Path) -> None:
 
 
 def seat_policy(name: str, seed: int):
-    """A scripted policy by name, an opponent file or a run directory (league.load_policy)."""
+    """A scripted policy by name, an opponent file (a mixture too) or a run directory (league.policy)."""
     if name in SCRIPTED:
         return make_policy(name, seed)
     if not Path(name).exists():
         raise PlayError(f"unknown policy {name!r}: neither one of {', '.join(SCRIPTED)} nor a file or run directory")
     try:
-        return load_policy(name, seed=seed)
+        return load_opponent_policy(name, seed=seed)
     except OpponentFileError as err:
         raise PlayError(str(err)) from None
 

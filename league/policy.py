@@ -5,10 +5,12 @@ with ``torch.load(weights_only=True)``: loading never runs code from the file, a
 with pickled code in it is refused. It describes itself:
 
 - ``format`` = ``"duel2d-league/opponent"`` and ``version``;
-- ``kind`` (``"snapshot"`` or ``"opponent"``), ``stage``, ``iteration``, ``episodes``;
+- ``kind`` (``"snapshot"``, ``"opponent"`` or ``"mixture"``), ``stage``, ``iteration``, ``episodes``;
 - ``env_config``: the :class:`duel2d.DuelConfig` it was trained under, as a dict;
 - ``network``: the actor's layout (``obs_dim``, ``act_dim``, ``hidden_units``, ``hidden_layers``,
-  ``log_std_min``, ``log_std_max``) and ``state_dict``: its weights.
+  ``log_std_min``, ``log_std_max``) and ``state_dict``: its weights;
+- or, for a ``"mixture"`` (a population played as one opponent, :class:`MixturePolicy`),
+  ``members``: a list of ``{"name", "network", "state_dict"}``, and ``weights``: their probabilities.
 
 The archive's checksums are checked before anything is read (agents/rundir.py), so a
 damaged file is refused with its name, what is wrong and what to do. :func:`load_policy`
@@ -18,6 +20,7 @@ checkpoint with the same weights-only loading (plain tensors, numbers and numpy 
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +28,7 @@ import numpy as np
 import torch
 
 from agents.config import TrainConfig
-from agents.networks import Actor, ActorPolicy
+from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.rundir import (
     ACTOR_FILE,
     ACTOR_FORMAT,
@@ -40,7 +43,7 @@ from duel2d.physics import DuelConfig
 
 FORMAT = "duel2d-league/opponent"
 VERSION = 1
-KINDS = ("snapshot", "opponent")
+KINDS = ("snapshot", "opponent", "mixture")
 
 
 class OpponentFileError(ValueError):
@@ -57,8 +60,8 @@ def _plain(value: Any) -> Any:
 def save_policy(path: str | Path, actor: Actor, env_config: DuelConfig, *, kind: str, stage: int,
                 iteration: int, episodes: int) -> Path:
     """Write ``actor`` as an opponent file, atomically (a crash never leaves half a file)."""
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if kind not in KINDS or kind == "mixture":
+        raise ValueError(f"kind must be one of {KINDS[:2]}, got {kind!r} (a mixture: save_mixture)")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -67,6 +70,74 @@ def save_policy(path: str | Path, actor: Actor, env_config: DuelConfig, *, kind:
         "env_config": {k: _plain(v) for k, v in env_config.to_dict().items()},
         "network": actor.layout(),
         "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()},
+    }
+    save_checkpoint(path, payload)
+    return path
+
+
+class MixturePolicy:
+    """A population played as one opponent (PSRO's meta-strategy): each episode of each arena is
+    played by one member, drawn with probability ``weights[i]`` when the episode starts.
+
+    A best response to one frozen network can farm it; against a mixture whose members counter each
+    other's best responses, it must beat all of them with one policy. The draws and each member's
+    sampling use generators seeded from ``seed``, so a run replays exactly.
+    """
+
+    def __init__(self, actors: list[Actor], weights: list[float], *, deterministic: bool = False,
+                 seed: int | None = 0, info: dict | None = None):
+        self.weights = np.asarray(weights, dtype=float)
+        self.rng = np.random.default_rng(seed)
+        seeds = self.rng.integers(2**31, size=len(actors))
+        self.members = [ActorPolicy(actor, deterministic=deterministic, seed=int(s)) for actor, s in zip(actors, seeds)]
+        self.member: np.ndarray | None = None  # each arena's member in its current episode
+        self.info = info or {}
+
+    @property
+    def weights_sha256(self) -> str:
+        """The opponent's identity (agents.opponents.opponent_identity): its members' weights and probabilities."""
+        digest = hashlib.sha256()
+        for member, weight in zip(self.members, self.weights):
+            digest.update(f"{weights_digest(member.actor)}:{float(weight)!r};".encode())
+        return digest.hexdigest()
+
+    def reset(self, done: np.ndarray) -> None:
+        done = np.asarray(done, dtype=bool)
+        if self.member is None or len(self.member) != len(done):
+            self.member, done = np.zeros(len(done), dtype=np.intp), np.ones(len(done), dtype=bool)
+        self.member[done] = self.rng.choice(len(self.members), size=int(done.sum()), p=self.weights)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.member is None or len(self.member) != len(obs):
+            self.reset(np.ones(len(obs), dtype=bool))
+        assert self.member is not None
+        actions = np.empty((len(obs), ACT_DIM), dtype=np.float32)
+        for i, member in enumerate(self.members):
+            rows = self.member == i
+            if rows.any():
+                actions[rows] = member(obs[rows])
+        return actions
+
+
+def save_mixture(path: str | Path, members: list[tuple[str, Actor]], weights: list[float],
+                 env_config: DuelConfig, *, stage: int, episodes: int) -> Path:
+    """Write the population ``members`` (name, actor) with probabilities ``weights`` as one opponent file."""
+    weights = [float(w) for w in weights]
+    if len(members) < 2 or len(weights) != len(members):
+        raise ValueError(f"a mixture needs two or more members and one weight each; got {len(members)} and "
+                         f"{len(weights)}")
+    if min(weights) < 0 or not np.isclose(sum(weights), 1.0):
+        raise ValueError(f"mixture weights must be probabilities summing to 1, got {weights}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": FORMAT, "version": VERSION, "kind": "mixture", "stage": stage, "iteration": 0,
+        "episodes": episodes, "env_config": {k: _plain(v) for k, v in env_config.to_dict().items()},
+        "members": [{"name": name, "network": actor.layout(),
+                     "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()}}
+                    for name, actor in members],
+        "weights": weights,
     }
     save_checkpoint(path, payload)
     return path
@@ -101,7 +172,8 @@ def read_policy_file(path: str | Path) -> dict:
     if payload.get("version") != VERSION:
         raise OpponentFileError(f"{path}: opponent file version {payload.get('version')!r}; "
                                 f"this code reads version {VERSION}")
-    missing = [k for k in ("kind", "stage", "iteration", "env_config", "network", "state_dict") if k not in payload]
+    network = ("members", "weights") if payload.get("kind") == "mixture" else ("network", "state_dict")
+    missing = [k for k in ("kind", "stage", "iteration", "env_config", *network) if k not in payload]
     if missing:
         raise OpponentFileError(f"{path}: opponent file lacks {', '.join(missing)}")
     return payload
@@ -154,21 +226,45 @@ def read_run_actor(run: str | Path) -> dict:
             "network": layout, "state_dict": weights}
 
 
+def _actor(path: str | Path, record: dict) -> Actor:
+    try:
+        actor = Actor(**record["network"])
+        actor.load_state_dict(record["state_dict"])
+    except (TypeError, RuntimeError, KeyError) as err:
+        raise OpponentFileError(f"{path}: its network does not load: {err}") from None
+    return actor.eval()
+
+
 def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | None = 0,
                 env_config: DuelConfig | None = None) -> ActorPolicy:
     """Load an opponent file, or a train-ego run directory's actor, as a policy; refuse foreign
-    files and files from another arena."""
+    files, files from another arena and mixtures (:func:`load_opponent_policy` plays those)."""
+    policy = load_opponent_policy(path, deterministic=deterministic, seed=seed, env_config=env_config)
+    if isinstance(policy, MixturePolicy):
+        names = ", ".join(policy.info["members"])
+        raise OpponentFileError(f"{path}: a mixture of {len(policy.members)} networks ({names}), not one network; "
+                                f"play it as an opponent (train-ego, sweep), or pass its members' files")
+    return policy
+
+
+def load_opponent_policy(path: str | Path, *, deterministic: bool = False, seed: int | None = 0,
+                         env_config: DuelConfig | None = None) -> ActorPolicy | MixturePolicy:
+    """An opponent file (one network or a mixture), or a train-ego run directory's actor, as a policy."""
     payload = read_run_actor(path) if Path(path).is_dir() else read_policy_file(path)
     check_env_config(payload, env_config if env_config is not None else DuelConfig(), path)
-    try:
-        actor = Actor(**payload["network"])
-        actor.load_state_dict(payload["state_dict"])
-    except (TypeError, RuntimeError) as err:
-        raise OpponentFileError(f"{path}: its network does not load: {err}") from None
     info = {k: payload[k] for k in ("kind", "stage", "iteration", "episodes") if k in payload}
-    return ActorPolicy(actor.eval(), deterministic=deterministic, seed=seed, info=info)
+    if payload["kind"] == "mixture":
+        members = payload["members"]
+        weights = [float(w) for w in payload["weights"]]
+        if (len(members) != len(weights) or len(members) < 2 or min(weights) < 0
+                or not np.isclose(sum(weights), 1.0)):
+            raise OpponentFileError(f"{path}: a mixture needs two or more members with probabilities summing to 1")
+        info["members"] = [str(m.get("name", i)) for i, m in enumerate(members)]
+        return MixturePolicy([_actor(path, m) for m in members], weights, deterministic=deterministic, seed=seed,
+                             info=info)
+    return ActorPolicy(_actor(path, payload), deterministic=deterministic, seed=seed, info=info)
 
 
-def load_opponent(path: Path, seed: int) -> ActorPolicy:
+def load_opponent(path: Path, seed: int) -> ActorPolicy | MixturePolicy:
     """The opponent loader the trainer takes (agents.opponents.OpponentLoader): sampling with ``seed``."""
-    return load_policy(path, seed=seed)
+    return load_opponent_policy(path, seed=seed)

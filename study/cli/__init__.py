@@ -16,7 +16,7 @@ import sys
 
 from league.policy import load_opponent
 from study.cli.ego import add_train_ego_parser
-from study.cli.league import add_play_parser, add_tournament_parser, add_train_opponent_parser
+from study.cli.league import add_mix_parser, add_play_parser, add_tournament_parser, add_train_opponent_parser
 from study.cli.report import add_gifs_parser, add_report_parser
 from study.cli.study import add_compare_parser, add_crossplay_parser, add_quickstart_parser, add_sweep_parser
 
@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_ego_parser(subparsers, load_opponent)
     add_train_opponent_parser(subparsers)
     add_tournament_parser(subparsers)
+    add_mix_parser(subparsers)
     add_sweep_parser(subparsers)
     add_report_parser(subparsers)
     add_gifs_parser(subparsers)

@@ -11,8 +11,9 @@ from pathlib import Path
 from agents.methods import SEED_MAX, RunSpec, TrainError
 from agents.progress import StatusLine
 from agents.rundir import RunDirError
+from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
-from league import curriculum, harden, harden_train, play, tournament
+from league import curriculum, harden, harden_train, play, policy, tournament
 from league.policy import OpponentFileError
 from study.cli.options import config_field, config_option, count, field_type, seed_arg
 from tomlconfig import ConfigError
@@ -102,6 +103,34 @@ def run_tournament(args: argparse.Namespace) -> int:
     best = result.ranking()[0]
     print(f"strongest: {result.names[best]} (Elo {result.ratings[best]:.0f}); wrote "
           + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def add_mix_parser(subparsers) -> None:
+    parser = subparsers.add_parser("mix", help="write a population of opponent files as one opponent (a mixture)",
+                                   description=(policy.MixturePolicy.__doc__ or "").split("\n\n")[0])
+    parser.add_argument("members", nargs="+", metavar="FILE",
+                        help="two or more opponent files (or train-ego run directories), one network each")
+    parser.add_argument("--weights", nargs="+", type=float, default=None, metavar="P",
+                        help="each member's probability, in order, summing to 1 (default: uniform)")
+    parser.add_argument("--out", required=True, type=Path, metavar="FILE", help="the mixture's opponent file")
+    parser.set_defaults(handler=run_mix)
+
+
+def run_mix(args: argparse.Namespace) -> int:
+    weights = args.weights if args.weights is not None else [1 / len(args.members)] * len(args.members)
+    try:
+        members = [policy.load_policy(m) for m in args.members]
+        episodes = sum(int(m.info.get("episodes", 0)) for m in members)
+        path = policy.save_mixture(args.out, [(str(m), p.actor) for m, p in zip(args.members, members)], weights,
+                                   DuelConfig(), stage=max(int(p.info.get("stage", 0)) for p in members),
+                                   episodes=episodes)
+        identity = policy.load_opponent_policy(path).weights_sha256  # type: ignore[union-attr]
+    except (OpponentFileError, ValueError, RunDirError) as err:
+        print(f"duel2d-league mix: error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}: {len(members)} members, weights {', '.join(f'{w:g}' for w in weights)}; "
+          f"opponent sha256 {identity}")
     return 0
 
 
