@@ -39,16 +39,21 @@ HARDENING = sorted(p.parent for p in RESULTS.glob("hard/opponent/*/rounds.csv"))
 @pytest.mark.parametrize("arm", HARDENING, ids=[p.name for p in HARDENING])
 def test_the_hardening_rounds_agree_with_their_exploiters_evaluations(arm):
     """rounds.csv's exploitability proxy is the mean over a round's exploiters of each one's final win
-    rate (the mean of its last 10 evaluation points), read from their committed eval.csv."""
+    rate (the mean of its last 10 evaluation points), read from their committed eval.csv (round 1's
+    from the runs that ``hardening.toml`` names, where they were given with ``--exploiters``)."""
     import csv
+    import tomllib
 
     import numpy as np
 
     with (arm / "rounds.csv").open(newline="") as fh:
         rounds = [row for row in csv.DictReader(fh) if row["exploiters"]]
+    given = tomllib.loads((arm / "hardening.toml").read_text()).get("exploiters_from", [])
     assert rounds
     for row in rounds:
         runs = sorted((arm / f"harden_{int(row['round']):02d}" / "exploiters").glob("seed*/eval.csv"))
+        if row["round"] == "1" and given:
+            runs = [RESULTS.parent / run / "eval.csv" for run in given]
         assert len(runs) == int(row["exploiters"])
         finals = []
         for path in runs:
