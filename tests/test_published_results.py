@@ -61,3 +61,21 @@ def test_the_hardening_rounds_agree_with_their_exploiters_evaluations(arm):
                 finals.append(np.mean([float(r["win_rate"]) for r in list(csv.DictReader(fh))[-10:]]))
         assert float(row["exploiter_win_rate"]) == pytest.approx(np.mean(finals), abs=1e-12)
         assert float(row["exploiter_win_min"]) == pytest.approx(min(finals), abs=1e-12)
+
+
+MIXTURES = sorted(RESULTS.glob("hard/opponent/**/mixture.pt"))
+
+
+@pytest.mark.parametrize("path", MIXTURES, ids=[str(p.relative_to(RESULTS)) for p in MIXTURES])
+def test_a_published_mixture_holds_the_files_it_names(path):
+    """A mixture's members are the committed files it names (their weights), with uniform probabilities."""
+    import numpy as np
+
+    from agents.networks import weights_digest
+    from league.policy import MixturePolicy, load_opponent_policy, load_policy
+
+    mixture = load_opponent_policy(path)
+    assert isinstance(mixture, MixturePolicy)
+    assert [weights_digest(m.actor) for m in mixture.members] == [
+        weights_digest(load_policy(RESULTS.parent / name).actor) for name in mixture.info["members"]]
+    np.testing.assert_array_equal(mixture.weights, np.full(len(mixture.members), 1 / len(mixture.members)))
