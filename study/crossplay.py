@@ -13,7 +13,8 @@ plays its final ``actor.pt`` in seat a against each member of the field in seat 
 - a run never meets its own training opponent: a field member whose weights digest is the
   run's ``[run] opponent_sha256``, or whose scripted name is its ``[run] opponent``, is left
   out for that run (a run from before the digest was recorded is matched by the opponent's
-  path instead);
+  path instead); nor, when it trained against a mixture (league.policy.MixturePolicy) whose
+  file is found from the working directory, where the sweep ran, any of its members;
 - seeds: field member j (0-based, in field order) is played in arenas ``seed + 100003 j + i``,
   i < ``episodes``, by every run alike. The run's policy samples its actions with the torch
   seed ``SeedSequence([seed, j, s, 0])`` and the opponent (a network's torch generator, a
@@ -49,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.methods import SEED_MAX
-from agents.networks import Actor, ActorPolicy
+from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.progress import StatusLine, hms
 from agents.rollout import PolicyBlocks
 from agents.rundir import ACTOR_FILE, RunDir, atomic_write, writable_dir
@@ -57,7 +58,7 @@ from duel2d.match import BatchPolicy, play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 from league.harden import HARDENING_DIR
-from league.policy import OpponentFileError, check_env_config, load_policy
+from league.policy import MixturePolicy, OpponentFileError, check_env_config, load_opponent_policy, load_policy
 from league.tournament import HARDENED_PATTERN, SNAPSHOT_PATTERN, distinct_networks
 from study import stats
 from study.report.load import Study, damaged_runs, load_study
@@ -91,6 +92,7 @@ class Run:
     actor: Actor
     opponent: str            # [run] opponent: a scripted name or a path
     opponent_sha256: str | None
+    opponent_members: frozenset[str] = frozenset()  # the weights digests of a mixture opponent's members
 
     @property
     def name(self) -> str:
@@ -101,7 +103,7 @@ class Run:
         if member.path is None:
             return member.name == self.opponent
         if self.opponent_sha256:
-            return member.digest == self.opponent_sha256
+            return member.digest == self.opponent_sha256 or member.digest in self.opponent_members
         # Runs from before the digest was recorded name their opponent by the path they loaded (a relative one
         # read from the working directory, where the sweep ran).
         return self.opponent_sha256 is None and Path(self.opponent).resolve() == member.path.resolve()
@@ -155,9 +157,25 @@ def _scripted(name: str) -> Callable[[int], BatchPolicy]:
     return lambda seed: make_policy(name, seed)
 
 
+def mixture_members(opponent: str, sha: str | None) -> frozenset[str]:
+    """The members' weights digests of a run's opponent file, read from the working directory, when it is
+    the mixture whose identity the run recorded; else none."""
+    path = Path(opponent)
+    if not sha or not path.is_file():
+        return frozenset()
+    try:
+        policy = load_opponent_policy(path)
+    except OpponentFileError:
+        return frozenset()
+    if not isinstance(policy, MixturePolicy) or policy.weights_sha256 != sha:
+        return frozenset()
+    return frozenset(weights_digest(member.actor) for member in policy.members)
+
+
 def collect_runs(study: Study) -> tuple[list[Run], list[tuple[str, str]]]:
     """The finished runs that have a final actor, and (``group/seedNN``, why) of each run skipped."""
     runs, skipped = [], [(name, f"damaged ({note})") for name, note in damaged_runs(study)]
+    members: dict[tuple[str, str | None], frozenset[str]] = {}  # one read of each opponent file
     for group in study.groups:
         for seed, data in sorted(study.runs.get(group, {}).items()):
             name = f"{group}/seed{seed:02d}"
@@ -175,7 +193,9 @@ def collect_runs(study: Study) -> tuple[list[Run], list[tuple[str, str]]]:
                 skipped.append((name, str(err)))
                 continue
             opponent, sha = data.opponent
-            runs.append(Run(group, seed, actor, opponent, sha))
+            if (opponent, sha) not in members:
+                members[opponent, sha] = mixture_members(opponent, sha)
+            runs.append(Run(group, seed, actor, opponent, sha, members[opponent, sha]))
     return runs, skipped
 
 

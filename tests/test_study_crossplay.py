@@ -22,9 +22,9 @@ from agents.networks import ActorPolicy, weights_digest
 from duel2d.match import play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
-from league.policy import save_policy
+from league.policy import load_opponent_policy, load_policy, save_mixture, save_policy
 from study.cli import main
-from study.crossplay import OPPONENT_STRIDE, Run, collect_field, sampling_seeds
+from study.crossplay import OPPONENT_STRIDE, Run, collect_field, mixture_members, sampling_seeds
 
 EPISODES = 4
 FILES = ("opp_a", "opp_b", "snapshot_01")   # the field's networks, in field order
@@ -202,3 +202,15 @@ def test_a_run_without_a_recorded_digest_is_spared_its_opponent_by_path(setup):
     assert [m.name for m in field if scripted.spared(m)] == ["flank"]
     renamed = Run("ppo", 0, setup["actors"]["ppo", 0], "elsewhere/b.pt", by_name["opp_b"].digest)
     assert [m.name for m in field if renamed.spared(m)] == ["opp_b"]
+
+
+def test_a_run_against_a_mixture_is_spared_its_members(setup, tmp_path):
+    paths = setup["paths"]
+    members = [(name, load_policy(paths[name]).actor) for name in ("opp_a", "opp_b")]
+    mixture = save_mixture(tmp_path / "mix.pt", members, [0.5, 0.5], DuelConfig(), stage=4, episodes=0)
+    identity = load_opponent_policy(mixture).weights_sha256  # type: ignore[union-attr]
+    field, _ = collect_field([str(paths["opp_a"]), str(paths["opp_b"]), str(paths["snapshot_01"])], scripted=False)
+    run = Run("ppo", 0, setup["actors"]["ppo", 0], str(mixture), identity, mixture_members(str(mixture), identity))
+    assert [m.name for m in field if run.spared(m)] == ["opp_a", "opp_b"]
+    assert mixture_members(str(mixture), "0" * 64) == frozenset()  # another identity: not this mixture
+    assert mixture_members(str(tmp_path / "gone.pt"), identity) == frozenset()
