@@ -35,7 +35,7 @@ from agents.train import train_cohort, train_ego
 from duel2d.physics import DuelConfig
 from league.harden import SCRIPTED_PARTNERS, HardeningConfig, LeagueMix, Pool, exploiter_weights
 from league.harden_table import b_row, exploiter_row, plot_rounds, summary_line, write_rounds_csv
-from league.policy import OpponentFileError, load_policy, read_run_actor, save_policy
+from league.policy import OpponentFileError, load_policy, read_run_actor, record_actor, save_policy
 from tomlconfig import toml_value
 
 if TYPE_CHECKING:
@@ -118,12 +118,10 @@ def given_exploiters(runs: Sequence[str | Path], b0: Actor) -> list[Exploiter]:
         if not RunDir(run).actor_path.is_file():
             raise TrainError(f"{run}: unfinished (no {RunDir(run).actor_path.name}); finish it first")
         try:  # a run directory does not record its arena: its opponent, the start, vouches for it
-            payload = read_run_actor(run)
-            actor = Actor(**payload["network"])
-            actor.load_state_dict(payload["state_dict"])
-        except (OpponentFileError, TypeError, RuntimeError) as err:
-            raise TrainError(f"{run}: its actor does not load: {err}") from None
-        exploiters.append(Exploiter(actor.eval(), final_rates(Path(run))))
+            actor = record_actor(run, read_run_actor(run))
+        except OpponentFileError as err:
+            raise TrainError(str(err)) from None
+        exploiters.append(Exploiter(actor, final_rates(Path(run))))
     return exploiters
 
 

@@ -120,15 +120,22 @@ class MixturePolicy:
         return actions
 
 
+def mixture_problem(members: int, weights: list[float]) -> str | None:
+    """What makes ``members`` networks with ``weights`` no mixture, if anything."""
+    if members < 2 or len(weights) != members:
+        return f"a mixture needs two or more members and one weight each; got {members} and {len(weights)}"
+    if min(weights) < 0 or not np.isclose(sum(weights), 1.0):
+        return f"mixture weights must be probabilities summing to 1, got {weights}"
+    return None
+
+
 def save_mixture(path: str | Path, members: list[tuple[str, Actor]], weights: list[float],
                  env_config: DuelConfig, *, stage: int, episodes: int) -> Path:
     """Write the population ``members`` (name, actor) with probabilities ``weights`` as one opponent file."""
     weights = [float(w) for w in weights]
-    if len(members) < 2 or len(weights) != len(members):
-        raise ValueError(f"a mixture needs two or more members and one weight each; got {len(members)} and "
-                         f"{len(weights)}")
-    if min(weights) < 0 or not np.isclose(sum(weights), 1.0):
-        raise ValueError(f"mixture weights must be probabilities summing to 1, got {weights}")
+    problem = mixture_problem(len(members), weights)
+    if problem:
+        raise ValueError(problem)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -226,7 +233,8 @@ def read_run_actor(run: str | Path) -> dict:
             "network": layout, "state_dict": weights}
 
 
-def _actor(path: str | Path, record: dict) -> Actor:
+def record_actor(path: str | Path, record: dict) -> Actor:
+    """The actor of a file's (or a run's) ``network`` and ``state_dict``, in eval mode; refused with ``path``."""
     try:
         actor = Actor(**record["network"])
         actor.load_state_dict(record["state_dict"])
@@ -256,13 +264,13 @@ def load_opponent_policy(path: str | Path, *, deterministic: bool = False, seed:
     if payload["kind"] == "mixture":
         members = payload["members"]
         weights = [float(w) for w in payload["weights"]]
-        if (len(members) != len(weights) or len(members) < 2 or min(weights) < 0
-                or not np.isclose(sum(weights), 1.0)):
-            raise OpponentFileError(f"{path}: a mixture needs two or more members with probabilities summing to 1")
+        problem = mixture_problem(len(members), weights)
+        if problem:
+            raise OpponentFileError(f"{path}: {problem}")
         info["members"] = [str(m.get("name", i)) for i, m in enumerate(members)]
-        return MixturePolicy([_actor(path, m) for m in members], weights, deterministic=deterministic, seed=seed,
+        return MixturePolicy([record_actor(path, m) for m in members], weights, deterministic=deterministic, seed=seed,
                              info=info)
-    return ActorPolicy(_actor(path, payload), deterministic=deterministic, seed=seed, info=info)
+    return ActorPolicy(record_actor(path, payload), deterministic=deterministic, seed=seed, info=info)
 
 
 def load_opponent(path: Path, seed: int) -> ActorPolicy | MixturePolicy:

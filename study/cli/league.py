@@ -125,7 +125,7 @@ def run_mix(args: argparse.Namespace) -> int:
         path = policy.save_mixture(args.out, [(str(m), p.actor) for m, p in zip(args.members, members)], weights,
                                    DuelConfig(), stage=max(int(p.info.get("stage", 0)) for p in members),
                                    episodes=episodes)
-        identity = policy.load_opponent_policy(path).weights_sha256  # type: ignore[union-attr]
+        identity = policy.MixturePolicy([p.actor for p in members], weights).weights_sha256
     except (OpponentFileError, ValueError, RunDirError) as err:
         print(f"duel2d-league mix: error: {err}", file=sys.stderr)
         return 2
