@@ -314,6 +314,18 @@ def render_study(doc: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def merged_preset(old: dict[str, Any], merged: dict[str, Any], grid: Grid) -> str:
+    """The name of a merged study's preset: a preset's whole grid, run by this sweep after a part of
+    it (``--methods ppo`` first, then the preset), is that preset; a part of one preset is
+    ``<preset>, overridden``; studies of two presets are ``mixed``."""
+    base = grid.preset.removesuffix(", overridden")
+    if old.get("preset", "").removesuffix(", overridden") != base:
+        return "mixed"
+    whole = (grid.preset == base and set(merged["methods"]) == set(grid.groups)
+             and merged["seeds"] == grid.seeds and merged["episodes"] == grid.episodes)
+    return base if whole else f"{base}, overridden"
+
+
 def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
     """The study document to write: this grid, merged with the groups and seeds of an existing
     study.toml of the same opponent and hyperparameters and as many episodes or fewer (a longer request
@@ -346,7 +358,7 @@ def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
     doc["seeds"] = sorted(set(old.get("seeds", [])) | set(doc["seeds"]))
     doc["beta_max"] = {**old.get("beta_max", {}), **doc["beta_max"]}
     if old.get("preset") != doc["preset"]:
-        doc["preset"] = "mixed"
+        doc["preset"] = merged_preset(old, doc, grid)
     if old.get("config", "") != doc["config"]:
         doc["config"] = old.get("config", "") or doc["config"]
     return doc

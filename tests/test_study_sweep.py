@@ -29,7 +29,7 @@ from study import execute as sweep
 from study.cli import main
 from study.cli.options import parse_seeds
 from study.execute import RunResult, SweepProgress
-from study.grid import SweepError, make_grid
+from study.grid import SweepError, make_grid, merge_study, render_study
 
 TINY = """num_envs = 4
 num_steps = 32
@@ -105,6 +105,17 @@ def test_quick_preset_is_the_same_grid_smaller():
     quick, paper = make_grid("quick", opponent="stationary"), make_grid("paper", opponent="stationary")
     assert quick.groups == paper.groups
     assert len(quick.seeds) < len(paper.seeds) and quick.episodes < paper.episodes
+
+
+def test_a_preset_completed_after_a_part_of_it_is_named_by_the_preset(tmp_path):
+    (tmp_path / "study.toml").write_text(render_study(merge_study(
+        tmp_path, make_grid("hard", methods=["ppo"], opponent="stationary"))))
+    assert merge_study(tmp_path, make_grid("hard", opponent="stationary"))["preset"] == "hard"
+    assert merge_study(tmp_path, make_grid("hard", methods=["ppo", "rnd"], opponent="stationary")
+                       )["preset"] == "hard, overridden"
+    assert merge_study(tmp_path, make_grid("hard", seeds=[0], opponent="stationary"))["preset"] == (
+        "hard, overridden")                                      # seeds 1-9 of rnd etc. missing
+    assert merge_study(tmp_path, make_grid("paper", opponent="stationary"))["preset"] == "mixed"
 
 
 def test_overrides_and_the_beta_max_sweep_point_of_the_config(tmp_path):
