@@ -26,7 +26,11 @@ plays its final ``actor.pt`` in seat a against each member of the field in seat 
 It writes into ``--out`` (default ``STUDY/crossplay/``):
 
 - ``crossplay.csv``: one row per run and field member it played (group, seed, opponent, games,
-  wins, losses, draws; a left-out pairing has no row), written atomically;
+  wins, losses, draws; a left-out pairing has no row), and what identifies the games: the
+  member's field index, the arena seed, the run's and the member's weights sha256. It is
+  rewritten atomically after each field member, so that a killed cross-play resumes where it
+  stopped, and a rerun with more runs (another group finished) or more members plays only the
+  pairings it has no row for; at the end it holds exactly the rows of this command;
 - ``CROSSPLAY.md``: per method, the mean over its seeds of each run's field win rate (its wins
   over all its field games) with a 95% t-interval, each method against ``ppo`` (seed-paired
   two-sided Wilcoxon, Holm over the table's tests), the same for the field loss rate, and what
@@ -35,7 +39,8 @@ It writes into ``--out`` (default ``STUDY/crossplay/``):
   runs that played it; cells that some or all of its runs were spared are marked.
 
 Runs without ``actor.pt``, unfinished, damaged or trained in another arena are skipped and
-named. Nothing is kept between invocations: rerunning recomputes every game (the same games).
+named. A row is reused only when all its identifying columns match; the games it stands for are
+the same either way (a run's games do not depend on the runs it is batched with).
 """
 
 from __future__ import annotations
@@ -67,7 +72,8 @@ from study.report.text import plural
 
 CROSSPLAY_DIR = "crossplay"
 CSV_FILE, MD_FILE, PNG_FILE = "crossplay.csv", "CROSSPLAY.md", "crossplay.png"
-CSV_COLUMNS = ("group", "seed", "opponent", "games", "wins", "losses", "draws")
+CSV_COLUMNS = ("group", "seed", "opponent", "games", "wins", "losses", "draws",
+               "field_index", "field_seed", "actor_sha256", "opponent_sha256")
 OPPONENT_STRIDE = 100_003   # the tournament's: the arenas of two field members never overlap below that many games
 
 
@@ -207,6 +213,9 @@ def sampling_seeds(seed: int, member: int, run_seed: int) -> tuple[int, int]:
     return int(words[0]), int(words[1])
 
 
+GameKey = tuple[str, int, str, int, int, int, str, str]
+
+
 @dataclass(frozen=True)
 class Row:
     group: str
@@ -216,26 +225,74 @@ class Row:
     wins: int
     losses: int
     draws: int
+    field_index: int
+    field_seed: int
+    actor_sha256: str
+    opponent_sha256: str    # "" for a scripted policy
+
+    @property
+    def key(self) -> GameKey:
+        """What fixes the games of this row (the results aside)."""
+        return (self.group, self.seed, self.opponent, self.games, self.field_index, self.field_seed,
+                self.actor_sha256, self.opponent_sha256)
+
+
+def read_played(path: Path) -> tuple[dict[GameKey, Row], str | None]:
+    """The rows of an earlier ``crossplay.csv`` by their games, and a note when one is there but unusable."""
+    if not path.is_file():
+        return {}, None
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            if tuple(reader.fieldnames or ()) != CSV_COLUMNS:
+                return {}, f"{path}: not of this version's columns; every game is played again"
+            rows = [Row(r["group"], int(r["seed"]), r["opponent"], int(r["games"]), int(r["wins"]), int(r["losses"]),
+                        int(r["draws"]), int(r["field_index"]), int(r["field_seed"]), r["actor_sha256"],
+                        r["opponent_sha256"]) for r in reader]
+    except (OSError, ValueError, TypeError, csv.Error) as err:
+        return {}, f"{path}: unreadable ({err}); every game is played again"
+    return {row.key: row for row in rows}, None
 
 
 def play_field(runs: list[Run], field: list[Member], episodes: int, seed: int,
-               progress: Callable[[int, str], None] | None = None) -> list[Row]:
-    """Every run against every field member it did not train against, one batch per member."""
-    rows = []
+               played: dict[GameKey, Row] | None = None, save: Callable[[list[Row]], None] | None = None,
+               progress: Callable[[int, str, int], None] | None = None) -> list[Row]:
+    """Every run against every field member it did not train against, one batch per member; a pairing
+    whose row is in ``played`` is not played again. After each member that played games, ``save``
+    gets the rows so far with the rows of ``played`` still to come."""
+    played = played or {}
+    digests = {run.name: weights_digest(run.actor) for run in runs}
+    rows: list[Row] = []
+    reused = 0
     for j, member in enumerate(field):
         players = [run for run in runs if not run.spared(member)]
-        if players:
-            seeds = [sampling_seeds(seed, j, run.seed) for run in players]
-            ours = PolicyBlocks([ActorPolicy(run.actor, seed=s) for run, (s, _) in zip(players, seeds)], episodes)
+        keys: list[GameKey] = [(run.group, run.seed, member.name, episodes, j, seed, digests[run.name],
+                                member.digest) for run in players]
+        todo = [run for run, key in zip(players, keys) if key not in played]
+        results = {}
+        if todo:
+            seeds = [sampling_seeds(seed, j, run.seed) for run in todo]
+            ours = PolicyBlocks([ActorPolicy(run.actor, seed=s) for run, (s, _) in zip(todo, seeds)], episodes)
             theirs = PolicyBlocks([member.make(s) for _, s in seeds], episodes)
             base = seed + OPPONENT_STRIDE * j
-            arenas = [base + i for i in range(episodes)] * len(players)
-            outcome = play_episodes(ours, theirs, len(arenas), arenas).outcome.reshape(len(players), episodes)
-            for run, games in zip(players, outcome):
+            arenas = [base + i for i in range(episodes)] * len(todo)
+            outcome = play_episodes(ours, theirs, len(arenas), arenas).outcome.reshape(len(todo), episodes)
+            for run, games in zip(todo, outcome):
                 wins, losses = int(np.sum(games == 1)), int(np.sum(games == -1))
-                rows.append(Row(run.group, run.seed, member.name, episodes, wins, losses, episodes - wins - losses))
+                results[run.name] = (wins, losses, episodes - wins - losses)
+        for run, key in zip(players, keys):
+            if run.name in results:
+                wins, losses, draws = results[run.name]
+                rows.append(Row(run.group, run.seed, member.name, episodes, wins, losses, draws, j, seed,
+                                digests[run.name], member.digest))
+            else:
+                rows.append(played[key])
+                reused += 1
+        if todo and save is not None:
+            done = {row.key for row in rows}
+            save(rows + [row for key, row in played.items() if key not in done])
         if progress is not None:
-            progress(j + 1, member.name)
+            progress(j + 1, member.name, reused)
     order = {(run.group, run.seed): i for i, run in enumerate(runs)}
     return sorted(rows, key=lambda r: order[r.group, r.seed])   # stable: each run's rows stay in field order
 
@@ -369,20 +426,28 @@ def crossplay(study_dir: str | Path, field_paths: list[str], *, episodes: int, s
     for line in notes + [f"skipped: {name}: {why}" for name, why in skipped]:
         (message or print)(line)
     target = writable_dir(out if out is not None else study.root / CROSSPLAY_DIR)
+    played, note = read_played(target / CSV_FILE)
+    if note is not None:
+        (message or print)(note)
     status = StatusLine(quiet)
     start = time.perf_counter()
 
-    def progress(done: int, name: str) -> None:
+    def progress(done: int, name: str, reused: int) -> None:
         elapsed = time.perf_counter() - start
         status.write(f"crossplay: {done}/{len(field)} opponents ({name} done) | {plural(len(runs), 'run')} | "
-                     f"{hms(elapsed)} elapsed, about {hms(elapsed / done * (len(field) - done))} left")
+                     f"{plural(reused, 'pairing')} reused | {hms(elapsed)} elapsed, "
+                     f"about {hms(elapsed / done * (len(field) - done))} left")
 
-    rows = play_field(runs, field, episodes, seed, progress)
+    def save(rows: list[Row]) -> None:
+        atomic_write(target / CSV_FILE, csv_text(rows).encode())
+
+    rows = play_field(runs, field, episodes, seed, played, save, progress)
     status.close()
-    atomic_write(target / CSV_FILE, csv_text(rows).encode())
+    save(rows)
     groups = [g for g in study.groups if any(r.group == g for r in runs)]
     draw_heatmap(target / PNG_FILE, groups, field, *cell_means(rows, runs, groups, field))
     text = render(study, field, runs, rows, episodes, seed, notes, skipped)
     atomic_write(target / MD_FILE, text.encode())
-    return {"out": target, "rows": rows, "runs": runs, "field": field, "skipped": skipped,
+    reused = sum(row.key in played for row in rows)
+    return {"out": target, "rows": rows, "runs": runs, "field": field, "skipped": skipped, "reused": reused,
             "rates": field_rates(rows, groups), "text": text}

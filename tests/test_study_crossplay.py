@@ -23,6 +23,7 @@ from duel2d.match import play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 from league.policy import load_opponent_policy, load_policy, save_mixture, save_policy
+from study import crossplay as crossplay_module
 from study.cli import main
 from study.crossplay import OPPONENT_STRIDE, Run, collect_field, mixture_members, sampling_seeds
 
@@ -158,7 +159,51 @@ def test_no_scripted_and_the_same_command_twice(setup, full, capsys):
     assert {r["opponent"] for r in rows} == set(FILES)
     # the files keep their field index without the scripted policies after them: the same games
     assert rows == [r for r in full["rows"] if r["opponent"] in FILES]
-    assert "3 opponents" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "3 opponents" in out and f"{len(rows)} pairings of them reused" in out   # the second time
+
+
+def test_a_killed_crossplay_resumes_and_plays_only_what_is_missing(setup, full, monkeypatch, capsys):
+    batches = {"played": 0, "interrupt_at": 3}   # one batch per field member
+    real = crossplay_module.play_episodes
+
+    def counted(*args, **kwargs):
+        batches["played"] += 1
+        if batches["played"] == batches["interrupt_at"]:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(crossplay_module, "play_episodes", counted)
+    assert main(crossplay(setup, out="killed")) == 130
+    assert "interrupted; rerun the same command to resume" in capsys.readouterr().err
+    path = setup["root"] / "killed" / "crossplay.csv"
+    first_two = [r for r in full["rows"] if r["opponent"] in ("opp_a", "opp_b")]
+    assert pairings(read_rows(path)) == pairings(first_two)
+    batches.update(played=0, interrupt_at=0)
+    assert main(crossplay(setup, out="killed")) == 0
+    assert read_rows(path) == full["rows"]
+    assert (setup["root"] / "killed" / "CROSSPLAY.md").read_text() == full["text"]
+    assert batches["played"] == len(FILES) + len(SCRIPTED) - 2     # the first two members were not played again
+    assert f"{len(first_two)} pairings of them reused" in capsys.readouterr().out
+
+
+def test_a_row_is_reused_only_for_the_same_games(setup, full, capsys):
+    out = setup["root"] / "edited"
+    out.mkdir()
+    rows = [dict(r) for r in full["rows"]]
+    rows[0]["wins"], rows[0]["actor_sha256"] = "99", "0" * 64          # another network's games
+    rows[1]["wins"], rows[1]["field_seed"] = "99", "7"                  # games of another --seed
+    with (out / "crossplay.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    assert main(crossplay(setup, out="edited")) == 0
+    assert read_rows(out / "crossplay.csv") == full["rows"]
+    assert f"{len(rows) - 2} pairings of them reused" in capsys.readouterr().out
+    (out / "crossplay.csv").write_text("group,seed,opponent,games,wins,losses,draws\nppo,0,opp_b,4,4,0,0\n")
+    assert main(crossplay(setup, out="edited")) == 0
+    assert "not of this version's columns; every game is played again" in capsys.readouterr().err
+    assert read_rows(out / "crossplay.csv") == full["rows"]
 
 
 def one_line_error(capsys) -> str:

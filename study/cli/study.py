@@ -136,7 +136,8 @@ def run_crossplay(args: argparse.Namespace) -> int:
         return 2
     games = sum(row.games for row in result["rows"])
     print(f"crossplay: {plural(len(result['runs']), 'run')} x {plural(len(result['field']), 'opponent')}, "
-          f"{games:,} games; wrote {result['out'] / crossplay.CSV_FILE}, {crossplay.MD_FILE} and "
+          f"{games:,} games ({plural(result['reused'], 'pairing')} of them reused from an earlier run); "
+          f"wrote {result['out'] / crossplay.CSV_FILE}, {crossplay.MD_FILE} and "
           f"{crossplay.PNG_FILE}")
     return 0
 
