@@ -371,8 +371,15 @@ def render_rates(title: str, rates: dict[str, dict[int, float]], groups: list[st
     return out + render_paired(f"{title}: each method against `{BASELINE}`", table3(rates), groups, BASELINE)
 
 
+def command_line(study: Study, field_paths: list[str], episodes: int, seed: int, scripted: bool) -> str:
+    """The command that plays these games again (or, with its crossplay.csv in place, rewrites the files)."""
+    field = f" --field {' '.join(field_paths)}" if field_paths else ""
+    return (f"duel2d-league crossplay {study.root}{field} --episodes {episodes} --seed {seed}"
+            + ("" if scripted else " --no-scripted"))
+
+
 def render(study: Study, field: list[Member], runs: list[Run], rows: list[Row], episodes: int, seed: int,
-           notes: list[str], skipped: list[tuple[str, str]]) -> str:
+           notes: list[str], skipped: list[tuple[str, str]], command: str) -> str:
     groups = [g for g in study.groups if any(r.group == g for r in runs)]
     rates = field_rates(rows, groups)
     out = ["# Cross-play against a field of unseen opponents", "",
@@ -380,7 +387,8 @@ def render(study: Study, field: list[Member], runs: list[Run], rows: list[Row], 
            f"`{ACTOR_FILE}` in seat a against every field member it did not train against, {episodes:,} games per "
            f"pairing (arenas seeded from {seed} and the member's index, the same for every run; sampling seeds "
            "per member and seed number, shared by the methods: see study/crossplay.py). Written by "
-           "`duel2d-league crossplay`.", "", f"## The field: {plural(len(field), 'opponent')}", "",
+           f"`{command}`, run from the directory the sweep ran in (where the runs' opponent files are "
+           "found).", "", f"## The field: {plural(len(field), 'opponent')}", "",
            "| # | opponent | source | weights sha256 |", "| --- | --- | --- | --- |"]
     for j, m in enumerate(field):
         out.append(f"| {j} | `{m.name}` | {'scripted' if m.path is None else f'`{m.path}`'} | "
@@ -446,7 +454,8 @@ def crossplay(study_dir: str | Path, field_paths: list[str], *, episodes: int, s
     save(rows)
     groups = [g for g in study.groups if any(r.group == g for r in runs)]
     draw_heatmap(target / PNG_FILE, groups, field, *cell_means(rows, runs, groups, field))
-    text = render(study, field, runs, rows, episodes, seed, notes, skipped)
+    text = render(study, field, runs, rows, episodes, seed, notes, skipped,
+                  command_line(study, field_paths, episodes, seed, scripted))
     atomic_write(target / MD_FILE, text.encode())
     reused = sum(row.key in played for row in rows)
     return {"out": target, "rows": rows, "runs": runs, "field": field, "skipped": skipped, "reused": reused,

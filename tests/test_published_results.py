@@ -79,3 +79,30 @@ def test_a_published_mixture_holds_the_files_it_names(path):
     assert [weights_digest(m.actor) for m in mixture.members] == [
         weights_digest(load_policy(RESULTS.parent / name).actor) for name in mixture.info["members"]]
     np.testing.assert_array_equal(mixture.weights, np.full(len(mixture.members), 1 / len(mixture.members)))
+
+
+CROSSPLAYS = sorted(RESULTS.glob("**/crossplay/CROSSPLAY.md"))
+
+
+@pytest.mark.parametrize("path", CROSSPLAYS, ids=[str(p.relative_to(RESULTS)) for p in CROSSPLAYS])
+def test_a_published_crossplay_is_its_csv_and_the_command_it_names(path, tmp_path, monkeypatch):
+    """The command CROSSPLAY.md names, given the committed crossplay.csv, plays no game (every row's games
+    are those of a run and field member of that command) and writes the committed CROSSPLAY.md again."""
+    import re
+    import shlex
+
+    from study.crossplay import CSV_FILE, crossplay
+
+    committed = path.read_text()
+    command = shlex.split(re.search(r"Written by `(duel2d-league crossplay [^`]*)`", committed).group(1))
+    args = {"--episodes": int, "--seed": int}
+    field = command[command.index("--field") + 1:command.index("--episodes")] if "--field" in command else []
+    out = tmp_path / "crossplay"
+    out.mkdir()
+    shutil.copy(path.parent / CSV_FILE, out / CSV_FILE)
+    monkeypatch.chdir(RESULTS.parent)        # where the sweep ran: the runs' opponent files are found from there
+    result = crossplay(command[2], field, out=out, scripted="--no-scripted" not in command,
+                       **{key[2:]: kind(command[command.index(key) + 1]) for key, kind in args.items()})
+    assert result["reused"] == len(result["rows"])
+    assert (out / CSV_FILE).read_bytes() == (path.parent / CSV_FILE).read_bytes()
+    assert result["text"] == committed
