@@ -300,7 +300,7 @@ class SweepProgress(StatusLine):
         return f"~{hms(per_episode * remaining_episodes / parallel)} left"
 
     def show(self, running: int, remaining_episodes: int, runs_left: int) -> None:
-        if not self.enabled:
+        if not self.shown:
             return
         self.write(f"sweep: {self.done + self.skipped}/{self.total} done"
                    + (f" ({self.skipped} skipped)" if self.skipped else "")

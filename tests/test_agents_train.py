@@ -14,6 +14,7 @@ import sys
 import pytest
 import torch
 
+from agents import progress
 from agents.cohort import Cohort
 from agents.config import TrainConfig
 from agents.evaluation import evaluate
@@ -293,4 +294,17 @@ def test_progress_bar_only_on_a_terminal_outside_ci(monkeypatch):
     off = Progress(100, "ppo", quiet=False)
     off.show(50, 4096, 0.5, 0.0)
     off.close()
-    assert fake.getvalue() == before  # off a terminal, nothing is written
+    assert fake.getvalue() == before  # off a terminal, nothing is written before the log interval
+    monkeypatch.setattr(progress, "LOG_INTERVAL_S", 0.0)
+    logged = Progress(100, "ppo", quiet=False)
+    logged.show(50, 4096, 0.5, 0.0)
+    logged.show(60, 8192, 0.5, 0.0)
+    lines = fake.getvalue()[len(before):].splitlines()
+    assert len(lines) == 2 and "ppo: 60/100 episodes, win 0.50, beta 0.00000, " in lines[1]
+    assert "\r" not in fake.getvalue()[len(before):] and lines[1].endswith("steps/s")   # plain lines, for a log
+    for quiet, ci in ((True, None), (False, "true")):
+        if ci:
+            monkeypatch.setenv("CI", ci)
+        silent = Progress(100, "ppo", quiet=quiet)
+        silent.show(70, 9000, 0.5, 0.0)
+        assert len(fake.getvalue()[len(before):].splitlines()) == 2

@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from agents import progress as progress_module
 from agents.networks import Actor, weights_digest
 from agents.rundir import RunStatus as RunState
 from duel2d.physics import DuelConfig
@@ -234,6 +235,18 @@ def test_progress_is_off(monkeypatch, case):
     progress.show(1, 10, 2)
     progress.close()
     assert stream.getvalue() == ""
+
+
+def test_off_a_terminal_a_plain_line_every_log_interval(monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    monkeypatch.setattr(progress_module, "LOG_INTERVAL_S", 0.0)
+    progress = SweepProgress(total=2, skipped=0, slots=1, quiet=False)
+    progress.show(1, 10, 2)
+    progress.close()
+    line, = sys.stderr.getvalue().splitlines()
+    assert line.endswith("sweep: 0/2 done | 1 running | 0 failed | 0:00:00 elapsed | time left: after the first run")
+    assert time.strptime(line[:19], "%Y-%m-%d %H:%M:%S")      # stamped, for a log read later
 
 
 # --- the scheduler, with a fake backend ------------------------------------------------------
