@@ -167,7 +167,8 @@ def copies_of_one_actor(policies: Sequence[object]) -> TypeGuard[list[ActorPolic
 def act_together(policies: list[ActorPolicy], obs: np.ndarray) -> np.ndarray:
     """Actions (k, m, act_dim) of copies of one actor, policy j on rows ``obs[j]`` (k, m, obs_dim),
     in one forward; each samples with its own generator, so its rows are those of ``policies[j](obs[j])``
-    (rows of a forward do not depend on the rows beside them)."""
+    (a row's outputs do not depend on the rows beside it once a block has 4 rows or more: on an AMD EPYC
+    with AVX2, sgemm rounds a product of 1-3 rows differently; tests/test_cohort_batching.py)."""
     k, m = obs.shape[:2]
     mean, log_std = policies[0].actor(torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(k * m, -1))
     if policies[0].deterministic:

@@ -35,6 +35,7 @@ threads MKL splits a batch of 1 and a batch of 3 differently, and the gradients 
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -45,6 +46,14 @@ from agents.networks import Actor, Critic, gaussian_log_prob, gaussian_log_prob_
 
 ALIGN = 16  # floats per AVX-512 vector: fused Adam's vector width
 PRECISIONS = ("fp32", "bf16")
+SLOW_BF16 = ("precision bf16 on a CPU without AVX512-BF16 or AMX: torch emulates bf16 matmuls here, and a cohort's "
+             "networks run about 10x slower than in fp32 (README, Precision); fp32 is faster on this CPU, though its "
+             "numbers are not a bf16 run's")
+
+
+def native_bf16() -> bool:
+    """Whether this CPU multiplies bf16 in hardware (AVX512-BF16 or AMX), where bf16 pays."""
+    return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
 
 
 def _padded(n: int) -> int:
@@ -97,6 +106,8 @@ class StackedMLP(nn.Module):
         super().__init__()
         if precision not in PRECISIONS:
             raise ValueError(f"precision {precision!r}: one of {PRECISIONS}")
+        if precision == "bf16" and not native_bf16():
+            warnings.warn(SLOW_BF16, RuntimeWarning, stacklevel=2)
         self.runs, self.in_dim, self.out_dim = runs, in_dim, out_dim
         self.hidden_units, self.hidden_layers, self.precision = hidden_units, hidden_layers, precision
         widths = [in_dim] + [_padded(hidden_units)] * hidden_layers + [_padded(out_dim)]

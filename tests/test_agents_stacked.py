@@ -4,10 +4,15 @@
 (a) run r starts exactly where a single run of its seed starts; (b) the fp32 stack computes what R
 separate modules do (to the tolerance measured below); (c) run r's numbers are bitwise the same
 in a stack of 1 and a stack of 3, fp32 and bf16; (d) clipping and masking stay within a run;
-(e) bf16 is close to fp32. The networks are those of docs/model.md §2 (5 x 128 ReLU), minibatch 1024.
+(e) bf16 is close to fp32, and warned of on a CPU that emulates it. The networks are those of
+docs/model.md §2 (5 x 128 ReLU), minibatch 1024.
 """
 
 from __future__ import annotations
+
+import functools
+import warnings
+from pathlib import Path
 
 import pytest
 import torch
@@ -27,9 +32,10 @@ OBS, ACT, B = 28, 2, 1024
 GAMMA, CLIP, ENT, MAX_NORM = 0.99, 0.2, 0.005, 0.5
 
 # (b): largest deviation of the fp32 stack from separate nn modules, relative to the tensor's
-# largest magnitude, measured at most 1.5e-6 (the actor's forward is bitwise equal; the
-# critic's 1-wide output layer, padded to 16 here, is a gemv in nn.Linear and rounds
-# differently, and the padded output layers' gradients are summed in another order).
+# largest magnitude, measured at most 1.5e-6 (the critic's 1-wide output layer, padded to 16
+# here, is a gemv in nn.Linear and rounds differently, and the padded output layers' gradients
+# are summed in another order). The actor's forward is bitwise equal where this machine's
+# sgemm gives its 4-wide output layer the bits of the padded one (narrow_as_padded).
 RTOL_FP32 = 1e-5
 # Adam's first step moves an element by lr g / (|g| + eps): a gradient error dg moves it by up to
 # lr dg / eps, so the 1e-9-sized absolute errors of near-zero gradient elements show as
@@ -52,6 +58,24 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@functools.cache
+def narrow_as_padded() -> bool:
+    """Whether this machine's sgemm computes an unpadded 4-wide layer (nn.Linear, the actor's output
+    in agents.networks) bitwise as the stack's baddbmm of it padded to 16 columns: it does on Intel
+    AVX-512 (Sapphire Rapids, where these tests were written), not on an AMD EPYC with AVX2 (1e-6
+    relative). Its BLAS's property, not this code's; elsewhere the tests ask RTOL_FP32."""
+    g = torch.Generator().manual_seed(0)
+    x, w, b = torch.randn(64, 128, generator=g), torch.randn(4, 128, generator=g), torch.randn(4, generator=g)
+    padded_w, padded_b = torch.cat([w, torch.zeros(12, 128)]), torch.cat([b, torch.zeros(12)])
+    stack = torch.baddbmm(padded_b.expand(2, 1, 16), x.expand(2, 64, 128), padded_w.expand(2, 16, 128).transpose(1, 2))
+    return torch.equal(torch.nn.functional.linear(x, w, b), stack[1, :, :4])
+
+
+def as_single_run(got: torch.Tensor, expected: torch.Tensor) -> bool:
+    """A stack's actor output against a single-run Actor's: bitwise where narrow_as_padded, else within RTOL_FP32."""
+    return torch.equal(got, expected) if narrow_as_padded() else close(got, expected)
 
 
 def minibatch(seed: int) -> dict[str, torch.Tensor]:
@@ -164,7 +188,7 @@ def test_exported_run_is_an_actor_and_an_opponent_file(tmp_path):
     exported = actor.export(1)
     assert isinstance(exported, Actor) and isinstance(critic.export(1), Critic)
     with torch.no_grad():
-        assert torch.equal(exported(obs[1])[0], mean[1]) and torch.equal(exported(obs[1])[1], log_std[1])
+        assert as_single_run(exported(obs[1])[0], mean[1]) and as_single_run(exported(obs[1])[1], log_std[1])
         assert close(critic(obs)[1], critic.export(1)(obs[1]))
     path = save_policy(tmp_path / "opponent.pt", exported, DuelConfig(), kind="opponent", stage=1, iteration=0,
                        episodes=0)
@@ -183,7 +207,7 @@ def test_sample_draws_each_runs_noise_from_its_own_generator():
         action, logprob = actor.sample(obs, gens)
         for r, seed in enumerate((10, 20)):
             solo_action, solo_logprob = actor.export(r).sample(obs[r], torch.Generator().manual_seed(seed))
-            assert torch.equal(action[r], solo_action) and torch.equal(logprob[r], solo_logprob)
+            assert as_single_run(action[r], solo_action) and as_single_run(logprob[r], solo_logprob)
     assert not torch.equal(gens[1].get_state(), torch.Generator().manual_seed(20).get_state())  # it drew
 
 
@@ -197,7 +221,7 @@ def test_fp32_stack_trains_as_separate_modules():
     d = stack_data(seeds)
     with torch.no_grad():
         for r, (solo_actor, solo_critic) in enumerate(nets):
-            assert torch.equal(solo_actor(d["obs"][r])[0], actor(d["obs"])[0][r])  # measured bitwise
+            assert as_single_run(actor(d["obs"])[0][r], solo_actor(d["obs"][r])[0])
             assert close(critic(d["obs"])[r], solo_critic(d["obs"][r]))
     for module, solos, loss_fn, lr in ((critic, [n[1] for n in nets], critic_loss, 1e-3),
                                        (actor, [n[0] for n in nets], actor_loss, 3e-4)):
@@ -303,3 +327,21 @@ def test_bf16_forward_is_close_to_fp32():
         rel = torch.linalg.vector_norm(a - b) / torch.linalg.vector_norm(a)
         assert rel < RTOL_BF16, rel
     assert all(p.dtype == torch.float32 for p in bf16[0].parameters())
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_bf16_warns_only_on_a_cpu_that_emulates_it(monkeypatch, native):
+    monkeypatch.setattr(stacked, "native_bf16", lambda: native)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        StackedMLP(1, 3, 2, 8, 1, precision="fp32")
+        StackedMLP(1, 3, 2, 8, 1, precision="bf16")
+    assert [str(w.message) for w in caught if w.category is RuntimeWarning] == ([] if native else [stacked.SLOW_BF16])
+
+
+def test_native_bf16_is_what_the_cpu_flags_say():
+    cpuinfo = Path("/proc/cpuinfo")
+    if not cpuinfo.exists():
+        pytest.skip("no /proc/cpuinfo to read the CPU's flags from")
+    flags = set(cpuinfo.read_text().split())
+    assert stacked.native_bf16() == bool(flags & {"avx512_bf16", "amx_tile"})

@@ -114,9 +114,12 @@ def test_two_runs_in_one_collector_collect_what_each_collects_alone():
     opponent = lambda seed: copies([seed])[0]  # noqa: E731  (one network, a sampling seed per run)
     torch.manual_seed(3)
     actors = [Actor(28, 2, hidden_units=16, hidden_layers=1) for _ in range(2)]
-    both = RolloutCollector(DuelVectorEnv(6, config, seed=[0, 1, 2, 30, 31, 32]), [opponent(4), opponent(5)], 50)
+    # 4 arenas a run: a forward of 1-3 rows rounds differently from the same rows in a larger batch on
+    # some CPUs' sgemm (agents.networks.act_together), and the opponents' forward would differ alone
+    both = RolloutCollector(DuelVectorEnv(8, config, seed=[0, 1, 2, 3, 30, 31, 32, 33]), [opponent(4), opponent(5)],
+                            50)
     assert both.opponents.batched
-    alone = [RolloutCollector(DuelVectorEnv(3, config, seed=s), [opponent(o)], 50) for s, o in ((0, 4), (30, 5))]
+    alone = [RolloutCollector(DuelVectorEnv(4, config, seed=s), [opponent(o)], 50) for s, o in ((0, 4), (30, 5))]
     for _ in range(2):
         batch = both.collect(StackedActor.from_actors(actors), RunAxis([8, 9]))
         singles = [c.collect(StackedActor.from_actors([a]), RunAxis([s])) for c, a, s in zip(alone, actors, (8, 9))]
@@ -127,7 +130,7 @@ def test_two_runs_in_one_collector_collect_what_each_collects_alone():
             assert np.array_equal(batch.outcomes[r], singles[r].outcomes[0])
     assert batch.truncated.sum() > 0
     # Run 1's state goes on exactly in another collector's run 0.
-    moved = RolloutCollector(DuelVectorEnv(3, config, seed=77), [opponent(0)], 50)
+    moved = RolloutCollector(DuelVectorEnv(4, config, seed=77), [opponent(0)], 50)
     moved.load_run_state(0, both.run_state(1))
     expected = both.collect(StackedActor.from_actors(actors), RunAxis([2, 2]))
     got = moved.collect(StackedActor.from_actors([actors[1]]), RunAxis([2]))
