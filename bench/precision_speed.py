@@ -1,7 +1,7 @@
 """Whether bf16 pays on this CPU: the update step of a cohort in fp32 against bf16.
 
-Run: ``python bench/precision_speed.py`` (single-threaded torch; well under a minute where the CPU
-multiplies bf16 in hardware, a few minutes where torch emulates it).
+Run: ``python bench/precision_speed.py`` (single-threaded torch; 33 s on an AMD EPYC with AVX2, where
+torch emulates bf16, less where the CPU multiplies bf16 in hardware).
 
 bf16 networks (the ``paper`` and ``hard`` presets, configs/league.toml) are fast only where the CPU
 has AVX512-BF16 or AMX (``agents.stacked.native_bf16``); elsewhere torch emulates the bf16 matmuls
