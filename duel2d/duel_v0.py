@@ -82,7 +82,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from duel2d.layout import ACT_DIM
 from duel2d.outcome import Outcome
 from duel2d.physics import DuelConfig, observation_bounds, state_bounds
-from duel2d.world import SingleWorld, draw_spawns, encoding
+from duel2d.world import SingleWorld, World, draw_spawns, encoding
 
 AGENTS = ("a", "b")
 OPTIONS = ("positions", "velocities", "headings")
@@ -112,8 +112,21 @@ class DuelEnv(ParallelEnv):
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "name": "duel_v0", "is_parallelizable": True,
                                 "render_fps": 10}
     possible_agents = list(AGENTS)
+    world: World  # a SingleWorld; teams_v0's TeamEnv holds a TeamWorld
 
     def __init__(self, render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
+        self._configure(render_mode, config, overrides)
+        config = self.config
+        low, high = observation_bounds(config)
+        self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in AGENTS}
+        self.action_spaces = {a: spaces.Box(-config.a_max, config.a_max, (ACT_DIM,), np.float32) for a in AGENTS}
+        self.state_space = spaces.Box(*state_bounds(config), dtype=np.float32)
+        self.world = SingleWorld(config)
+        self._encoding = encoding(config, 1.0)
+
+    def _configure(self, render_mode: str | None, config: DuelConfig | None, overrides: dict[str, Any]) -> None:
+        """What every front-end of the arena starts from: the checked render mode, the config with its
+        overrides, and no episode yet."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
@@ -122,12 +135,6 @@ class DuelEnv(ParallelEnv):
             config = config.replace(**overrides)
         self.config = config
         self.render_mode = render_mode
-        low, high = observation_bounds(config)
-        self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in AGENTS}
-        self.action_spaces = {a: spaces.Box(-config.a_max, config.a_max, (ACT_DIM,), np.float32) for a in AGENTS}
-        self.state_space = spaces.Box(*state_bounds(config), dtype=np.float32)
-        self.world = SingleWorld(config)
-        self._encoding = encoding(config, 1.0)
         self._renderer: Any = None
         self._np_random: np.random.Generator | None = None
         self._has_reset = False  # agents is empty both before the first reset and after an episode ends
@@ -150,13 +157,13 @@ class DuelEnv(ParallelEnv):
         try:
             return self.observation_spaces[agent]
         except KeyError:
-            raise _unknown_agent(agent) from None
+            raise _unknown_agent(agent, self.possible_agents) from None
 
     def action_space(self, agent: str) -> spaces.Box:
         try:
             return self.action_spaces[agent]
         except KeyError:
-            raise _unknown_agent(agent) from None
+            raise _unknown_agent(agent, self.possible_agents) from None
 
     # --- episode ---------------------------------------------------------------------
 
@@ -165,31 +172,34 @@ class DuelEnv(ParallelEnv):
         placed = self._parse_options({} if options is None else options)
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
-        positions = [placed["positions"].get(i, p) for i, p in enumerate(draw_spawns(self._np_random, self.config))]
-        velocities = [placed["velocities"].get(i, [0.0, 0.0]) for i in range(2)]
-        self.world.start(0, positions, velocities, [placed["headings"].get(i) for i in range(2)])
-        self.agents = list(AGENTS)
+        spawns = draw_spawns(self._np_random, self.config, self.world.team_size)
+        positions = [placed["positions"].get(i, p) for i, p in enumerate(spawns)]
+        velocities = [placed["velocities"].get(i, [0.0, 0.0]) for i in range(len(spawns))]
+        self.world.start(0, positions, velocities, [placed["headings"].get(i) for i in range(len(spawns))])
+        self.agents = list(self.possible_agents)
         self._has_reset = True
-        infos = self._infos(self.world.sight(), 0.0, 0.0, _NONE, _NONE)
+        infos = self._reset_infos()
         if self.render_mode == "human":
             self.render()
         return self._observations(), infos
 
-    @staticmethod
-    def _option_pairs(options: dict, key: str):
+    def _reset_infos(self) -> dict[str, dict]:
+        return self._infos(self.world.sight(), 0.0, 0.0, _NONE, _NONE)
+
+    def _option_pairs(self, options: dict, key: str):
         table = options.get(key, {})
         if not isinstance(table, dict):
             raise ValueError(f"options[{key!r}] must be a dict from agent to an (x, y) pair, got {table!r}")
         for agent, pair in table.items():
-            if agent not in AGENTS:
-                raise ValueError(f"options[{key!r}] names unknown agent {agent!r}; agents are {list(AGENTS)}")
+            if agent not in self.possible_agents:
+                raise ValueError(f"options[{key!r}] names unknown agent {agent!r}; agents are {self.possible_agents}")
             try:
                 values = np.asarray(pair, dtype=np.float64)
             except (TypeError, ValueError):
                 values = np.full(0, np.nan)
             if values.shape != (2,) or not np.all(np.isfinite(values)):
                 raise ValueError(f"options[{key!r}][{agent!r}] must be two finite numbers, got {pair!r}")
-            yield AGENTS.index(agent), values.tolist()
+            yield self.possible_agents.index(agent), values.tolist()
 
     def _parse_options(self, options: dict) -> dict[str, dict[int, list[float]]]:
         """``options`` checked, as {option: {agent index: world-frame pair}}; headings normalised.
@@ -201,20 +211,21 @@ class DuelEnv(ParallelEnv):
             if key not in OPTIONS and key not in PROBE_OPTIONS:
                 raise ValueError(f"unknown reset option {key!r}; the known options are {', '.join(OPTIONS)}")
         placed: dict[str, dict[int, list[float]]] = {key: {} for key in OPTIONS}
+        names = self.possible_agents
         for i, (x, y) in self._option_pairs(options, "positions"):
             if not self.config.disc_fits(x, y):
-                raise ValueError(f"options['positions'][{AGENTS[i]!r}] = ({x}, {y}) puts agent {AGENTS[i]!r} "
+                raise ValueError(f"options['positions'][{names[i]!r}] = ({x}, {y}) puts agent {names[i]!r} "
                                  f"(radius {self.config.agent_radius}) inside an obstacle or outside the arena")
             placed["positions"][i] = [x, y]
         for i, (vx, vy) in self._option_pairs(options, "velocities"):
             if math.hypot(vx, vy) > self.config.v_max:
-                raise ValueError(f"options['velocities'][{AGENTS[i]!r}] = ({vx}, {vy}) exceeds "
+                raise ValueError(f"options['velocities'][{names[i]!r}] = ({vx}, {vy}) exceeds "
                                  f"v_max = {self.config.v_max}")
             placed["velocities"][i] = [vx, vy]
         for i, (hx, hy) in self._option_pairs(options, "headings"):
             norm = math.hypot(hx, hy)
             if norm == 0.0:
-                raise ValueError(f"options['headings'][{AGENTS[i]!r}] must be a non-zero vector")
+                raise ValueError(f"options['headings'][{names[i]!r}] must be a non-zero vector")
             placed["headings"][i] = [hx / norm, hy / norm]
         return placed
 
@@ -284,8 +295,9 @@ class DuelEnv(ParallelEnv):
             self._renderer = Renderer(self.config, human=self.render_mode == "human",
                                       fps=self.metadata["render_fps"])
         _, _, _, clear, can_a, can_b = self.world.sight()
-        return self._renderer.draw(self.world.positions, self.world.headings, line_of_sight=clear,
-                                   can_fire=(can_a, can_b), step=self.world.steps)
+        pa, pb = self.world.positions
+        return self._renderer.draw(self.world.positions, self.world.headings, can_fire=(can_a, can_b),
+                                   step=self.world.steps, lines=[(pa, pb, self._renderer.sight_colours[clear])])
 
     def _require_reset(self, call: str) -> None:
         # Before the first reset the world holds placeholders, no episode's state.
@@ -326,8 +338,8 @@ class DuelAECEnv(parallel_to_aec_wrapper):
         super().step(action)
 
 
-def _unknown_agent(agent: Any) -> ValueError:
-    return ValueError(f"unknown agent {agent!r}; agents are {list(AGENTS)}")
+def _unknown_agent(agent: Any, agents: list[str]) -> ValueError:
+    return ValueError(f"unknown agent {agent!r}; agents are {agents}")
 
 
 def _check_action_keys(actions: Mapping) -> None:

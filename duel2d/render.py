@@ -7,15 +7,18 @@ import os
 import sys
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Polygon, Rectangle, Wedge
 
 from duel2d.physics import DuelConfig
 
+if TYPE_CHECKING:
+    from matplotlib.patches import Circle, Polygon, Wedge
+
 SEAT_COLOURS = ("tab:blue", "tab:red")
+# teams_v0's members, team a's then team b's, one colour per index (the first are the seats').
+TEAM_COLOURS = (("tab:blue", "tab:cyan", "navy", "tab:purple"), ("tab:red", "tab:orange", "darkred", "tab:pink"))
 
 
 def _pyplot_for_a_window() -> Any:
@@ -36,10 +39,17 @@ def _pyplot_for_a_window() -> Any:
 
 
 class Renderer:
-    """Draws frames of one arena. ``human=True`` also shows them in a pyplot window; where no window can
-    open, it warns once and shows nothing."""
+    """Draws frames of one arena, one agent per entry of ``colours`` (the duel's seats by default). ``human=True``
+    also shows them in a pyplot window; where no window can open, it warns once and shows nothing."""
 
-    def __init__(self, config: DuelConfig, human: bool = False, fps: int = 10, size_px: int = 400):
+    sight_colours = {False: "tab:gray", True: "tab:green"}  # a line of sight, blocked or clear
+
+    def __init__(self, config: DuelConfig, human: bool = False, fps: int = 10, size_px: int = 400,
+                 colours: tuple[str, ...] = SEAT_COLOURS):
+        # matplotlib is imported here, where something is drawn: `import duel2d` stays light without it
+        from matplotlib.figure import Figure
+        from matplotlib.patches import Circle, Polygon, Rectangle, Wedge
+
         self.config, self.human, self.fps = config, human, fps
         self._plt = _pyplot_for_a_window() if human else None
         if self._plt is not None:
@@ -57,11 +67,11 @@ class Renderer:
         ax.add_patch(Rectangle((low, low), high - low, high - low, facecolor="#f4f4f0", edgecolor="black", lw=3))
         for xmin, xmax, ymin, ymax in config.obstacles:
             ax.add_patch(Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, facecolor="#777777"))
-        self._sight, = ax.plot([], [], lw=1.5, ls="--")
+        self._lines: list[Any] = []  # made as frames need them
         self._cones: list[Wedge] = []
         self._discs: list[Circle] = []
         self._noses: list[Polygon] = []
-        for colour in SEAT_COLOURS:
+        for colour in colours:
             cone = Wedge((0, 0), config.d_max, 0, 0, facecolor=colour, alpha=0.15)
             disc = Circle((0, 0), max(config.agent_radius, 0.25), facecolor=colour, edgecolor="black")
             nose = Polygon(np.zeros((3, 2)), closed=True, facecolor="black")
@@ -73,10 +83,15 @@ class Renderer:
         self._label = ax.text(low + 0.3, high - 0.8, "", fontsize=9)
         self._axes = ax
 
-    def draw(self, positions, headings, line_of_sight: bool, can_fire, step: int):
-        """Draw one state; returns an H x W x 3 uint8 frame (``None`` in human mode)."""
+    def draw(self, positions, headings, can_fire, step: int, lines=(), shown=None):
+        """Draw one state; returns an H x W x 3 uint8 frame (``None`` in human mode).
+
+        ``lines`` are dashed segments (start, end, colour), lines of sight; ``shown`` (all by default) says
+        which agents are drawn."""
         r = max(self.config.agent_radius, 0.25)
         for i, ((x, y), (hx, hy)) in enumerate(zip(positions, headings)):
+            for patch in (self._cones[i], self._discs[i], self._noses[i]):
+                patch.set_visible(shown is None or bool(shown[i]))
             angle = math.degrees(math.atan2(hy, hx))
             self._cones[i].set_center((x, y))
             self._cones[i].set_theta1(angle - self.config.phi_max)
@@ -87,9 +102,13 @@ class Renderer:
             side = (-hy * r * 0.6, hx * r * 0.6)
             base = (x + r * hx, y + r * hy)
             self._noses[i].set_xy([tip, (base[0] + side[0], base[1] + side[1]), (base[0] - side[0], base[1] - side[1])])
-        (xa, ya), (xb, yb) = positions
-        self._sight.set_data([xa, xb], [ya, yb])
-        self._sight.set_color("tab:green" if line_of_sight else "tab:gray")
+        for k, ((x0, y0), (x1, y1), colour) in enumerate(lines):
+            if k == len(self._lines):
+                self._lines += self._axes.plot([], [], lw=1.5, ls="--")
+            self._lines[k].set_data([x0, x1], [y0, y1])
+            self._lines[k].set_color(colour)
+        for k, line in enumerate(self._lines):
+            line.set_visible(k < len(lines))
         self._label.set_text(f"step {step}")
         if self.human:
             if self._plt is not None:
@@ -108,6 +127,7 @@ def save_gif(frames, path: str | Path, fps: int = 10) -> Path:
     """Write RGB frames (each H x W x 3 uint8) as an animated GIF with matplotlib's Pillow writer."""
     from matplotlib.animation import PillowWriter
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     frames = [np.asarray(f) for f in frames]
     if not frames:

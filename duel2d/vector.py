@@ -48,10 +48,8 @@ class DuelVectorEnv:
     """
 
     def __init__(self, num_envs: int, config: DuelConfig | None = None, seed: int | Sequence[int] | None = None):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.num_envs = int(num_envs)
-        self._arena_seeds(seed)  # a bad seed is refused here, not at the first reset
+        self.num_envs = checked_num_envs(num_envs)
+        arena_seeds(seed, self.num_envs)  # a bad seed is refused here, not at the first reset
         self.config = config = config if config is not None else DuelConfig()
         low, high = observation_bounds(config)
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
@@ -76,20 +74,11 @@ class DuelVectorEnv:
     def steps(self) -> np.ndarray:
         return self.world.steps
 
-    def _arena_seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
-        """One seed per arena: seed + i for an integer (None: unseeded), else the listed ones (checked)."""
-        if seed is None or isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            return [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-        if isinstance(seed, (str, bytes)) or not isinstance(seed, Sequence | np.ndarray) or len(seed) != self.num_envs:
-            raise ValueError(f"seed must be an integer or a sequence of {self.num_envs} integers (one per arena), "
-                             f"got {seed!r}")
-        return [int(s) for s in seed]
-
     def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, dict]:
         """Start a new episode in every arena; ``seed`` (or the constructor's) seeds arena i with
         seed + i, or with seed[i] where it lists one seed per arena."""
         if seed is not None or not self._rngs:
-            seeds = self._arena_seeds(seed if seed is not None else self._seed)
+            seeds = arena_seeds(seed if seed is not None else self._seed, self.num_envs)
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         for i in range(self.num_envs):
             self.world.start(i, draw_spawns(self._rngs[i], self.config))
@@ -138,6 +127,22 @@ class DuelVectorEnv:
                 self.world.start(i, draw_spawns(self._rngs[i], self.config))
             observations[done] = self.world.observations()[done]
         return observations, _both_seats(step.reward), step.terminated, step.truncated, infos
+
+
+def checked_num_envs(num_envs: int) -> int:
+    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+    return int(num_envs)
+
+
+def arena_seeds(seed: int | Sequence[int] | None, num_envs: int) -> list[int | None]:
+    """One seed per arena: seed + i for an integer (None: unseeded), else the listed ones (checked)."""
+    if seed is None or isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        return [None if seed is None else int(seed) + i for i in range(num_envs)]
+    if isinstance(seed, (str, bytes)) or not isinstance(seed, Sequence | np.ndarray) or len(seed) != num_envs:
+        raise ValueError(f"seed must be an integer or a sequence of {num_envs} integers (one per arena), "
+                         f"got {seed!r}")
+    return [int(s) for s in seed]
 
 
 def _both_seats(seat_a: np.ndarray) -> np.ndarray:

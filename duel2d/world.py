@@ -99,18 +99,35 @@ def shaping_reward(cos_self: Number, cos_opp: Number, distance: Number, config: 
     return config.k_ang * r_ang + config.k_dist * window * r_ang
 
 
+def aim(pa: Pair, pb: Pair, ha: Pair, hb: Pair, xp) -> tuple[Number, Number, Number, Number]:
+    """§1.3: (cos theta_a, cos theta_b, d, apart) of agents a and b at ``pa``, ``pb`` heading ``ha``, ``hb``.
+
+    ``cos theta_a = h_a . (p_b - p_a) / d`` with ``d = |p_b - p_a|`` (theta_b likewise toward a), 1 where
+    the two share a point (``apart`` false). Components may be arrays of any shapes that broadcast."""
+    dx, dy = pb[0] - pa[0], pb[1] - pa[1]
+    distance = xp.hypot(dx, dy)
+    apart = distance > 0.0
+    length = distance + xp.logical_not(apart)  # 1 where the two share a point (and dx = dy = 0)
+    dx, dy = dx / length, dy / length
+    cos_a = xp.where(apart, xp.clip(ha[0] * dx + ha[1] * dy, -1.0, 1.0), 1.0)
+    cos_b = xp.where(apart, xp.clip(-(hb[0] * dx + hb[1] * dy), -1.0, 1.0), 1.0)
+    return cos_a, cos_b, distance, apart
+
+
 def initial_heading(x: float, y: float) -> tuple[float, float]:
     """§1.3: the unit vector from (x, y) toward the arena centre, the origin; +x at the centre itself."""
     norm = math.hypot(x, y)
     return (-x / norm, -y / norm) if norm > 0.0 else (1.0, 0.0)
 
 
-def draw_spawns(rng: np.random.Generator, config: DuelConfig) -> tuple[list[float], list[float]]:
-    """§1: start positions of seats a and b, uniform in their spawn boxes, drawn in that order."""
+def draw_spawns(rng: np.random.Generator, config: DuelConfig, team_size: int = 1) -> list[list[float]]:
+    """§1 and §5.1: start positions, uniform in the spawn boxes: team a's ``team_size`` agents in
+    ``spawn_a``, then team b's in ``spawn_b``, drawn in that order (seats a and b at ``team_size`` 1)."""
     spawns = []
     for xmin, xmax, ymin, ymax in (config.spawn_a, config.spawn_b):
-        spawns.append(rng.uniform((xmin, ymin), (xmax, ymax)).tolist())
-    return spawns[0], spawns[1]
+        for _ in range(team_size):
+            spawns.append(rng.uniform((xmin, ymin), (xmax, ymax)).tolist())
+    return spawns
 
 
 def encoding(config: DuelConfig, sign: float) -> np.ndarray:
@@ -144,6 +161,7 @@ class World:
     """
 
     xp = NUMPY
+    team_size = 1  # agents per seat: one in a duel, n in the team duels of §5 (duel2d.teams_world)
     # The state: arrays here, lists of floats and an int in a SingleWorld.
     positions: Any
     velocities: Any
@@ -152,22 +170,28 @@ class World:
 
     def __init__(self, config: DuelConfig, num_arenas: int):
         self.config, self.num_arenas = config, num_arenas
-        self.space, bodies = build_space(config, 2 * num_arenas)
+        self.space, bodies = build_space(config, 2 * self.team_size * num_arenas)
         self.contacts = Contacts(self.space, bodies, config.eta)
         self.cos_phi_max = self.xp.cos(self.xp.radians(config.phi_max))
+        self.frame_signs = np.repeat(_SEAT_FRAMES, self.team_size, axis=0)  # each agent's seat, as _SEAT_FRAMES
         self._init_state()
-        self._frames[..., 0, ENCODING] = encoding(config, 1.0)
-        self._frames[..., 1, ENCODING] = encoding(config, -1.0)  # seat b's frame: the world rotated by 180 degrees
+        self._frames = self._encoded_frames()
 
     def _init_state(self) -> None:
-        n = self.num_arenas
-        self.positions, self.velocities, self.headings = np.zeros((n, 2, 2)), np.zeros((n, 2, 2)), np.zeros((n, 2, 2))
+        n, agents = self.num_arenas, 2 * self.team_size
+        self.positions, self.velocities, self.headings = (np.zeros((n, agents, 2)) for _ in range(3))
         self.steps = np.zeros(n, dtype=np.int64)
-        self._frames = np.zeros((n, 2, OBS_DIM), dtype=np.float32)  # each seat's observation, e filled in
         self._index_bodies()
 
+    def _encoded_frames(self) -> np.ndarray:
+        """Each seat's observation with e filled in (§1.6) and 0 elsewhere, ``(num_arenas, 2, OBS_DIM)``."""
+        frames = np.zeros((self.num_arenas, 2, OBS_DIM), dtype=np.float32)
+        frames[:, 0, ENCODING] = encoding(self.config, 1.0)
+        frames[:, 1, ENCODING] = encoding(self.config, -1.0)  # seat b's frame: the world rotated by 180 degrees
+        return frames
+
     def _index_bodies(self) -> None:
-        # Body 2 i + s is arena i, seat s; pymunk's batch records list it at its own row.
+        # Body 2 n i + k is arena i, agent k (n agents per seat); pymunk's batch records list it at its own row.
         count, self._record_rows, self._record_agents = body_order(self.space, self.contacts.bodies)
         self._records = np.zeros((count, _LAYOUT.float_stride))
 
@@ -184,7 +208,7 @@ class World:
 
     def _accelerate(self, actions: Any) -> None:
         """:func:`accelerate` for every agent of every arena in one go; seat b's frame is rotated by 180 degrees."""
-        v, u = self.velocities, actions * _SEAT_FRAMES
+        v, u = self.velocities, actions * self.frame_signs
         v[..., 0], v[..., 1] = accelerate(v[..., 0], v[..., 1], u[..., 0], u[..., 1], self.config, NUMPY)
 
     def _turn(self) -> None:
@@ -215,10 +239,12 @@ class World:
 
     def _line_of_sight(self, pa: Pair, pb: Pair, apart: Number, in_range: Number) -> Number:
         """Whether no obstacle blocks the segment a-b, asked only where a shot is otherwise possible."""
-        clear = np.ones(self.num_arenas, dtype=bool)
-        for i in np.flatnonzero(apart & in_range).tolist():
-            a, b = (float(pa[0][i]), float(pa[1][i])), (float(pb[0][i]), float(pb[1][i]))
-            clear[i] = line_of_sight(self.space, self.config.obstacles, a, b)
+        asked = apart & in_range
+        clear = np.ones(asked.shape, dtype=bool)
+        if asked.any():
+            ax, ay, bx, by = (np.broadcast_to(c, asked.shape)[asked].tolist() for c in (*pa, *pb))
+            clear[asked] = [line_of_sight(self.space, self.config.obstacles, a, b)
+                            for a, b in zip(zip(ax, ay), zip(bx, by))]
         return clear
 
     # --- episodes and steps ----------------------------------------------------------------
@@ -232,7 +258,8 @@ class World:
         self.steps[arena] = 0
 
     def step(self, actions) -> Step:
-        """One step of every arena with own-frame actions, laid out as ``positions`` and checked finite."""
+        """One step of every arena with own-frame actions, laid out as ``positions``, finite: the front-ends
+        (duel_v0, DuelVectorEnv) refuse any other."""
         cfg, xp = self.config, self.xp
         self._accelerate(actions)
         self._move()
@@ -249,23 +276,20 @@ class World:
         return Step(shaping + terminal, shaping, terminal, result, terminated, truncated, sight)
 
     def sight(self) -> tuple:
-        """§1.3-1.4 per arena: (cos theta_a, cos theta_b, distance, line of sight, can_fire_a, can_fire_b).
-
-        ``theta_i`` is the angle between i's heading and the line to the other (0 where they share a
-        point); i can fire when ``theta_i <= phi_max``, the distance is at most ``d_max`` and no
-        obstacle blocks the line."""
-        cfg, xp = self.config, self.xp
+        """§1.3-1.4 per arena: (cos theta_a, cos theta_b, distance, line of sight, can_fire_a, can_fire_b)."""
         pa, pb = self.seats(self.positions)
-        (hax, hay), (hbx, hby) = self.seats(self.headings)
-        dx, dy = pb[0] - pa[0], pb[1] - pa[1]
-        distance = xp.hypot(dx, dy)
-        apart = distance > 0.0
-        length = distance + xp.logical_not(apart)  # 1 where the seats share a point (and dx = dy = 0)
-        dx, dy = dx / length, dy / length
-        cos_a = xp.where(apart, xp.clip(hax * dx + hay * dy, -1.0, 1.0), 1.0)
-        cos_b = xp.where(apart, xp.clip(-(hbx * dx + hby * dy), -1.0, 1.0), 1.0)
+        ha, hb = self.seats(self.headings)
+        return self.sight_between(pa, pb, ha, hb)
+
+    def sight_between(self, pa: Pair, pb: Pair, ha: Pair, hb: Pair, able: Any = True) -> tuple:
+        """§1.4 between agents a and b (:func:`aim`'s arguments): (cos theta_a, cos theta_b, distance, line of
+        sight, can_fire_a, can_fire_b).
+
+        i can fire when ``theta_i <= phi_max``, the distance is at most ``d_max`` and no obstacle blocks
+        the line; ``able`` masks the pairs that may fire at all (both in play, §5.2)."""
+        cos_a, cos_b, distance, apart = aim(pa, pb, ha, hb, self.xp)
         aimed_a, aimed_b = cos_a >= self.cos_phi_max, cos_b >= self.cos_phi_max
-        in_range = (distance <= cfg.d_max) & (aimed_a | aimed_b)
+        in_range = (distance <= self.config.d_max) & (aimed_a | aimed_b) & able
         clear = self._line_of_sight(pa, pb, apart, in_range)
         in_range = in_range & clear
         return cos_a, cos_b, distance, clear, in_range & aimed_a, in_range & aimed_b
@@ -314,7 +338,9 @@ class SingleWorld(World):
         self.positions, self.velocities = [[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]]
         self.headings = [[1.0, 0.0], [-1.0, 0.0]]
         self.steps = 0
-        self._frames = np.zeros((2, OBS_DIM), dtype=np.float32)
+
+    def _encoded_frames(self) -> np.ndarray:
+        return super()._encoded_frames()[0]  # (2, OBS_DIM): the one arena
 
     def _index_bodies(self) -> None:
         pass  # the two bodies are read and written one by one
