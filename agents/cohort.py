@@ -20,13 +20,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+import torch
 
 from agents.config import TrainConfig
 from agents.evaluation import evaluate_together
+from agents.learner import LearnerState
 from agents.methods import RunSpec, make_learner
 from agents.networks import Actor
 from agents.opponents import opponent_factory
@@ -47,6 +49,16 @@ class Counters:
     episodes: int = 0
     env_steps: int = 0
     next_eval: int = 0      # the episode count of the next evaluation, whose index is next_eval // eval_every
+
+
+@dataclass(frozen=True)
+class RunSnapshot:
+    """Everything one run needs to go on exactly, in any cohort (:meth:`Cohort.run_state`)."""
+
+    learner: LearnerState
+    generator: torch.Tensor      # its torch generator's state (agents/runaxis.py)
+    collector: dict[str, Any]    # its arenas, observations and opponent, as plain data (agents/rollout.py)
+    counters: Counters
 
 
 class Cohort:
@@ -140,13 +152,13 @@ class Cohort:
         counters.env_steps += batch.num_steps
         return rows
 
-    def run_state(self, r: int) -> dict[str, Any]:
+    def run_state(self, r: int) -> RunSnapshot:
         """Everything run r needs to go on exactly, in any cohort."""
-        return {"learner": self.learner.run_state(r), **self.axis.run_state(r),
-                "collector": self.collector.run_state(r), "counters": asdict(self.counters[r])}
+        return RunSnapshot(self.learner.run_state(r), self.axis.run_state(r), self.collector.run_state(r),
+                           replace(self.counters[r]))
 
-    def load_run_state(self, r: int, state: dict[str, Any]) -> None:
-        self.learner.load_run_state(r, state["learner"])
-        self.axis.load_run_state(r, state)
-        self.collector.load_run_state(r, state["collector"])
-        self.counters[r] = Counters(**state["counters"])
+    def load_run_state(self, r: int, state: RunSnapshot) -> None:
+        self.learner.load_run_state(r, state.learner)
+        self.axis.load_run_state(r, state.generator)
+        self.collector.load_run_state(r, state.collector)
+        self.counters[r] = replace(state.counters)

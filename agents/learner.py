@@ -34,9 +34,11 @@ method state (a :class:`agents.runaxis.RunState`), by attribute name, in single-
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
 from typing import Any, Generic, TypeVar
 
 import torch
+from torch import nn
 
 from agents.actor import ACTOR_UPDATES
 from agents.config import TrainConfig
@@ -47,12 +49,31 @@ from agents.optim import StackedAdam
 from agents.rollout import Rollout
 from agents.runaxis import RunAxis, RunState
 from agents.stacked import StackedActor, StackedCritic, StackedNet
-from duel2d import ACT_DIM, OBS_DIM
+from duel2d import OBS_DIM
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig
 
 Stats = dict[str, torch.Tensor]  # statistic -> its value per run, (R,)
 C = TypeVar("C", bound=TomlConfig | None)  # the method's own table of configs/ego.toml
+
+
+@dataclass(frozen=True)
+class LearnerState:
+    """One run's learner state (:meth:`Learner.run_state`): its networks' state_dicts and its optimisers'
+    states (``components``), and its method state's rows (``extra``), each by the learner's attribute name."""
+
+    components: dict[str, Any]
+    extra: dict[str, Any]
+
+    @property
+    def actor(self) -> dict[str, torch.Tensor]:
+        """The actor's state_dict (``agents.networks.Actor``)."""
+        return self.components["actor"]
+
+    def with_actor(self, actor: nn.Module) -> LearnerState:
+        """This state with ``actor``'s weights in place of its actor's (a warm start of the actor alone)."""
+        weights = {k: v.detach().clone() for k, v in actor.state_dict().items()}
+        return replace(self, components={**self.components, "actor": weights})
 
 
 class Learner(Generic[C]):
@@ -62,8 +83,7 @@ class Learner(Generic[C]):
 
     def __init__(self, hp: TrainConfig, cfg: C, axis: RunAxis, duel_config: DuelConfig):
         self.hp, self.cfg, self.axis = hp, cfg, axis
-        self.actor = StackedActor.from_actors(axis.each(lambda: Actor(
-            OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)), hp.precision)
+        self.actor = StackedActor.from_actors(axis.each(lambda: Actor.from_config(hp)), hp.precision)
         self.critic = self.new_critic()
         self.actor_opt = StackedAdam(self.actor, hp.actor_lr, hp.max_grad_norm, axis)
         self.critic_opt = StackedAdam(self.critic, hp.critic_lr, hp.max_grad_norm, axis)
@@ -99,9 +119,9 @@ class Learner(Generic[C]):
 
     # --- one run's state: checkpoints and warm starts --------------------------------------
 
-    def run_state(self, r: int) -> dict[str, Any]:
-        """Run r's whole learner state in single-run layouts (what its checkpoint holds): ``components``,
-        its networks' state_dicts and optimisers' states, and ``extra``, its method state's rows."""
+    def run_state(self, r: int) -> LearnerState:
+        """Run r's whole learner state in single-run layouts (what its checkpoint holds): its networks'
+        state_dicts and optimisers' states, and its method state's rows."""
         components: dict[str, Any] = {}
         extra: dict[str, Any] = {}
         for name, part in vars(self).items():
@@ -111,20 +131,19 @@ class Learner(Generic[C]):
                 components[name] = part.export(r).state_dict()
             elif isinstance(part, RunState):
                 extra[name] = part.run_rows(r)
-        return {"components": components, "extra": extra}
+        return LearnerState(components, extra)
 
-    def load_run_state(self, r: int, state: dict[str, Any]) -> None:
+    def load_run_state(self, r: int, state: LearnerState) -> None:
         """Set run r from :meth:`run_state`'s output; ValueError for the state of another learner."""
         mine = self.run_state(r)
         for key in ("components", "extra"):
-            if set(state.get(key, {})) != set(mine[key]):
-                raise ValueError(f"a learner state with {key} {sorted(state.get(key, {}))}, not this learner's "
-                                 f"{sorted(mine[key])}")
+            theirs, ours = getattr(state, key), getattr(mine, key)
+            if set(theirs) != set(ours):
+                raise ValueError(f"a learner state with {key} {sorted(theirs)}, not this learner's {sorted(ours)}")
         for name, part in vars(self).items():
             if isinstance(part, StackedAdam):
-                part.load_run_state(r, state["components"][name])
+                part.load_run_state(r, state.components[name])
             elif isinstance(part, StackedNet):
-                part.load_run(r, state["components"][name])
+                part.load_run(r, state.components[name])
             elif isinstance(part, RunState):
-                part.load_run_rows(r, state["extra"][name])
-
+                part.load_run_rows(r, state.extra[name])

@@ -20,7 +20,7 @@ from typing import Any
 
 from agents.bsrs import BSRS, BSRSConfig
 from agents.config import TrainConfig
-from agents.learner import Learner
+from agents.learner import Learner, LearnerState
 from agents.pbrs import PBRS, PBRSConfig
 from agents.ppo import PPO
 from agents.rnd import RND, RNDConfig
@@ -59,6 +59,12 @@ def make_learner(method: str, hp: TrainConfig, cfg: TomlConfig | None, axis: Run
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
     return METHODS[method].learner(hp, cfg, axis, duel_config or DuelConfig())
+
+
+def fresh_learner_state(method: str, hp: TrainConfig, cfg: TomlConfig | None, seed: int,
+                        duel_config: DuelConfig) -> LearnerState:
+    """The learner state that a fresh run of ``method`` seeded ``seed`` starts from (a warm start's base)."""
+    return make_learner(method, hp, cfg, RunAxis([seed]), duel_config).run_state(0)
 
 
 class TrainError(ValueError):

@@ -18,6 +18,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from agents.config import TrainConfig
+from duel2d import ACT_DIM, OBS_DIM
+
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
@@ -84,6 +87,11 @@ class Actor(nn.Module):
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
         self.net = mlp(obs_dim, 2 * act_dim, hidden_units, hidden_layers, out_gain=0.01)
 
+    @classmethod
+    def from_config(cls, hp: TrainConfig) -> Actor:
+        """The actor a run of ``hp`` trains: this env's observation and action sizes, the config's layers."""
+        return cls(OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
+
     def layout(self) -> dict[str, int | float]:
         """The constructor's arguments: ``Actor(**actor.layout())`` builds the same network."""
         return {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden_units": self.hidden_units,
@@ -124,15 +132,6 @@ class ActorPolicy:
         else:
             self.generator.seed()
         self.info = info or {}
-
-    def __getstate__(self) -> dict:
-        # torch generators do not pickle; their state does (checkpoints pickle the opponent).
-        return {**self.__dict__, "generator": self.generator.get_state()}
-
-    def __setstate__(self, state: dict) -> None:
-        generator = torch.Generator()
-        generator.set_state(state.pop("generator"))
-        self.__dict__.update(state, generator=generator)
 
     @torch.no_grad()
     def __call__(self, obs: np.ndarray) -> np.ndarray:

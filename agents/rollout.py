@@ -1,18 +1,18 @@
 """Rollout buffer over :class:`duel2d.DuelVectorEnv` (docs/model.md §2, §2.6: 16 arenas x 256 steps).
 
-A cohort's learners sit in seat ``a`` (index 0), the frozen opponents in seat ``b`` (index 1).
-For every run, step t and arena i the buffer keeps the observation s_t, the raw unclipped
-action and its log-probability, the preset reward r_t, ``terminated`` and ``truncated``,
-and the true next observation s_{t+1}: the env's ``final_observation``, the observation the
-step reached before any auto-reset (on an episode's last step it is not the next episode's
-first observation, which the env already returns in its place). Critics
-can therefore evaluate V(s_{t+1}) in one batch, and a time-limit truncation bootstraps
-from V(final observation) (docs/model.md §2.4).
+A cohort's learners sit in one seat, the frozen opponents in the other: an ego run's learner in
+seat ``a`` (index 0), the league's B in seat ``b`` (index 1; ``RunSpec.seat``), each seat acting
+and rewarded in its own frame. For every run, step t and arena i the buffer keeps the learner's
+observation s_t, its raw unclipped action and log-probability, its preset reward r_t,
+``terminated`` and ``truncated``, and its true next observation s_{t+1}: the env's
+``final_observation``, the observation the step reached before any auto-reset (on an episode's
+last step it is not the next episode's first observation, which the env already returns in its
+place). Critics can therefore evaluate V(s_{t+1}) in one batch, and a time-limit truncation
+bootstraps from V(final observation) (docs/model.md §2.4).
 """
 
 from __future__ import annotations
 
-import pickle
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from agents.networks import ActorPolicy, act_together, copies_of_one_actor
+from agents.policystate import arrays, load_policy_state, policy_state, tensors
 from agents.runaxis import RunAxis
 from agents.stacked import StackedActor
 from duel2d import ACT_DIM, DuelVectorEnv
@@ -178,15 +179,16 @@ class RolloutCollector:
                        [np.concatenate(n) if n else np.zeros(0, np.int64) for n in lengths])
 
     def run_state(self, r: int) -> dict[str, Any]:
-        """Run r's arenas (RNGs included), current observation and opponent: enough to go on exactly."""
+        """Run r's arenas (RNGs included), current observation and opponent's state: enough to go on
+        exactly, as plain data (agents/policystate.py)."""
         arenas = self.arenas_of(r)
-        return {"arenas": self.env.arena_state(arenas), "obs": self.obs[arenas].copy(),
-                "opponent": pickle.dumps(self.opponents.policies[r])}
+        return {"arenas": tensors(self.env.arena_state(arenas)), "obs": tensors(self.obs[arenas]),
+                "opponent": policy_state(self.opponents.policies[r])}
 
     def load_run_state(self, r: int, state: dict[str, Any]) -> None:
+        """Set run r from :meth:`run_state`'s output; its opponent must be built as the one that state
+        was read from (ValueError for another kind of policy)."""
         arenas = self.arenas_of(r)
-        self.env.set_arena_state(arenas, state["arenas"])
-        self.obs[arenas] = state["obs"]
-        policies = list(self.opponents.policies)
-        policies[r] = pickle.loads(state["opponent"])
-        self.opponents = PolicyBlocks(policies, self.arenas)
+        self.env.set_arena_state(arenas, arrays(state["arenas"]))
+        self.obs[arenas] = arrays(state["obs"])
+        load_policy_state(self.opponents.policies[r], state["opponent"])

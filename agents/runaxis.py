@@ -85,12 +85,12 @@ class RunAxis:
         """``new``'s rows for the runs that train, ``old``'s for those stopped."""
         return new.where(self.active, old)
 
-    def run_state(self, r: int) -> dict[str, Any]:
-        """Run r's generator, where it stands."""
-        return {"generator": self.generators[r].get_state()}
+    def run_state(self, r: int) -> torch.Tensor:
+        """Run r's generator, where it stands (its state tensor)."""
+        return self.generators[r].get_state()
 
-    def load_run_state(self, r: int, state: dict[str, Any]) -> None:
-        self.generators[r].set_state(state["generator"])
+    def load_run_state(self, r: int, generator: torch.Tensor) -> None:
+        self.generators[r].set_state(generator)
 
 
 @dataclass

@@ -2,8 +2,8 @@
 
 :func:`train_cohort` trains runs of one method and config against a frozen opponent (seat a
 against seat b, docs/model.md §2, §4) as one computation (agents/cohort.py), each writing into
-its ``out`` exactly the files it would write trained alone (agents/runfiles.py; the files and
-their formats: agents/rundir.py); :func:`train_ego`, what ``train-ego`` runs, is a cohort of one.
+its ``out`` exactly the files it would write trained alone (agents/run/runfiles.py; the files and
+their formats: agents/run/rundir.py); :func:`train_ego`, what ``train-ego`` runs, is a cohort of one.
 The driver holds each run directory's lock (``.run.lock``) while it writes, so a second writer
 of the same ``out`` is refused; refuses a run that cannot start (busy, damaged, of another
 config) alone; and lets runs resumed at different iterations catch up, the ones behind alone,
@@ -29,13 +29,14 @@ import torch
 
 from agents.cohort import Cohort
 from agents.config import TrainConfig
+from agents.learner import LearnerState
 from agents.methods import RunSpec, TrainError
 from agents.opponents import opponent_factory, opponent_identity
-from agents.progress import Progress
-from agents.provenance import append_segment, segment
 from agents.rollout import Policy
-from agents.rundir import RunDirError, writable_dir
-from agents.runfiles import RunFiles, TrainedRun, tensorboard_writer, write_scalars
+from agents.run.progress import Progress
+from agents.run.provenance import append_segment, segment
+from agents.run.runfiles import RunFiles, TrainedRun, tensorboard_writer, write_scalars
+from agents.run.storage import RunDirError, writable_dir
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig
 
@@ -43,10 +44,10 @@ from tomlconfig import TomlConfig
 def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None, outs: Sequence[str | Path], *,
                  quiet: bool = False, make_opponent: Callable[[int], Policy] | None = None,
                  on_iteration: Callable[[Cohort], None] | None = None, duel_config: DuelConfig | None = None,
-                 init_learner: dict[str, Any] | None = None, label: str | None = None,
+                 init_learner: LearnerState | None = None, label: str | None = None,
                  tensorboard: str | None = None, strict: bool = False) -> list[TrainedRun]:
     """Train (or resume) runs of one method and config together, run i into ``outs[i]`` (the files
-    of agents/rundir.py, exactly as each would get them alone).
+    of agents/run/rundir.py, exactly as each would get them alone).
 
     A run that fails (a non-finite loss) stops alone: its ``error.txt`` says why and the
     others go on. A run that cannot start (its directory busy, damaged or holding another
@@ -111,7 +112,7 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
 
 def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, method_cfg: TomlConfig | None,
                  make_opponent: Callable[[int], Policy], duel_config: DuelConfig | None,
-                 init_learner: dict[str, Any] | None, progress: Progress, writer: Any,
+                 init_learner: LearnerState | None, progress: Progress, writer: Any,
                  on_iteration: Callable[[Cohort], None] | None, one_iteration: bool) -> dict[int, str]:
     """Train runs standing at one iteration as one cohort, to their ends (or one iteration); errors by index."""
     cohort = Cohort([f.run for f in files], hp, method_cfg, make_opponent, duel_config)
@@ -119,7 +120,7 @@ def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, met
         if f.state is not None:
             try:
                 cohort.load_run_state(r, f.state)
-            except ValueError as err:
+            except (ValueError, TypeError, KeyError, IndexError, RuntimeError) as err:  # a state of another shape
                 raise TrainError(f"{f.dir.checkpoint_path}: not a checkpoint this learner can resume ({err}); delete "
                                  f"{f.dir.path} to start over") from None
         elif init_learner is not None:
@@ -155,7 +156,7 @@ def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out:
               quiet: bool = False, tensorboard: str | None = None,
               make_opponent: Callable[[int], Policy] | None = None,
               on_iteration: Callable[[Cohort], None] | None = None, duel_config: DuelConfig | None = None,
-              init_learner: dict[str, Any] | None = None, label: str | None = None) -> TrainedRun:
+              init_learner: LearnerState | None = None, label: str | None = None) -> TrainedRun:
     """Train (or resume) one run into ``out``: a cohort of one; see :func:`train_cohort`."""
     trained = train_cohort([run], hp, method_cfg, [out], quiet=quiet, make_opponent=make_opponent,
                            on_iteration=on_iteration, duel_config=duel_config, init_learner=init_learner,

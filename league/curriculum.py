@@ -9,11 +9,14 @@ B is a PPO learner (docs/model.md §2.1) in seat ``b``; its partner C sits in se
    policy at the start of k (sampling its Gaussian) and B trains ``selfplay_episodes``
    episodes against it; ``snapshot_kk.pt`` keeps B after iteration k.
 
+The budgets are ``[curriculum]`` of ``configs/league.toml`` (league/config.py), B's learner its ``[ppo]``.
+
 Beyond docs/model.md §3 (off by default): with ``selfplay_past_share`` = s > 0, a share s of the
-self-play arenas is played instead by an earlier partner, each such arena keeping one for
-the whole iteration, drawn uniformly from the still and bouncing partners and every earlier
-frozen B (B after stage 2 and the snapshots before the current copy): fictitious-play-style
-mixing, the usual remedy when self-play against the latest copy cycles and forgets. Evaluation
+self-play arenas is played instead by an earlier partner (league.partners.selfplay_partner), each
+such arena keeping one for the whole iteration, drawn uniformly from the still and bouncing
+partners and every earlier frozen B (B after stage 2 and the snapshots before the current copy):
+fictitious-play-style mixing, the usual remedy when self-play against the latest copy cycles and
+forgets. Evaluation
 points then measure B against the same mixture, one partner per evaluation arena. README ("The
 opponent league") has what it did to the tournament; it is off because it did not help there.
 
@@ -32,69 +35,26 @@ runs the hardening rounds alone, from any opponent file, into ``--out``.
 
 from __future__ import annotations
 
-import copy
 import csv
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from agents.config import TrainConfig
 from agents.methods import RunSpec, TrainError
-from agents.networks import Actor, ActorPolicy
+from agents.networks import Actor
+from agents.run.rundir import RunDir
+from agents.run.runfiles import TrainedRun
+from agents.run.storage import DirLock, RunDirError, writable_dir, write_csv
 from agents.runaxis import derive_seed
-from agents.rundir import DirLock, RunDir, RunDirError, writable_dir, write_csv
-from agents.runfiles import TrainedRun
 from agents.train import train_ego
-from duel2d.match import reset_policy
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
-from league.harden import HARDENING_DIR, HardeningConfig, default_exploiter, read_hardening
+from league.config import CurriculumConfig, LeagueConfig
+from league.harden import HARDENING_DIR
 from league.harden_train import train_hardening, trained_actor
+from league.partners import selfplay_partner
 from league.policy import save_policy
-from tomlconfig import ConfigError, TomlConfig, param, read_toml
-
-
-@dataclass(frozen=True)
-class CurriculumConfig(TomlConfig):
-    """The ``[curriculum]`` table of ``configs/league.toml`` (docs/model.md §3)."""
-
-    # docs/model.md §3's budgets are 3,000 and 3,000; configs/league.toml says why these are not.
-    stage1_episodes: int = param(1000, "stage 1: episodes against the still partner", low=1)
-    stage2_episodes: int = param(15000, "stage 2: episodes against the bouncing partner", low=1)
-    iterations: int = param(15, "stage 3: self-play iterations, one snapshot each", low=1)
-    selfplay_episodes: int = param(1000, "stage 3: episodes per self-play iteration", low=1)
-    selfplay_past_share: float = param(0.0, "stage 3: share of arenas whose partner is an earlier one "
-                                       "(scripted or an earlier B) instead of the latest copy; 0 = docs/model.md §3",
-                                       low=0.0, high=1.0)
-
-
-@dataclass(frozen=True)
-class LeagueConfig:
-    """A whole ``configs/league.toml``: ``[curriculum]``, ``[ppo]`` (agents.config.TrainConfig, B's learner),
-    ``[hardening]`` (league.harden.HardeningConfig) and ``[hardening.exploiter]`` (the exploiters' TrainConfig)."""
-
-    curriculum: CurriculumConfig
-    train: TrainConfig
-    hardening: HardeningConfig = field(default_factory=HardeningConfig)
-    exploiter: TrainConfig = field(default_factory=default_exploiter)
-
-    @classmethod
-    def from_toml(cls, path: str | Path | None) -> LeagueConfig:
-        if path is None:
-            return cls(CurriculumConfig(), TrainConfig())
-        values = read_toml(path)
-        unknown = sorted(set(values) - {"curriculum", "ppo", "hardening"})
-        if unknown:
-            raise ConfigError(f"{path}: unknown key(s) or table(s) {', '.join(unknown)}; "
-                              f"expected the tables [curriculum], [ppo] and [hardening]")
-        try:
-            return cls(CurriculumConfig.from_dict(values.get("curriculum", {})),
-                       TrainConfig.from_dict(values.get("ppo", {})), *read_hardening(values.get("hardening", {})))
-        except ConfigError as err:
-            raise ConfigError(f"{path}: {err}") from None
 
 
 @dataclass(frozen=True)
@@ -112,57 +72,6 @@ def stages(cfg: CurriculumConfig) -> list[Stage]:
     plan += [Stage(f"selfplay_{k:02d}", 3, k, f"self (B after {'stage 2' if k == 1 else f'iteration {k - 1}'})",
                    cfg.selfplay_episodes) for k in range(1, cfg.iterations + 1)]
     return plan
-
-
-class PartnerMix:
-    """A batch policy whose arena i is played by ``members[assignment[i % len(assignment)]]``.
-
-    Each member sees a fixed set of arenas (the same rows every step), so stateful scripted
-    partners keep their per-arena state.
-    """
-
-    def __init__(self, members: list, assignment: np.ndarray):
-        self.members, self.assignment = members, np.asarray(assignment, dtype=np.intp)
-
-    def _rows(self, n: int) -> list[tuple[Any, np.ndarray]]:
-        member_of = self.assignment[np.arange(n) % len(self.assignment)]
-        return [(self.members[m], member_of == m) for m in np.unique(member_of)]
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        actions = np.empty((len(obs), 2), dtype=np.float32)
-        for member, rows in self._rows(len(obs)):
-            actions[rows] = member(obs[rows])
-        return actions
-
-    def reset(self, done: np.ndarray) -> None:
-        for member, rows in self._rows(len(done)):
-            reset_policy(member, done[rows])
-
-
-def selfplay_partner(latest, earlier: list, past_share: float, num_arenas: int, seed: int,
-                     duel_config: DuelConfig):
-    """C of a self-play iteration: the latest frozen B, or (past_share > 0) a :class:`PartnerMix`.
-
-    ``latest`` and ``earlier`` are actors; the pool of earlier partners is the still and the
-    bouncing partner and ``earlier``. Arenas 0 .. n - m - 1 play the latest copy, the last
-    m = round(past_share n) arenas one pool member each, drawn uniformly with ``seed``.
-    """
-    copy_of_latest = ActorPolicy(copy.deepcopy(latest), seed=seed)
-    past = round(past_share * num_arenas)
-    if past == 0:
-        return copy_of_latest
-    rng = np.random.default_rng(seed)
-
-    def pool_member(d: int):  # 0: still, 1: bouncing, 2 + j: earlier[j]
-        if d == 0:
-            return make_policy("stationary")
-        if d == 1:
-            return make_policy("bouncing", int(rng.integers(2**31)), duel_config)
-        return ActorPolicy(copy.deepcopy(earlier[d - 2]), seed=int(rng.integers(2**31)))
-
-    draws = rng.integers(2 + len(earlier), size=past)
-    members = [copy_of_latest] + [pool_member(d) for d in draws]
-    return PartnerMix(members, np.r_[np.zeros(num_arenas - past, dtype=np.intp), np.arange(1, past + 1)])
 
 
 def partner_factory(stage: Stage, frozen: list[Actor], past_share: float, num_arenas: int,

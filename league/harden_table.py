@@ -18,10 +18,11 @@ import numpy as np
 from agents.config import TrainConfig
 from agents.evaluation import evaluate_together
 from agents.networks import Actor, ActorPolicy
-from agents.rundir import write_csv
+from agents.run.storage import write_csv
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
-from league.harden import SCRIPTED_PARTNERS, HardeningConfig
+from league.harden import HardeningConfig
+from league.partners import SCRIPTED_PARTNERS
 
 RATES = ("win_rate", "loss_rate", "draw_rate")
 PARTNERS = ("start",) + SCRIPTED_PARTNERS

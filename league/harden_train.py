@@ -19,27 +19,28 @@ import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 
 from agents.config import TrainConfig, differing_keys
-from agents.methods import RunSpec, TrainError, make_learner
+from agents.learner import LearnerState
+from agents.methods import RunSpec, TrainError, fresh_learner_state
 from agents.networks import Actor, ActorPolicy, weights_digest
-from agents.progress import progress_enabled
-from agents.runaxis import RunAxis, derive_seed
-from agents.rundir import DirLock, RunDir, RunDirError, atomic_write, writable_dir
-from agents.runfiles import TrainedRun
+from agents.run.progress import progress_enabled
+from agents.run.rundir import RunDir
+from agents.run.runfiles import TrainedRun
+from agents.run.storage import DirLock, RunDirError, atomic_write, writable_dir
+from agents.runaxis import derive_seed
 from agents.train import train_cohort, train_ego
 from duel2d.physics import DuelConfig
-from league.harden import SCRIPTED_PARTNERS, HardeningConfig, LeagueMix, Pool, exploiter_weights
+from league.config import LeagueConfig
+from league.harden import HardeningConfig, exploiter_weights
 from league.harden_table import b_row, exploiter_row, plot_rounds, summary_line, write_rounds_csv
-from league.policy import OpponentFileError, load_policy, read_run_actor, record_actor, save_policy
+from league.partners import SCRIPTED_PARTNERS, LeagueMix, Pool
+from league.policy import OpponentFileError, load_policy, save_policy
 from tomlconfig import toml_value
-
-if TYPE_CHECKING:
-    from league.curriculum import LeagueConfig
 
 FINAL_POINTS = 10            # docs/model.md §4's final value: the mean of the last 10 evaluation points
 STREAM = 4                   # seeds of the hardening: derive_seed(seed, STREAM, round, ...)
@@ -63,8 +64,7 @@ def start_actor(start: Path, b_hp: TrainConfig, duel_config: DuelConfig) -> tupl
         policy = load_policy(start, env_config=duel_config)
     except OpponentFileError as err:
         raise TrainError(str(err)) from None
-    layout, wanted = policy.actor.layout(), {"hidden_units": b_hp.hidden_units, "hidden_layers": b_hp.hidden_layers,
-                                             "log_std_min": b_hp.log_std_min, "log_std_max": b_hp.log_std_max}
+    layout, wanted = policy.actor.layout(), Actor.from_config(b_hp).layout()
     differ = [f"{k} ({layout[k]} in the file, {v} in [ppo])" for k, v in wanted.items() if layout[k] != v]
     if differ:
         raise TrainError(f"{start}: its network is not the one [ppo] trains B with: {'; '.join(differ)}")
@@ -81,12 +81,9 @@ def exploiter_runs(seed: int, k: int, cfg: HardeningConfig) -> list[RunSpec]:
                     episodes=cfg.exploiter_episodes, seat="a") for e in range(cfg.exploiters)]
 
 
-def fresh_b_state(b_hp: TrainConfig, run: RunSpec, actor: Actor, duel_config: DuelConfig) -> dict[str, Any]:
+def fresh_b_state(b_hp: TrainConfig, run: RunSpec, actor: Actor, duel_config: DuelConfig) -> LearnerState:
     """Round 1's warm start: the start's actor, and the critic and optimisers B's run would start with."""
-    learner = make_learner("ppo", b_hp, None, RunAxis([run.seed]), duel_config)
-    state = learner.run_state(0)
-    state["components"]["actor"] = {k: v.detach().clone() for k, v in actor.state_dict().items()}
-    return state
+    return fresh_learner_state("ppo", b_hp, None, run.seed, duel_config).with_actor(actor)
 
 
 def final_rates(run_dir: Path) -> dict[str, float]:
@@ -100,9 +97,9 @@ def trained_actor(trained: TrainedRun) -> Actor:
     return trained.actor
 
 
-def given_exploiters(runs: Sequence[str | Path], b0: Actor) -> list[Exploiter]:
+def given_exploiters(runs: Sequence[str | Path], b0: Actor, duel_config: DuelConfig) -> list[Exploiter]:
     """Round 1's exploiters from finished ``train-ego`` runs that trained in seat ``a`` against B_0 (a study's
-    group against the start, say), in the order given."""
+    group against the start, say) in the hardening's arena, in the order given."""
     digest = weights_digest(b0)
     exploiters = []
     for run in runs:
@@ -117,8 +114,8 @@ def given_exploiters(runs: Sequence[str | Path], b0: Actor) -> list[Exploiter]:
                              f"({digest[:12]})")
         if not RunDir(run).actor_path.is_file():
             raise TrainError(f"{run}: unfinished (no {RunDir(run).actor_path.name}); finish it first")
-        try:  # a run directory does not record its arena: its opponent, the start, vouches for it
-            actor = record_actor(run, read_run_actor(run))
+        try:
+            actor = load_policy(run, env_config=duel_config).actor
         except OpponentFileError as err:
             raise TrainError(str(err)) from None
         exploiters.append(Exploiter(actor, final_rates(Path(run))))
@@ -173,7 +170,7 @@ def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str
     duel_config = duel_config or DuelConfig()
     start = Path(start)
     b0, start_episodes = start_actor(start, config.train, duel_config)
-    given = given_exploiters(exploiters_from, b0)
+    given = given_exploiters(exploiters_from, b0, duel_config)
     try:
         out = writable_dir(out)
     except RunDirError as err:
@@ -198,7 +195,7 @@ def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0
     bs = [b0]  # B_0, B_1, ...
     save_policy(out / "b_00.pt", b0, duel_config, kind="snapshot", stage=STAGE, iteration=0, episodes=start_episodes)
     pool: list[Exploiter] = []
-    state = None
+    state: LearnerState | None = None
     rows = [b_row(0, b0, start_episodes, b0, config.train, cfg, duel_config)]
     last = cfg.rounds + 1 if cfg.measure_final else cfg.rounds
     for k in range(1, last + 1):
@@ -245,7 +242,7 @@ def _train_exploiters(config: LeagueConfig, seed: int, out: Path, k: int, b: Act
     return [Exploiter(trained_actor(t), final_rates(t.out)) for t in done]
 
 
-def _train_b(config: LeagueConfig, run: RunSpec, out: Path, k: int, state: dict[str, Any], pool: list[Exploiter],
+def _train_b(config: LeagueConfig, run: RunSpec, out: Path, k: int, state: LearnerState, pool: list[Exploiter],
              bs: list[Actor], quiet: bool, duel_config: DuelConfig, on_iteration: OnIteration) -> TrainedRun:
     cfg = config.hardening
     pools = [Pool(cfg.exploiter_share, [e.actor for e in pool],

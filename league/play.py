@@ -12,7 +12,7 @@ from typing import cast
 import numpy as np
 
 from agents.methods import SEED_MAX
-from agents.rundir import RunDirError, writable_dir
+from agents.run.storage import RunDirError, writable_dir
 from duel2d import duel_v0, save_gif
 from duel2d.scripted import SCRIPTED, make_policy
 from league.policy import OpponentFileError, load_opponent_policy

@@ -12,10 +12,11 @@ with pickled code in it is refused. It describes itself:
 - or, for a ``"mixture"`` (a population played as one opponent, :class:`MixturePolicy`),
   ``members``: a list of ``{"name", "network", "state_dict"}``, and ``weights``: their probabilities.
 
-The archive's checksums are checked before anything is read (agents/rundir.py), so a
+The archive's checksums are checked before anything is read (agents/run/storage.py), so a
 damaged file is refused with its name, what is wrong and what to do. :func:`load_policy`
-also takes a ``train-ego`` run directory and plays its trained actor, read from the run's
-checkpoint with the same weights-only loading (plain tensors, numbers and numpy arrays).
+also takes a ``train-ego`` run directory and plays its trained actor
+(:meth:`agents.run.rundir.RunDir.read_actor`: its ``actor.pt``, else its checkpoint's, with the same
+weights-only loading), refused, as a file is, in an arena other than the one it trained in.
 """
 
 from __future__ import annotations
@@ -25,20 +26,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from agents.config import TrainConfig
 from agents.networks import Actor, ActorPolicy, weights_digest
-from agents.rundir import (
-    ACTOR_FILE,
-    ACTOR_FORMAT,
-    CHECKPOINT_FILE,
-    DamagedFileError,
-    RunDir,
-    load_checkpoint,
-    save_checkpoint,
-)
-from duel2d import ACT_DIM, OBS_DIM
+from agents.run.rundir import ACTOR_FILE, CHECKPOINT_FILE, RunDir
+from agents.run.storage import DamagedFileError, RunDirError, load_archive, save_archive
+from duel2d import ACT_DIM
 from duel2d.physics import DuelConfig
 
 FORMAT = "duel2d-league/opponent"
@@ -75,7 +67,7 @@ def save_policy(path: str | Path, actor: Actor, env_config: DuelConfig, *, kind:
         "network": actor.layout(),
         "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()},
     }
-    save_checkpoint(path, payload)
+    save_archive(path, payload)
     return path
 
 
@@ -135,11 +127,12 @@ def mixture_problem(members: int, weights: list[float]) -> str | None:
 
 def save_mixture(path: str | Path, members: list[tuple[str, Actor]], weights: list[float],
                  env_config: DuelConfig, *, stage: int, episodes: int) -> Path:
-    """Write the population ``members`` (name, actor) with probabilities ``weights`` as one opponent file."""
+    """Write the population ``members`` (name, actor) with probabilities ``weights`` as one opponent file;
+    OpponentFileError where they make no mixture."""
     weights = [float(w) for w in weights]
     problem = mixture_problem(len(members), weights)
     if problem:
-        raise ValueError(problem)
+        raise OpponentFileError(problem)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -150,23 +143,8 @@ def save_mixture(path: str | Path, members: list[tuple[str, Actor]], weights: li
                     for name, actor in members],
         "weights": weights,
     }
-    save_checkpoint(path, payload)
+    save_archive(path, payload)
     return path
-
-
-# numpy arrays (a run's RNG and env states) are data: allowed beside tensors when reading a checkpoint.
-# numpy 2's pickles name its private _core, which numpy's type stubs leave out.
-NUMPY_ARRAYS = [np._core.multiarray._reconstruct, np.ndarray, np.dtype,  # type: ignore[attr-defined]
-                *{type(np.dtype(code)) for code in "?bBhHiIlLqQefdgFDG"}]
-
-
-def _weights_only(path: Path, remedy: str, numpy_arrays: bool = False) -> Any:
-    """``torch.load(weights_only=True)`` of a checksummed archive; never runs code from the file."""
-    try:
-        with torch.serialization.safe_globals(NUMPY_ARRAYS if numpy_arrays else []):
-            return load_checkpoint(path, weights_only=True, remedy=remedy)
-    except DamagedFileError as err:
-        raise OpponentFileError(str(err)) from None
 
 
 def _is_torch_file(path: Path) -> bool:
@@ -188,7 +166,10 @@ def read_policy_file(path: str | Path) -> dict:
     remedy = "not an opponent file: use one that train-opponent wrote"
     if not _is_torch_file(path):
         raise OpponentFileError(f"{path} is not a torch file (torch.save did not write it), so {remedy}")
-    payload = _weights_only(path, remedy)
+    try:
+        payload = load_archive(path, remedy)  # weights only: never runs code from the file
+    except DamagedFileError as err:
+        raise OpponentFileError(str(err)) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise OpponentFileError(f"{path}: not an opponent file (no format tag {FORMAT!r})")
     if payload.get("version") != VERSION:
@@ -206,53 +187,39 @@ def read_policy_file(path: str | Path) -> dict:
 REWARD_KEYS = ("win_reward", "d_safe", "sigma", "k_ang", "k_dist")
 
 
-def check_env_config(payload: dict, env_config: DuelConfig, path: str | Path) -> None:
-    """Refuse a policy trained under another arena: its observations would mean something else."""
-    try:
-        trained = DuelConfig.from_dict(payload["env_config"])
-    except ValueError as err:
-        raise OpponentFileError(f"{path}: its env config is not valid here: {err}") from None
+def check_arena(trained: DuelConfig, env_config: DuelConfig, path: str | Path) -> None:
+    """Refuse a policy trained in another arena: its observations would mean something else."""
     changed = [k for k, v in trained.to_dict().items() if v != getattr(env_config, k) and k not in REWARD_KEYS]
     if changed:
         raise OpponentFileError(f"{path}: trained under another env config (differs in {', '.join(changed)}); "
                                 f"refusing to play it in this arena")
 
 
-def read_run_actor(run: str | Path) -> dict:
-    """The trained actor of a train-ego run directory, in an opponent file's layout (weights only):
-    a finished run's ``actor.pt``, else the actor of the run's checkpoint (where training stands)."""
-    run_dir = RunDir(run)
-    if run_dir.actor_path.is_file():
-        payload = _weights_only(run_dir.actor_path, "train the run again, or delete the file to play its checkpoint")
-        if not isinstance(payload, dict) or payload.get("format") != ACTOR_FORMAT:
-            raise OpponentFileError(f"{run_dir.actor_path}: not a run's actor file (no format tag {ACTOR_FORMAT!r})")
-        layout, weights, episodes = payload.get("network"), payload.get("state_dict"), payload.get("episodes")
-    elif run_dir.checkpoint_path.is_file():
-        try:
-            hp = TrainConfig.from_dict({k: v for k, v in run_dir.read_config().items() if not isinstance(v, dict)})
-        except (OSError, ValueError) as err:
-            raise OpponentFileError(f"{run}: its config.toml does not read ({err})") from None
-        state = _weights_only(run_dir.checkpoint_path, "train the run again", numpy_arrays=True)
-        try:
-            weights = state["run"]["learner"]["components"]["actor"]
-            episodes = int(state["run"]["counters"]["episodes"])
-        except (KeyError, TypeError):
-            raise OpponentFileError(f"{run_dir.checkpoint_path}: not a train-ego checkpoint") from None
-        layout = {"obs_dim": OBS_DIM, "act_dim": ACT_DIM, "hidden_units": hp.hidden_units,
-                  "hidden_layers": hp.hidden_layers, "log_std_min": hp.log_std_min, "log_std_max": hp.log_std_max}
-    elif (Path(run) / LEAGUE_OPPONENT_FILE).is_file():
-        raise OpponentFileError(f"{run}: a league directory, not a train-ego run directory: pass its opponent "
-                                f"file, {Path(run) / LEAGUE_OPPONENT_FILE}")
-    else:
-        raise OpponentFileError(f"{run}: not a train-ego run directory (no {run_dir.actor_path.name} or "
-                                f"{run_dir.checkpoint_path.name})")
-    return {"kind": "run", "stage": 0, "iteration": 0, "episodes": episodes,
-            "env_config": {k: _plain(v) for k, v in DuelConfig().to_dict().items()},
-            "network": layout, "state_dict": weights}
+def file_arena(payload: dict, path: str | Path) -> DuelConfig:
+    """The arena an opponent file's policy was trained in."""
+    try:
+        return DuelConfig.from_dict(payload["env_config"])
+    except ValueError as err:
+        raise OpponentFileError(f"{path}: its env config is not valid here: {err}") from None
+
+
+def run_policy(run: str | Path, *, deterministic: bool, seed: int | None, env_config: DuelConfig) -> ActorPolicy:
+    """A train-ego run directory's trained actor as a policy, refused outside the run's own arena."""
+    try:
+        trained = RunDir(run).read_actor()
+    except RunDirError as err:
+        if (Path(run) / LEAGUE_OPPONENT_FILE).is_file():
+            raise OpponentFileError(f"{run}: a league directory, not a train-ego run directory: pass its opponent "
+                                    f"file, {Path(run) / LEAGUE_OPPONENT_FILE}") from None
+        raise OpponentFileError(str(err)) from None
+    check_arena(trained.arena, env_config, run)
+    info = {"kind": "run", "stage": 0, "iteration": 0, "episodes": trained.episodes}
+    return ActorPolicy(trained.actor, deterministic=deterministic, seed=seed, info=info)
 
 
 def record_actor(path: str | Path, record: dict) -> Actor:
-    """The actor of a file's (or a run's) ``network`` and ``state_dict``, in eval mode; refused with ``path``."""
+    """The actor of an opponent file's (or a mixture member's) ``network`` and ``state_dict``, in eval mode;
+    refused with ``path``."""
     try:
         actor = Actor(**record["network"])
         actor.load_state_dict(record["state_dict"])
@@ -276,8 +243,11 @@ def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | No
 def load_opponent_policy(path: str | Path, *, deterministic: bool = False, seed: int | None = 0,
                          env_config: DuelConfig | None = None) -> ActorPolicy | MixturePolicy:
     """An opponent file (one network or a mixture), or a train-ego run directory's actor, as a policy."""
-    payload = read_run_actor(path) if Path(path).is_dir() else read_policy_file(path)
-    check_env_config(payload, env_config if env_config is not None else DuelConfig(), path)
+    env_config = env_config if env_config is not None else DuelConfig()
+    if Path(path).is_dir():
+        return run_policy(path, deterministic=deterministic, seed=seed, env_config=env_config)
+    payload = read_policy_file(path)
+    check_arena(file_arena(payload, path), env_config, path)
     info = {k: payload[k] for k in ("kind", "stage", "iteration", "episodes") if k in payload}
     if payload["kind"] == "mixture":
         members = payload["members"]

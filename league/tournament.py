@@ -27,11 +27,12 @@ from scipy.optimize import minimize
 from scipy.special import expit, log_expit
 
 from agents.networks import Actor, weights_digest
-from agents.rundir import writable_dir
+from agents.run.storage import writable_dir
 from duel2d.match import BatchPolicy, play_episodes
 from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
-from league.harden import HARDENING_DIR, SCRIPTED_PARTNERS
+from league.harden import HARDENING_DIR
+from league.partners import SCRIPTED_PARTNERS
 from league.policy import load_policy
 
 ELO_SCALE = 400.0 / math.log(10.0)  # Elo points per unit of log-odds

@@ -29,7 +29,8 @@ import numpy as np
 
 from duel2d.physics import DuelConfig
 from study import stats
-from study.report.load import (
+from study.report.window import run_length
+from study.studydir import (
     Study,
     StudyError,
     check_one_opponent,
@@ -38,7 +39,6 @@ from study.report.load import (
     opponents,
     refuse_damage,
 )
-from study.report.window import run_length
 from tomlconfig import toml_value
 
 # (what the table calls it, the eval.csv column, the value of a run's column)

@@ -23,20 +23,14 @@ plays its final ``actor.pt`` in seat a against each member of the field in seat 
   with the same sampling seeds, the common random numbers that the seed-paired tests pair.
   All runs play an opponent in one batch, each run's games exactly those it would play alone.
 
-It writes into ``--out`` (default ``STUDY/crossplay/``):
-
-- ``crossplay.csv``: one row per run and field member it played (group, seed, opponent, games,
-  wins, losses, draws; a left-out pairing has no row), and what identifies the games: the
-  member's field index, the arena seed, the run's and the member's weights sha256. It is
-  rewritten atomically after each field member, so that a killed cross-play resumes where it
-  stopped, and a rerun with more runs (another group finished) or more members plays only the
-  pairings it has no row for; at the end it holds exactly the rows of this command;
-- ``CROSSPLAY.md``: per method, the mean over its seeds of each run's field win rate (its wins
-  over all its field games) with a 95% t-interval, each method against ``ppo`` (seed-paired
-  two-sided Wilcoxon, Holm over the table's tests), the same for the field loss rate, and what
-  each run played and was spared;
-- ``crossplay.png``: method (rows) x field member (columns), the mean win rate over the method's
-  runs that played it; cells that some or all of its runs were spared are marked.
+It writes into ``--out`` (default ``STUDY/crossplay/``) ``crossplay.csv``: one row per run and
+field member it played (group, seed, opponent, games, wins, losses, draws; a left-out pairing has
+no row), and what identifies the games: the member's field index, the arena seed, the run's and
+the member's weights sha256. It is rewritten atomically after each field member, so that a killed
+cross-play resumes where it stopped, and a rerun with more runs (another group finished) or more
+members plays only the pairings it has no row for; at the end it holds exactly the rows of this
+command. :func:`crossplay` returns a :class:`CrossplayResult`; ``CROSSPLAY.md`` and
+``crossplay.png``, its tables and heatmap, are study.report.crossplay's.
 
 Runs without ``actor.pt``, unfinished, damaged or trained in another arena are skipped and
 named. A row is reused only when all its identifying columns match; the games it stands for are
@@ -56,22 +50,20 @@ import numpy as np
 
 from agents.methods import SEED_MAX
 from agents.networks import Actor, ActorPolicy, weights_digest
-from agents.progress import StatusLine, hms
 from agents.rollout import PolicyBlocks
-from agents.rundir import ACTOR_FILE, RunDir, atomic_write, writable_dir
+from agents.run.progress import StatusLine, hms
+from agents.run.rundir import ACTOR_FILE, RunDir
+from agents.run.storage import atomic_write, writable_dir
 from duel2d.match import BatchPolicy, play_episodes
-from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 from league.harden import HARDENING_DIR
-from league.policy import MixturePolicy, OpponentFileError, check_env_config, load_opponent_policy, load_policy
+from league.policy import MixturePolicy, OpponentFileError, load_opponent_policy, load_policy
 from league.tournament import HARDENED_PATTERN, SNAPSHOT_PATTERN, distinct_networks
-from study import stats
-from study.report.load import Study, damaged_runs, load_study
-from study.report.tables import BASELINE, render_paired, table3
-from study.report.text import plural
+from study.studydir import Study, damaged_runs, load_study
+from study.text import plural
 
 CROSSPLAY_DIR = "crossplay"
-CSV_FILE, MD_FILE, PNG_FILE = "crossplay.csv", "CROSSPLAY.md", "crossplay.png"
+CSV_FILE = "crossplay.csv"
 CSV_COLUMNS = ("group", "seed", "opponent", "games", "wins", "losses", "draws",
                "field_index", "field_seed", "actor_sha256", "opponent_sha256")
 OPPONENT_STRIDE = 100_003   # the tournament's: the arenas of two field members never overlap below that many games
@@ -193,8 +185,7 @@ def collect_runs(study: Study) -> tuple[list[Run], list[tuple[str, str]]]:
                 skipped.append((name, f"no {ACTOR_FILE}"))
                 continue
             try:
-                check_env_config({"env_config": data.config.get("env", {})}, DuelConfig(), run_dir.config_path)
-                actor = load_policy(data.path).actor
+                actor = load_policy(data.path).actor  # refused where the run trained in another arena
             except OpponentFileError as err:
                 skipped.append((name, str(err)))
                 continue
@@ -318,109 +309,40 @@ def field_rates(rows: list[Row], groups: list[str]) -> dict[str, dict[str, dict[
     return rates
 
 
-# --- CROSSPLAY.md and the heatmap --------------------------------------------------------
+@dataclass(frozen=True)
+class CrossplayResult:
+    """What :func:`crossplay` played, with what it was asked (study.report.crossplay renders it)."""
 
-def cell_means(rows: list[Row], runs: list[Run], groups: list[str], field: list[Member]
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per method and field member: the mean win rate over the runs that played it, how many did, of how many."""
-    played = np.zeros((len(groups), len(field)))
-    total = np.zeros_like(played)
-    size = np.array([[sum(r.group == g for r in runs)] * len(field) for g in groups], dtype=float)
-    gi, mi = {g: i for i, g in enumerate(groups)}, {m.name: j for j, m in enumerate(field)}
-    for row in rows:
-        played[gi[row.group], mi[row.opponent]] += 1
-        total[gi[row.group], mi[row.opponent]] += row.wins / row.games
-    with np.errstate(invalid="ignore"):
-        return total / played, played, size
+    study: Study
+    field_paths: list[str]           # the --field arguments
+    episodes: int
+    seed: int
+    scripted: bool
+    out: Path                        # where crossplay.csv is
+    field: list[Member]
+    runs: list[Run]
+    rows: list[Row]
+    notes: list[str]                 # a line for each field file left out as a network already in it
+    skipped: list[tuple[str, str]]   # (``group/seedNN``, why) of each run that did not play
+    reused: int                      # rows taken from an earlier crossplay.csv instead of played
 
+    @property
+    def groups(self) -> list[str]:
+        """The study's groups that have runs that played, in report order."""
+        return [g for g in self.study.groups if any(r.group == g for r in self.runs)]
 
-def draw_heatmap(path: Path, groups: list[str], field: list[Member], means: np.ndarray, played: np.ndarray,
-                 size: np.ndarray) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    width, height = max(6.0, 0.7 * len(field) + 3.0), max(3.0, 0.5 * len(groups) + 2.0)
-    figure = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(figure)
-    ax = figure.add_subplot()
-    ax.set_facecolor("0.85")   # what NaN leaves undrawn: cells no run of the method played
-    image = ax.imshow(np.ma.masked_invalid(means), vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
-    for (i, j), value in np.ndenumerate(means):
-        if played[i, j] == 0:
-            ax.text(j, i, "excl.", ha="center", va="center", fontsize=7, color="0.3")
-            continue
-        label = f"{value:.2f}" + ("" if played[i, j] == size[i, j] else f"\n{played[i, j]:.0f}/{size[i, j]:.0f}")
-        ax.text(j, i, label, ha="center", va="center", fontsize=7, color="black" if value > 0.6 else "white")
-    ax.set_xticks(range(len(field)), [m.name for m in field], rotation=90)
-    ax.set_yticks(range(len(groups)), groups)
-    ax.set_xlabel("field opponent (seat b)")
-    ax.set_ylabel("method (seat a)")
-    ax.set_title("Cross-play: mean win rate over each method's runs")
-    figure.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
-    figure.savefig(path, dpi=120)
-
-
-def render_rates(title: str, rates: dict[str, dict[int, float]], groups: list[str]) -> list[str]:
-    out = ["", f"## {title}", "", "| method | runs | mean | 95% t-interval |", "| --- | --- | --- | --- |"]
-    for group in groups:
-        s = stats.summarize([v for _, v in sorted(rates[group].items())])
-        interval = f"[{s.ci_low:.3f}, {s.ci_high:.3f}]" if s.n > 1 else "n/a (1 run)"
-        out.append(f"| `{group}` | {s.n} | {s.mean:.3f} | {interval} |")
-    out += ["", "Mean over the method's seeds of each run's rate over all its field games; interval: "
-                "`scipy.stats.t.interval(0.95, n - 1, mean, SD / sqrt(n))`."]
-    return out + render_paired(f"{title}: each method against `{BASELINE}`", table3(rates), groups, BASELINE)
-
-
-def command_line(study: Study, field_paths: list[str], episodes: int, seed: int, scripted: bool) -> str:
-    """The command that plays these games again (or, with its crossplay.csv in place, rewrites the files)."""
-    field = f" --field {' '.join(field_paths)}" if field_paths else ""
-    return (f"duel2d-league crossplay {study.root}{field} --episodes {episodes} --seed {seed}"
-            + ("" if scripted else " --no-scripted"))
-
-
-def render(study: Study, field: list[Member], runs: list[Run], rows: list[Row], episodes: int, seed: int,
-           notes: list[str], skipped: list[tuple[str, str]], command: str) -> str:
-    groups = [g for g in study.groups if any(r.group == g for r in runs)]
-    rates = field_rates(rows, groups)
-    out = ["# Cross-play against a field of unseen opponents", "",
-           f"Study `{study.root}`: {plural(len(runs), 'run')} of {plural(len(groups), 'method')}, each run's final "
-           f"`{ACTOR_FILE}` in seat a against every field member it did not train against, {episodes:,} games per "
-           f"pairing (arenas seeded from {seed} and the member's index, the same for every run; sampling seeds "
-           "per member and seed number, shared by the methods: see study/crossplay.py). Written by "
-           f"`{command}`, run from the directory the sweep ran in (where the runs' opponent files are "
-           "found).", "", f"## The field: {plural(len(field), 'opponent')}", "",
-           "| # | opponent | source | weights sha256 |", "| --- | --- | --- | --- |"]
-    for j, m in enumerate(field):
-        out.append(f"| {j} | `{m.name}` | {'scripted' if m.path is None else f'`{m.path}`'} | "
-                   f"{m.digest[:16] or '-'} |")
-    if notes:
-        out += [""] + [f"- {line}" for line in notes]
-    out += ["", "## What each run played", "", "| run | opponents | games | left out: its training opponent |",
-            "| --- | --- | --- | --- |"]
-    for run in runs:
-        mine = [r for r in rows if (r.group, r.seed) == (run.group, run.seed)]
-        spared = [f"`{m.name}`" for m in field if run.spared(m)]
-        out.append(f"| `{run.name}` | {len(mine)} | {sum(r.games for r in mine):,} | {', '.join(spared) or '-'} |")
-    fields = {frozenset(m.name for m in field if not run.spared(m)) for run in runs}
-    if len(fields) > 1:
-        out += ["", "The runs trained against different members of the field, so their fields differ: a method's "
-                    "rate and the paired tests compare rates over the opponents each run did not train against."]
-    if skipped:
-        out += ["", "Skipped:", ""] + [f"- `{name}`: {why}" for name, why in skipped]
-    out += render_rates("Field win rate", rates["win_rate"], groups)
-    out += render_rates("Field loss rate", rates["loss_rate"], groups)
-    out += ["", "## Figure", "", f"![Cross-play]({PNG_FILE})", "",
-            "*Cross-play.* The mean win rate of each method's runs against each field member; `excl.`: every run "
-            "of the method trained against it; `k/n` under a value: k of the method's n runs played it (the "
-            "others trained against it)."]
-    return "\n".join(out) + "\n"
+    @property
+    def rates(self) -> dict[str, dict[str, dict[int, float]]]:
+        """:func:`field_rates` of the rows."""
+        return field_rates(self.rows, self.groups)
 
 
 def crossplay(study_dir: str | Path, field_paths: list[str], *, episodes: int, seed: int, scripted: bool = True,
-              out: str | Path | None = None, quiet: bool = True, message: Callable[[str], None] | None = None) -> dict:
+              out: str | Path | None = None, quiet: bool = True,
+              message: Callable[[str], None] | None = None) -> CrossplayResult:
     """Play the study's runs against the field, ``episodes`` games per pairing from the arena seed ``seed``
-    (module docstring), and write the CSV, CROSSPLAY.md and the heatmap into ``out``; returns what was
-    played. StudyError, CrossplayError or RunDirError on input it cannot use."""
+    (module docstring), into ``out``'s crossplay.csv; returns what was played (study.report.crossplay writes
+    CROSSPLAY.md and the heatmap of it). StudyError, CrossplayError or RunDirError on input it cannot use."""
     if episodes < 1:
         raise CrossplayError(f"episodes: must be at least 1, got {episodes}")
     if not 0 <= seed <= SEED_MAX:
@@ -452,11 +374,5 @@ def crossplay(study_dir: str | Path, field_paths: list[str], *, episodes: int, s
     rows = play_field(runs, field, episodes, seed, played, save, progress)
     status.close()
     save(rows)
-    groups = [g for g in study.groups if any(r.group == g for r in runs)]
-    draw_heatmap(target / PNG_FILE, groups, field, *cell_means(rows, runs, groups, field))
-    text = render(study, field, runs, rows, episodes, seed, notes, skipped,
-                  command_line(study, field_paths, episodes, seed, scripted))
-    atomic_write(target / MD_FILE, text.encode())
-    reused = sum(row.key in played for row in rows)
-    return {"out": target, "rows": rows, "runs": runs, "field": field, "skipped": skipped, "reused": reused,
-            "rates": field_rates(rows, groups), "text": text}
+    return CrossplayResult(study, list(field_paths), episodes, seed, scripted, target, field, runs, rows, notes,
+                           skipped, sum(row.key in played for row in rows))

@@ -21,8 +21,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from agents.methods import resolved_toml
 from agents.opponents import opponent_factory
-from agents.progress import StatusLine, hms
-from agents.rundir import DamagedFileError, RunDir, RunStatus
+from agents.run.progress import StatusLine, hms
+from agents.run.rundir import RunDir, RunStatus
+from agents.run.storage import DamagedFileError
 from agents.train import train_cohort
 from league.policy import load_opponent
 from study.grid import RunTask, SweepError
@@ -125,7 +126,7 @@ def _write_error(out: Path, text: str) -> None:
 
 
 def run_state(task: RunTask) -> RunStatus:
-    """What the run directory holds before the sweep starts it (agents/rundir.py decides)."""
+    """What the run directory holds before the sweep starts it (agents/run/rundir.py decides)."""
     return RunDir(task.out).status(resolved_toml(task.run, task.hp, task.method_cfg, task.duel_config))
 
 
@@ -272,7 +273,7 @@ def _last_episode(run_dir: str) -> int:
 
 
 class SweepProgress(StatusLine):
-    """One status line on stderr for the whole sweep (agents.progress's rule for when)."""
+    """One status line on stderr for the whole sweep (agents.run.progress's rule for when)."""
 
     def __init__(self, total: int, skipped: int, slots: int, quiet: bool):
         super().__init__(quiet)

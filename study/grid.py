@@ -9,7 +9,7 @@ default) *is* the plain ``vbrs`` run, so it is not run twice: ``vbrs-beta0.01`` 
 Layout of a study directory OUT: ``OUT/study.toml`` (this grid and the resolved
 hyperparameters; a later sweep into the same OUT may add groups and seeds, which are
 merged, but must keep the episodes, opponent and hyperparameters) and one run directory
-per group and seed, ``OUT/<group>/seedNN/`` (agents/rundir.py).
+per group and seed, ``OUT/<group>/seedNN/`` (agents/run/rundir.py).
 """
 
 from __future__ import annotations

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from league.curriculum import LeagueConfig, train_league
+from league.config import LeagueConfig
+from league.curriculum import train_league
 from study.grid import make_grid
 from study.report import write_report
 from study.sweep import run_sweep, summarize

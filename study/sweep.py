@@ -1,6 +1,6 @@
 """``duel2d-league sweep``: run a study's grid (study/grid.py) with a backend (study/execute.py).
 
-Rerunning the same command skips the runs that are done and intact (agents/rundir.py's
+Rerunning the same command skips the runs that are done and intact (agents/run/rundir.py's
 :meth:`RunDir.status`, the same test the report applies), resumes the others from their
 checkpoints, and names the damaged ones without touching them; the sweep then exits 1.
 Only one sweep at a time may use an OUT (``OUT/.sweep.lock``), and one process at a time a
@@ -13,11 +13,11 @@ import os
 import sys
 from pathlib import Path
 
-from agents.progress import hms
-from agents.rundir import DirLock, atomic_write, writable_dir
+from agents.run.progress import hms
+from agents.run.storage import DirLock, atomic_write, writable_dir
 from study.execute import Backend, LocalBackend, RayBackend, SweepOutcome, execute, run_state
 from study.grid import STUDY_FILE, Grid, merge_study, render_study
-from study.report.text import plural
+from study.text import plural
 
 
 def opponent_line(grid: Grid) -> str:

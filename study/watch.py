@@ -12,9 +12,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from agents.rundir import ACTOR_FILE
+from agents.run.rundir import ACTOR_FILE
 from league.play import PlayResult, play
-from study.report.load import GIF_DIR, Study, StudyError, check_one_opponent, load_study, opponents
+from study.studydir import GIF_DIR, Study, StudyError, check_one_opponent, load_study, opponents
 
 
 def gif_path(study_root: Path, group: str) -> Path:

@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 
 from agents.networks import Actor
-from agents.rundir import EVAL_COLUMNS, save_actor
+from agents.run.rundir import EVAL_COLUMNS, save_actor
 
 
 def tiny_actor(seed: int) -> Actor:

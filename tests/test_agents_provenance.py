@@ -1,4 +1,4 @@
-"""agents/provenance.py: every run says where and how it trained, a segment per start or resume."""
+"""agents/run/provenance.py: every run says where and how it trained, a segment per start or resume."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import pytest
 import torch
 from test_agents_cohort import Killed, config, spec  # noqa: F401 (config: the tiny-run fixture)
 
-from agents import provenance
 from agents.cohort import Cohort
-from agents.provenance import read_segments
-from agents.rundir import PROVENANCE_FILE
+from agents.run import provenance
+from agents.run.provenance import read_segments
+from agents.run.rundir import PROVENANCE_FILE
 from agents.stacked import BF16_PATH_ENV
 from agents.train import train_cohort
 
@@ -59,7 +59,7 @@ def test_a_resumed_run_adds_a_segment_and_a_fresh_start_clears_them(config, tmp_
 
 
 def test_the_commit_is_the_checkouts_and_the_cpu_is_proc_cpuinfos():
-    root = Path(provenance.__file__).resolve().parents[1]
+    root = Path(provenance.__file__).resolve().parents[2]
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                               check=True).stdout.strip()

@@ -60,10 +60,10 @@ def test_a_learners_run_state_holds_every_network_optimiser_and_method_state():
         learner = make_learner(method, TINY, config.method_config(method), RunAxis([0, 1]))
         state = learner.run_state(1)
         parts, extra = expected.get(method.removesuffix("-fixed"), (set(), set()))
-        assert set(state["components"]) == {"actor", "critic", "actor_opt", "critic_opt"} | parts
-        assert set(state["extra"]) == extra
+        assert set(state.components) == {"actor", "critic", "actor_opt", "critic_opt"} | parts
+        assert set(state.extra) == extra
         other = make_learner(method, TINY, config.method_config(method), RunAxis([5]))
         other.load_run_state(0, state)
-        assert other.run_state(0)["components"]["actor"].keys() == state["components"]["actor"].keys()
+        assert other.run_state(0).actor.keys() == state.actor.keys()
         assert all(torch.equal(a, b) for a, b in zip(other.actor.export(0).state_dict().values(),
                                                      learner.actor.export(1).state_dict().values()))

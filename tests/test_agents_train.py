@@ -14,14 +14,15 @@ import sys
 import pytest
 import torch
 
-from agents import progress
 from agents.cohort import Cohort
 from agents.config import TrainConfig
 from agents.evaluation import evaluate
 from agents.methods import EgoConfig, RunSpec
 from agents.opponents import opponent_factory
-from agents.progress import Progress
+from agents.run import progress
+from agents.run.progress import Progress
 from agents.train import train_ego
+from study.cli import run_command
 from study.cli.ego import add_train_ego_parser
 from tomlconfig import ConfigError
 
@@ -45,11 +46,12 @@ def tiny(tmp_path):
 
 
 def cli(*args: str, loader=None) -> int:
-    """``duel2d-league train-ego --quiet ARGS``, on a parser holding only this subcommand."""
+    """``duel2d-league train-ego --quiet ARGS``, on a parser holding only this subcommand (the command line's
+    error boundary around it)."""
     parser = argparse.ArgumentParser(prog="duel2d-league")
     add_train_ego_parser(parser.add_subparsers(dest="command", required=True), loader)
     parsed = parser.parse_args(["train-ego", "--quiet", *args])
-    return parsed.handler(parsed)
+    return run_command(parsed)
 
 
 def test_the_main_command_line_has_train_ego():

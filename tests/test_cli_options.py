@@ -10,7 +10,7 @@ import pytest
 
 from agents.config import TrainConfig
 from agents.methods import SEED_MAX, RunSpec
-from league.curriculum import CurriculumConfig
+from league.config import CurriculumConfig
 from league.harden import HardeningConfig
 from league.play import PlayError, play
 from league.tournament import round_robin

@@ -143,7 +143,7 @@ print(type(env).__name__, env.config.max_cycles, observations["a"].shape, aec.ag
 
 
 def test_pettingzoo_make_in_a_fresh_process_after_importing_duel2d():
-    # The README's recipe, in a process where nothing imported duel2d before (as a user's script).
+    # The recipe of docs/env.md (The registry), in a process where nothing imported duel2d before (as a user's script).
     done = subprocess.run([sys.executable, "-c", REGISTRY_SCRIPT], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["DuelEnv", "7", "(28,)", "a"]
@@ -166,10 +166,23 @@ def test_gymnasium_make_ego_with_an_opponent():
     np.testing.assert_allclose(observation[8:10], (-0.1 / 2.0, 0.0), atol=1e-7)
 
 
+# The env checker's warnings that this env draws on purpose, each with why; any other warning fails the check.
+CHECKER_WARNINGS_MEANT = (
+    # The actions are accelerations in m/s^2 bounded by a_max (docs/model.md §1.1), raw and clipped by the env:
+    # scaling them to [-1, 1] is a learner's choice (the advice cites SB3's tips), not the env's.
+    r".*For Box action spaces, we recommend using a symmetric and normalized space",
+    # An EgoEnv built directly has no registry spec, so the checker cannot rebuild it in each render mode;
+    # the render modes are tested on their own (the PettingZoo render test above, tests/test_env_recording.py).
+    r".*Not able to test alternative render modes due to the environment not having a spec",
+)
+
+
 @pytest.mark.parametrize("seat", ["a", "b"])
 def test_gymnasium_env_checker_passes(seat):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("error")
+        for message in CHECKER_WARNINGS_MEANT:
+            warnings.filterwarnings("ignore", message=message, category=UserWarning)
         check_env(EgoEnv(seat=seat).unwrapped)
 
 
@@ -573,7 +586,7 @@ INFO_KEYS = {"theta_self", "theta_opp", "distance", "line_of_sight", "can_fire",
 
 
 def test_outcome_codes():
-    # The documented codes (README, duel_v0's card); code outside duel2d relies on WIN == 1.
+    # The documented codes (docs/env.md, Infos and outcomes); code outside duel2d relies on WIN == 1.
     assert [(o.name, int(o)) for o in Outcome] == [("NONE", 0), ("WIN", 1), ("LOSS", 2), ("DRAW", 3)]
     assert [o.label for o in Outcome] == ["none", "win", "lose", "draw"]
     assert [o.opposite for o in Outcome] == [Outcome.NONE, Outcome.LOSS, Outcome.WIN, Outcome.DRAW]
@@ -747,3 +760,12 @@ def test_a_league_directory_given_as_an_opponent_suggests_its_opponent_file(tmp_
         load_opponent_policy(league)
     with pytest.raises(TrainError, match=suggestion):
         opponent_factory(str(league), load_file=load_opponent)
+
+
+def test_importing_duel2d_leaves_matplotlib_unimported_until_something_is_drawn():
+    # matplotlib was 0.4 s of `import duel2d`'s 0.6 s; only a Renderer or save_gif needs it.
+    script = ("import sys, duel2d; assert 'matplotlib' not in sys.modules, 'imported'; "
+              "duel2d.duel_v0.parallel_env(render_mode='rgb_array').reset(seed=0); print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"  # an env that has not rendered yet has not drawn either

@@ -170,7 +170,7 @@ def test_vector_env_refuses_bad_actions():
 # --- SuperSuit + Stable-Baselines3 -------------------------------------------------------
 
 def make_sb3_vec_env(seed):
-    """The seeded SuperSuit pipeline (the README snippet).
+    """The seeded SuperSuit pipeline (the snippet of docs/libraries.md).
 
     SuperSuit 3.11's ConcatVecEnv has no ``seed()``, so ``PPO(seed=...)`` (which calls
     ``env.seed``) fails; instead seed the copies once through the inner vector env's
@@ -305,7 +305,7 @@ def test_torchrl_rollout_across_episode_ends(torchrl_modules, group_map):
     (group_a, index_a), (group_b, index_b) = groups[group_map]
     outcome_a = rollout["next", group_a, "info", "outcome"][:, index_a]
     outcome_b = rollout["next", group_b, "info", "outcome"][:, index_b]
-    # TorchRL stacks every info field as float32, bools and int codes too (README: cast before comparing).
+    # TorchRL stacks every info field as float32, bools and int codes too (docs/libraries.md: cast before comparing).
     assert {rollout["next", group_a, "info", key].dtype for key in ("outcome", "can_fire")} == {torch.float32}
     outcome_a, outcome_b = outcome_a.long(), outcome_b.long()
     done = rollout["next", "done"].reshape(-1)

@@ -1,6 +1,6 @@
-"""duel_v0 in the MARL libraries of the README's "Other MARL libraries": Tianshou (the ``test``
+"""duel_v0 in the MARL libraries of docs/libraries.md: Tianshou (the ``test``
 extra), RLlib (the ``rllib`` extra, not in ``test``) and AgileRL (its PettingZoo < 1.27 pin cannot
-install beside the test extra). Each test is the README's example, a tiny run, and skips when its
+install beside the test extra). Each test is that page's example, a tiny run, and skips when its
 library is missing.
 
 The rewards are zero-sum, so every return summed or averaged over the two seats is 0: each test
@@ -32,7 +32,7 @@ def one_torch_thread():
 # --- Tianshou -------------------------------------------------------------------------------
 
 def tianshou_ppo(env):
-    """One seat's PPO learner as in the README, with 16-unit networks."""
+    """One seat's PPO learner as in docs/libraries.md, with 16-unit networks."""
     from tianshou.algorithm import PPO
     from tianshou.algorithm.modelfree.reinforce import ProbabilisticActorPolicy
     from tianshou.algorithm.optim import AdamOptimizerFactory
@@ -132,7 +132,7 @@ def test_rllib_ppo_trains_and_reports_per_seat_returns(ray_local, one_torch_thre
 # --- AgileRL --------------------------------------------------------------------------------
 
 AGILERL_APART = ("AgileRL 2.58 pins PettingZoo < 1.27 and tensordict 0.13, against the test extra's PettingZoo 1.28 "
-                 "and TorchRL 0.15: it needs a venv of its own (README, Other MARL libraries)")
+                 "and TorchRL 0.15: it needs a venv of its own (docs/libraries.md, AgileRL)")
 
 
 def test_agilerl_ippo_trains_with_per_seat_scores(one_torch_thread):

@@ -11,7 +11,9 @@ from agents.config import TrainConfig
 from agents.networks import Actor, ActorPolicy
 from duel2d import DuelConfig, duel_v0
 from duel2d.scripted import Bouncing, Still
-from league.curriculum import CurriculumConfig, LeagueConfig, PartnerMix, selfplay_partner, train_league
+from league.config import CurriculumConfig, LeagueConfig
+from league.curriculum import train_league
+from league.partners import PartnerMix, selfplay_partner
 from league.policy import load_policy, read_policy_file, save_policy
 from study.cli import main
 

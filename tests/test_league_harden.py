@@ -5,7 +5,6 @@ so that the rounds' bookkeeping is what is tested, not what they learn.
 """
 
 import csv
-import pickle
 import shutil
 import tomllib
 from pathlib import Path
@@ -17,11 +16,13 @@ import torch
 from agents.config import TrainConfig
 from agents.methods import EgoConfig
 from agents.networks import Actor, ActorPolicy, weights_digest
+from agents.policystate import load_policy_state, policy_state
 from duel2d import DuelConfig
-from duel2d.scripted import Bouncing, Still
-from league.curriculum import CurriculumConfig, LeagueConfig, train_league
-from league.harden import ActorGroup, HardeningConfig, LeagueMix, Pool, apportion, exploiter_weights
+from league.config import CurriculumConfig, LeagueConfig
+from league.curriculum import train_league
+from league.harden import HardeningConfig, exploiter_weights
 from league.harden_train import train_hardening
+from league.partners import ActorGroup, LeagueMix, Pool, apportion
 from league.policy import load_policy, read_policy_file, save_policy
 from study.cli import main
 from study.grid import PRESETS
@@ -165,7 +166,7 @@ def test_given_exploiters_stand_in_for_round_1s_and_give_the_same_b(hardened, tm
     assert read_rows(out / "rounds.csv")[1] == read_rows(hardened / "rounds.csv")[1]
     manifest = tomllib.loads((out / "hardening.toml").read_text())
     assert manifest["exploiters_from"] == [str(r) for r in runs]
-    assert manifest["exploiters_from_sha256"] == [weights_digest(load_policy(r).actor) for r in runs]
+    assert manifest["exploiters_from_sha256"] == [weights_digest(load_policy(r, env_config=DC).actor) for r in runs]
     # Other given exploiters are other settings: a resume with them is refused.
     with pytest.raises(ValueError, match="exploiters_from_sha256"):
         train_hardening(league(rounds=1, measure_final=False), 0, out, start, quiet=True, duel_config=DC,
@@ -228,7 +229,8 @@ def test_an_actor_group_plays_each_row_as_its_actor_alone():
         actions = group(obs)
         np.testing.assert_allclose(actions[[0, 2]], alone[0](obs[[0, 2]]), atol=1e-6)
         np.testing.assert_allclose(actions[[1]], alone[1](obs[[1]]), atol=1e-6)
-    resumed = pickle.loads(pickle.dumps(group))  # checkpoints pickle B's partner, generators included
+    resumed = ActorGroup(actors, [7, 8], np.array([0, 1, 0]))  # built anew on a resume, then set from its state
+    load_policy_state(resumed, policy_state(group))
     np.testing.assert_array_equal(resumed(obs), group(obs))
 
 
@@ -252,7 +254,12 @@ def test_the_mixture_gives_each_pool_its_share_and_each_exploiter_its_weight():
     counts = arenas_by_source(uniform.mix, exploiters + past)
     assert sorted(counts[i] for i in range(3)) == [12, 13, 13]
     assert (counts[3] + counts[4], counts["Still"] + counts["Bouncing"]) == (6, 6)
-    assert isinstance(pickle.loads(pickle.dumps(uniform)).mix.members[-1], (Still, Bouncing))  # checkpoints pickle it
+    resumed = LeagueMix([Pool(0.75, exploiters, np.ones(3)), *pools[1:]], seed=1, duel_config=DC)
+    resumed.reset(np.ones(50, dtype=bool))   # a resumed run's partner, laid out for its arenas, then set
+    uniform(np.zeros((50, 28), dtype=np.float32))
+    load_policy_state(resumed, policy_state(uniform))
+    obs = np.random.default_rng(2).normal(size=(50, 28)).astype(np.float32)
+    np.testing.assert_array_equal(resumed(obs), uniform(obs))
 
 
 def test_rounds_zero_leaves_the_curriculum_as_it_was_and_rounds_follow_stage_3(tmp_path):

@@ -1,5 +1,5 @@
 """A run's identity and life: the opponent it trained against, extending it, its final actor,
-and a log that does not depend on the cohort (agents/train.py, agents/rundir.py)."""
+and a log that does not depend on the cohort (agents/train.py, agents/run/rundir.py)."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from agents.networks import Actor, weights_digest
 from agents.train import train_cohort, train_ego
 from duel2d.physics import DuelConfig
 from league.policy import load_opponent, load_policy, save_policy
+from study.cli import run_command
 from study.cli.ego import add_train_ego_parser
 
 TINY = """num_envs = 4
@@ -45,7 +46,7 @@ def cli(*args: str) -> int:
     parser = argparse.ArgumentParser(prog="duel2d-league")
     add_train_ego_parser(parser.add_subparsers(dest="command", required=True), load_opponent)
     parsed = parser.parse_args(["train-ego", "--quiet", *args])
-    return parsed.handler(parsed)
+    return run_command(parsed)
 
 
 def rows(path, drop=("wall_s",)):

@@ -4,15 +4,21 @@ out-of-range seeds, and a finished study whose eval.csv was damaged afterwards."
 from __future__ import annotations
 
 import csv
+import os
 import re
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+import torch
 
+from agents.config import TrainConfig
+from agents.methods import RunSpec
 from agents.networks import Actor
-from agents.rundir import RunBusy, RunDir
+from agents.run.rundir import RunDir
+from agents.run.storage import RunBusy
+from agents.train import train_ego
 from duel2d import ACT_DIM, OBS_DIM, DuelConfig
 from league.policy import OpponentFileError, load_policy, save_policy
 from study.cli import main
@@ -59,7 +65,7 @@ def test_a_second_writer_of_a_run_directory_is_refused(tmp_path, tiny, capsys):
 
 
 def test_a_run_directory_held_by_another_process_is_busy_until_it_dies(tmp_path):
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom agents.rundir import RunDir\n"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom agents.run.rundir import RunDir\n"
                                f"with RunDir({str(tmp_path)!r}).lock():\n    print('held', flush=True)\n"
                                "    time.sleep(60)"], stdout=subprocess.PIPE, text=True)
     try:
@@ -98,6 +104,46 @@ def test_a_damaged_checkpoint_is_refused_in_one_line(tmp_path, tiny, capsys, dam
     assert train(out, tiny, episodes="10") == 2
     line = one_line_error(capsys)
     assert "checkpoint.pt" in line and "damaged" in line and "delete" in line
+
+
+class RunsCode:
+    """Unpickling this would run a shell command: a crafted checkpoint's payload."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return os.system, (f"touch {self.marker}",)
+
+
+def plant_code(run_dir, marker):
+    """Replace a run's checkpoint with one whose unpickling would run code (an intact torch archive)."""
+    torch.save({"format": "duel2d-league/checkpoint", "point": RunsCode(marker)}, run_dir / "checkpoint.pt")
+
+
+def test_a_checkpoint_is_plain_data_and_one_with_pickled_code_is_refused_by_a_resume(tmp_path, tiny, capsys):
+    out = tmp_path / "run"
+    assert train(out, tiny, episodes="10") == 0
+    assert isinstance(torch.load(out / "checkpoint.pt", weights_only=True), dict)  # no globals needed
+    capsys.readouterr()
+    marker = tmp_path / "pwned"
+    plant_code(out, marker)
+    assert train(out, tiny, episodes="10") == 2    # the same command resumes: it reads the checkpoint
+    line = one_line_error(capsys)
+    assert "checkpoint.pt: refused" in line and "could run code" in line
+    assert not marker.exists()
+
+
+def test_a_run_directory_plays_in_the_arena_it_trained_in_only(tmp_path):
+    run = tmp_path / "run"
+    hp = TrainConfig(num_envs=4, num_steps=32, epochs=1, minibatch=64, hidden_layers=1, hidden_units=16,
+                     eval_every=10, eval_episodes=4)
+    train_ego(RunSpec(method="ppo", episodes=10), hp, None, run, quiet=True, duel_config=DuelConfig(eta=0.5))
+    for source in ("actor.pt", "checkpoint.pt"):   # a finished run's final actor; else its checkpoint's
+        with pytest.raises(OpponentFileError, match="eta"):
+            load_policy(run)
+        assert load_policy(run, env_config=DuelConfig(eta=0.5)).info["episodes"] >= 10
+        (run / source).unlink()
 
 
 def test_a_damaged_opponent_file_is_refused(tmp_path):
@@ -207,6 +253,16 @@ def test_sweep_and_report_agree_on_a_damaged_finished_run(finished_study, capsys
     assert "| `ppo` | 1 |" in table2 and "| `vbrs` | 1 |" in table2
 
 
+def test_a_dry_run_refuses_a_checkpoint_with_pickled_code_and_runs_nothing(finished_study, capsys):
+    marker = finished_study.parent / "pwned"
+    plant_code(finished_study / "ppo" / "seed01", marker)
+    capsys.readouterr()
+    assert sweep(finished_study, "--dry-run") == 0
+    dry = capsys.readouterr().out
+    assert re.search(r"ppo/seed01: .* not run: \S*checkpoint.pt: refused: .*could run code", dry)
+    assert not marker.exists()
+
+
 def cut_mid_row(path):
     text = path.read_text()
     last = text.rstrip("\n").rsplit("\n", 1)[1]
@@ -271,7 +327,8 @@ def test_every_kind_of_damage_is_named_by_file_and_line_in_report_dry_run_and_sw
 
 
 def test_a_half_row_is_dropped_only_beyond_the_rows_a_resume_keeps(tmp_path):
-    from agents.rundir import DamagedFileError, read_csv_columns
+    from agents.run.rundir import read_csv_columns
+    from agents.run.storage import DamagedFileError
     path = tmp_path / "eval.csv"
     path.write_text("episode,win_rate\n0,0.5\n10,0.25\n2")
     assert read_csv_columns(path, ("episode",), finite=True, resume_rows=2)["episode"].tolist() == [0, 10]

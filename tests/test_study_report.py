@@ -224,8 +224,8 @@ def test_short_runs_scale_the_zoom_and_say_so(tmp_path, capsys):
 
 
 def test_paper_length_runs_keep_the_first_and_last_4000_episodes(tmp_path):
-    from study.report.load import Study
     from study.report.window import early_window
+    from study.studydir import Study
     runs = {"ppo": {0: type("Run", (), {"target": 20_000, "finished": True, "eval_every": 50})()}}
     zoom = early_window(Study(tmp_path, {}, runs, ["ppo"], [0]))
     assert (zoom.width, zoom.length, zoom.first_note, zoom.last_note) == (4000, 20_000, "", "")
@@ -429,7 +429,7 @@ def test_wall_time_of_a_method_is_its_slowest_finished_run(tmp_path, capsys):
 
 
 def test_machines_name_where_each_groups_runs_trained(tmp_path, capsys):
-    from agents.provenance import append_segment
+    from agents.run.provenance import append_segment
     root = tmp_path / "machines"
     write_study_toml(root, ["ppo", "vbrs"], [0, 1, 2])
     zen5 = {"commit": "a" * 40, "torch": "2.13.0+cpu", "numpy": "2.4.6", "cpu": "AMD EPYC", "cpu_family": "26",

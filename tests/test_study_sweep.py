@@ -21,9 +21,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from agents import progress as progress_module
 from agents.networks import Actor, weights_digest
-from agents.rundir import RunStatus as RunState
+from agents.run import progress as progress_module
+from agents.run.checkpoint import Checkpoint
+from agents.run.rundir import RunDir
+from agents.run.rundir import RunStatus as RunState
+from agents.run.storage import DamagedFileError
 from duel2d.physics import DuelConfig
 from league.policy import load_policy, save_policy
 from study import execute as sweep
@@ -61,10 +64,10 @@ def run_sweep(command: list[str], timeout: float = 180) -> subprocess.CompletedP
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env)
 
 
-def checkpoint(run_dir: Path) -> dict | None:
+def checkpoint(run_dir: Path) -> Checkpoint | None:
     try:
-        return torch.load(run_dir / "checkpoint.pt", weights_only=False)
-    except (FileNotFoundError, EOFError, RuntimeError):
+        return RunDir(run_dir).read_checkpoint()
+    except (FileNotFoundError, DamagedFileError):   # not written yet, or being replaced
         return None
 
 
@@ -317,9 +320,9 @@ def test_killed_sweep_resumes_without_losing_or_repeating_a_run(tmp_path, tiny_c
         while True:
             assert proc.poll() is None, f"the sweep ended before it could be killed: {proc.communicate()}"
             assert time.monotonic() < deadline, "timed out waiting for the first run to finish"
-            first_done = first_done or bool((checkpoint(first) or {}).get("done"))
+            first_done = first_done or bool((saved := checkpoint(first)) and saved.done)
             state = checkpoint(second) if first_done else None
-            if state is not None and not state["done"] and state["run"]["counters"]["episodes"] > 0:
+            if state is not None and not state.done and state.point.run and state.point.run.counters.episodes > 0:
                 break
             time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)   # the sweep process only: its worker must not outlive it
@@ -333,8 +336,8 @@ def test_killed_sweep_resumes_without_losing_or_repeating_a_run(tmp_path, tiny_c
         time.sleep(0.1)
 
     killed = checkpoint(second)
-    assert not killed["done"]
-    kept_rows = killed["train_rows"]
+    assert killed is not None and not killed.done
+    kept_rows = killed.point.train_rows
     kept_train = (second / "train.csv").read_text().splitlines()[:kept_rows + 1]
     first_mtime = (first / "checkpoint.pt").stat().st_mtime_ns
     first_eval = (first / "eval.csv").read_bytes()
@@ -344,7 +347,7 @@ def test_killed_sweep_resumes_without_losing_or_repeating_a_run(tmp_path, tiny_c
     assert "2 runs in" in result.stdout and "1 trained, 1 skipped (already done), 0 failed" in result.stdout
     assert (first / "checkpoint.pt").stat().st_mtime_ns == first_mtime    # the finished run was not rerun
     assert (first / "eval.csv").read_bytes() == first_eval
-    assert checkpoint(second)["done"]
+    assert (done := checkpoint(second)) is not None and done.done
     for run in (first, second):
         assert column(run / "eval.csv", "episode") == [0, 10, 20, 30]        # each evaluation point once
         iterations = column(run / "train.csv", "iteration")

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from agents.config import TrainConfig
-from agents.methods import METHODS, EgoConfig, RunSpec, TrainError
+from agents.methods import METHODS, EgoConfig, RunSpec
 from agents.opponents import OpponentLoader, opponent_factory
-from agents.rundir import RunDir, RunDirError
+from agents.run.rundir import RunDir
 from agents.train import train_ego
 from duel2d.scripted import SCRIPTED
-from study.cli.options import config_option, seed_arg
-from tomlconfig import ConfigError
+from study.cli.options import config_option, seed_option
 
 DESCRIPTION = f"""Train seat a with one of the learners of docs/model.md §2 against a frozen opponent in
 seat b, evaluating every {TrainConfig().eval_every} training episodes (docs/model.md §4; the config's eval_every).
@@ -30,7 +28,7 @@ def add_train_ego_parser(subparsers, load_opponent_file: OpponentLoader | None =
     parser.add_argument("--opponent", required=True, metavar="{" + ",".join(SCRIPTED) + ",PATH}",
                         help="a scripted opponent (duel2d.scripted), an opponent file, or a train-ego run "
                              "directory (its trained actor)")
-    config_option(parser, RunSpec, "seed", type=seed_arg)
+    seed_option(parser)
     hp = TrainConfig()
     config_option(parser, RunSpec, "episodes", help="training episodes, docs/model.md §2.6",
                   note=f"; training stops after the rollout ({hp.num_envs} x {hp.num_steps} "
@@ -50,17 +48,13 @@ def add_train_ego_parser(subparsers, load_opponent_file: OpponentLoader | None =
 
 
 def run_train_ego(args: argparse.Namespace, load_opponent_file: OpponentLoader | None) -> int:
-    try:
-        config = EgoConfig.from_toml(args.config)
-        hp = config.train if args.actor is None else config.train.replace(actor=args.actor)
-        run = RunSpec(method=args.method, opponent=args.opponent, seed=args.seed, episodes=args.episodes)
-        make_opponent = opponent_factory(args.opponent, load_file=load_opponent_file)
-        trainer = train_ego(run, hp, config.method_config(args.method), args.out, quiet=args.quiet,
-                            tensorboard=args.tensorboard, make_opponent=make_opponent)
-        last = RunDir(args.out).read_eval()
-    except (ConfigError, TrainError, RunDirError) as err:
-        print(f"duel2d-league train-ego: error: {err}", file=sys.stderr)
-        return 2
+    config = EgoConfig.from_toml(args.config)
+    hp = config.train if args.actor is None else config.train.replace(actor=args.actor)
+    run = RunSpec(method=args.method, opponent=args.opponent, seed=args.seed, episodes=args.episodes)
+    make_opponent = opponent_factory(args.opponent, load_file=load_opponent_file)
+    trainer = train_ego(run, hp, config.method_config(args.method), args.out, quiet=args.quiet,
+                        tensorboard=args.tensorboard, make_opponent=make_opponent)
+    last = RunDir(args.out).read_eval()
     print(f"train-ego: {args.method} vs {args.opponent}, seed {args.seed}: {trainer.episodes} episodes, "
           f"{trainer.env_steps} steps; last evaluation (episode {last['episode'][-1]:.0f}): win rate "
           f"{last['win_rate'][-1]:.2f}, loss {last['loss_rate'][-1]:.2f}, draw {last['draw_rate'][-1]:.2f} -> "

@@ -8,15 +8,13 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from agents.methods import SEED_MAX, RunSpec, TrainError
-from agents.progress import StatusLine
-from agents.rundir import RunDirError
+from agents.methods import TrainError
+from agents.run.progress import StatusLine
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
 from league import curriculum, harden, harden_train, play, policy, tournament
-from league.policy import OpponentFileError
-from study.cli.options import config_field, config_option, count, field_type, seed_arg
-from tomlconfig import ConfigError
+from league.config import CurriculumConfig, LeagueConfig
+from study.cli.options import config_field, config_option, count, field_type, seed_option
 
 # --stage-episodes S1 S2 S3: the three budgets of the curriculum it sets, in that order
 STAGE_EPISODES = ("stage1_episodes", "stage2_episodes", "selfplay_episodes")
@@ -37,14 +35,14 @@ def add_train_opponent_parser(subparsers) -> None:
                              f"installed with the package) except in [hardening]: built in, {differences}, so "
                              "without --config (or --rounds) no hardening round runs (docs/model.md §3 as "
                              "published)")
-    config_option(parser, RunSpec, "seed", type=seed_arg)
+    seed_option(parser)
     parser.add_argument("--out", required=True, metavar="DIR", help="league directory (rerun to resume)")
-    built_in = " ".join(str(config_field(curriculum.CurriculumConfig, key).default) for key in STAGE_EPISODES)
-    parser.add_argument("--stage-episodes", type=field_type(curriculum.CurriculumConfig, STAGE_EPISODES[0]), nargs=3,
+    built_in = " ".join(str(config_field(CurriculumConfig, key).default) for key in STAGE_EPISODES)
+    parser.add_argument("--stage-episodes", type=field_type(CurriculumConfig, STAGE_EPISODES[0]), nargs=3,
                         metavar=("S1", "S2", "S3"), default=None,
                         help="episodes of stage 1, stage 2 and of each self-play iteration (default: the "
                              f"config's; built in {built_in})")
-    config_option(parser, curriculum.CurriculumConfig, "iterations", override="the config's")
+    config_option(parser, CurriculumConfig, "iterations", override="the config's")
     config_option(parser, harden.HardeningConfig, "rounds", override="the config's [hardening] rounds",
                   note=f"; the source repository's configs/league.toml sets {LEAGUE_TOML_HARDENING['rounds']}")
     parser.add_argument("--start-from", default=None, metavar="FILE",
@@ -57,25 +55,21 @@ def add_train_opponent_parser(subparsers) -> None:
 
 
 def run_train_opponent(args: argparse.Namespace) -> int:
-    try:
-        config = curriculum.LeagueConfig.from_toml(args.config)
-        overrides = {} if args.stage_episodes is None else dict(zip(STAGE_EPISODES, args.stage_episodes))
-        if args.iterations is not None:
-            overrides["iterations"] = args.iterations
-        if overrides:
-            config = dataclasses.replace(config, curriculum=config.curriculum.replace(**overrides))
-        if args.rounds is not None:
-            config = dataclasses.replace(config, hardening=config.hardening.replace(rounds=args.rounds))
-        if args.exploiters and args.start_from is None:
-            raise TrainError("--exploiters needs --start-from: they are exploiters of that opponent file")
-        if args.start_from is not None:
-            opponent = harden_train.train_hardening(config, args.seed, args.out, args.start_from, quiet=args.quiet,
-                                                    exploiters_from=args.exploiters)
-        else:
-            opponent = curriculum.train_league(config, args.seed, args.out, quiet=args.quiet)
-    except (ConfigError, TrainError, RunDirError) as err:
-        print(f"duel2d-league train-opponent: error: {err}", file=sys.stderr)
-        return 2
+    config = LeagueConfig.from_toml(args.config)
+    overrides = {} if args.stage_episodes is None else dict(zip(STAGE_EPISODES, args.stage_episodes))
+    if args.iterations is not None:
+        overrides["iterations"] = args.iterations
+    if overrides:
+        config = dataclasses.replace(config, curriculum=config.curriculum.replace(**overrides))
+    if args.rounds is not None:
+        config = dataclasses.replace(config, hardening=config.hardening.replace(rounds=args.rounds))
+    if args.exploiters and args.start_from is None:
+        raise TrainError("--exploiters needs --start-from: they are exploiters of that opponent file")
+    if args.start_from is not None:
+        opponent = harden_train.train_hardening(config, args.seed, args.out, args.start_from, quiet=args.quiet,
+                                                exploiters_from=args.exploiters)
+    else:
+        opponent = curriculum.train_league(config, args.seed, args.out, quiet=args.quiet)
     print(f"opponent: {opponent}")
     return 0
 
@@ -88,29 +82,21 @@ def add_tournament_parser(subparsers) -> None:
     parser.add_argument("--also", nargs="+", action="extend", default=[], metavar="FILE",
                         help="more players: opponent files (or train-ego run directories), e.g. another league's")
     parser.add_argument("--episodes", type=count(1), default=100, help="episodes per pair and seating (default 100)")
-    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the first match (default 0)")
+    seed_option(parser, "seed of the first match")
     parser.add_argument("--out", default=None, help="output directory (default LEAGUE_DIR/tournament)")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
     parser.set_defaults(handler=run_tournament)
 
 
 def run_tournament(args: argparse.Namespace) -> int:
-    try:
-        players, repeats = tournament.league_players(args.league_dir, args.also)  # refuses a bad file before any game
-    except (FileNotFoundError, OpponentFileError) as err:
-        print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
-        return 2
+    players, repeats = tournament.league_players(args.league_dir, args.also)  # refuses a bad file before any game
     for path, name in repeats:
         print(f"{path}: the same network as {name}, which plays for both", file=sys.stderr)
     status = StatusLine(args.quiet)
     result = tournament.round_robin(players, args.episodes, args.seed,
                          progress=lambda done, total: status.write(f"tournament: {done}/{total} pairings played"))
     status.close()
-    try:
-        paths = tournament.write_results(result, args.out or Path(args.league_dir) / "tournament")
-    except RunDirError as err:
-        print(f"duel2d-league tournament: error: {err}", file=sys.stderr)
-        return 2
+    paths = tournament.write_results(result, args.out or Path(args.league_dir) / "tournament")
     best = result.ranking()[0]
     print(f"strongest: {result.names[best]} (Elo {result.ratings[best]:.0f}); wrote "
           + ", ".join(str(p) for p in paths.values()))
@@ -130,16 +116,12 @@ def add_mix_parser(subparsers) -> None:
 
 def run_mix(args: argparse.Namespace) -> int:
     weights = args.weights if args.weights is not None else [1 / len(args.members)] * len(args.members)
-    try:
-        members = [policy.load_policy(m) for m in args.members]
-        episodes = sum(int(m.info.get("episodes", 0)) for m in members)
-        path = policy.save_mixture(args.out, [(str(m), p.actor) for m, p in zip(args.members, members)], weights,
-                                   DuelConfig(), stage=max(int(p.info.get("stage", 0)) for p in members),
-                                   episodes=episodes)
-        identity = policy.MixturePolicy([p.actor for p in members], weights).weights_sha256
-    except (OpponentFileError, ValueError, RunDirError) as err:
-        print(f"duel2d-league mix: error: {err}", file=sys.stderr)
-        return 2
+    members = [policy.load_policy(m) for m in args.members]
+    episodes = sum(int(m.info.get("episodes", 0)) for m in members)
+    path = policy.save_mixture(args.out, [(str(m), p.actor) for m, p in zip(args.members, members)], weights,
+                               DuelConfig(), stage=max(int(p.info.get("stage", 0)) for p in members),
+                               episodes=episodes)
+    identity = policy.MixturePolicy([p.actor for p in members], weights).weights_sha256
     print(f"wrote {path}: {len(members)} members, weights {', '.join(f'{w:g}' for w in weights)}; "
           f"opponent sha256 {identity}")
     return 0
@@ -149,8 +131,7 @@ def add_play_parser(subparsers) -> None:
     parser = subparsers.add_parser("play", help="watch or tally duels between scripted or trained policies",
                                    description=play.__doc__)
     parser.add_argument("--episodes", type=count(1), default=5, help="number of episodes (default 5)")
-    parser.add_argument("--seed", type=seed_arg, default=0,
-                        help=f"seed of the first episode and of the policies, 0 to {SEED_MAX} (default 0)")
+    seed_option(parser, "seed of the first episode and of the policies")
     policies = f"{', '.join(SCRIPTED)}, an opponent file, or a train-ego run directory (its final actor)"
     parser.add_argument("--a", dest="policy_a", default="chase", metavar="POLICY",
                         help=f"seat a's policy: one of {policies} (default chase)")
@@ -165,12 +146,8 @@ def run_play(args: argparse.Namespace) -> int:
     def show(episode: int, outcome: str, steps: int) -> None:
         print(f"episode {episode}: seat a ({args.policy_a}) {outcome} after {steps} steps")
 
-    try:
-        result = play.play(args.policy_a, args.policy_b, episodes=args.episodes, seed=args.seed, gif=args.gif,
-                           on_episode=show)
-    except play.PlayError as err:
-        print(f"duel2d-league play: error: {err}", file=sys.stderr)
-        return 2
+    result = play.play(args.policy_a, args.policy_b, episodes=args.episodes, seed=args.seed, gif=args.gif,
+                       on_episode=show)
     tally = result.tally
     print(f"seat a ({args.policy_a}) vs seat b ({args.policy_b}): "
           f"{tally['win']} wins, {tally['lose']} losses, {tally['draw']} draws")

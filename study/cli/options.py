@@ -13,7 +13,7 @@ import typing
 from collections.abc import Callable
 from typing import Any
 
-from agents.methods import SEED_MAX
+from agents.methods import SEED_MAX, RunSpec
 from tomlconfig import TomlConfig
 
 MOST_SEEDS = 1000   # a seed count is a request for that many runs: far past any study, a typo for a seed
@@ -111,3 +111,9 @@ def config_option(parser: argparse.ArgumentParser, config: type[TomlConfig], key
         kwargs["default"] = default
         text += f" (default {default})"
     return parser.add_argument("--" + key.replace("_", "-"), help=text + note, **kwargs)
+
+
+def seed_option(parser: argparse.ArgumentParser, help: str | None = None) -> argparse.Action:
+    """``--seed``, every command's one declaration of it: a seed of 32 bits (:func:`seed_arg`) with the
+    default of a run's (``RunSpec.seed``); ``help`` says what it seeds (default: a run's, "training seed")."""
+    return config_option(parser, RunSpec, "seed", type=seed_arg, help=help)

@@ -10,12 +10,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from league.play import PlayError
 from study import stats, watch
-from study.cli.options import count, seed_arg
-from study.report.load import StudyError, damaged_runs
+from study.cli.options import count, seed_arg, seed_option
 from study.report.markdown import REPORT_FILE, write_report
-from study.report.text import plural
+from study.studydir import damaged_runs
+from study.text import plural
 
 
 def add_report_parser(subparsers) -> argparse.ArgumentParser:
@@ -23,7 +22,7 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser("report", help="write REPORT.md (Tables 2, 3) and figures of a study",
                                    description=__doc__.split("\n\n")[0])
     parser.add_argument("study", metavar="STUDY", help="the study directory (the --out of duel2d-league sweep)")
-    parser.add_argument("--last", type=int, default=stats.FINAL_POINTS,
+    parser.add_argument("--last", type=count(1), default=stats.FINAL_POINTS,
                         help=f"evaluation points averaged into a run's final win rate (default "
                              f"{stats.FINAL_POINTS}, docs/model.md §4)")
     parser.add_argument("--skip-damaged", action="store_true",
@@ -33,14 +32,7 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run_report_command(args: argparse.Namespace) -> int:
-    if args.last < 1:
-        print("duel2d-league report: error: --last must be at least 1", file=sys.stderr)
-        return 2
-    try:
-        data = write_report(args.study, args.last, args.skip_damaged)
-    except StudyError as err:
-        print(f"duel2d-league report: error: {err}", file=sys.stderr)
-        return 2
+    data = write_report(args.study, args.last, args.skip_damaged)
     study = data["study"]
     for name, note in damaged_runs(study):
         print(f"duel2d-league report: left out, damaged: {name}: {note}", file=sys.stderr)
@@ -55,7 +47,7 @@ def add_gifs_parser(subparsers) -> None:
     parser = subparsers.add_parser("gifs", help="a GIF of each method's final policy against the study's opponent",
                                    description=(watch.__doc__ or "").split("\n\n")[0])
     parser.add_argument("study", metavar="STUDY", help="the study directory (the --out of duel2d-league sweep)")
-    parser.add_argument("--seed", type=seed_arg, default=0, help="whose run of each method plays (default seed 0)")
+    seed_option(parser, "whose run of each method plays: its seed")
     parser.add_argument("--episodes", type=count(1), default=2,
                         help="episodes per GIF (default 2; one is about 0.8 MB)")
     parser.add_argument("--env-seed", type=seed_arg, default=0, help="env seed of the first episode (default 0)")
@@ -67,11 +59,7 @@ def run_gifs_command(args: argparse.Namespace) -> int:
         tally = f"{result.tally['win']} won, {result.tally['lose']} lost, {result.tally['draw']} drawn"
         print(f"gifs: {group}: {tally} -> {result.gif}", flush=True)
 
-    try:
-        written = watch.write_gifs(args.study, seed=args.seed, episodes=args.episodes, env_seed=args.env_seed,
-                                   on_gif=tell)
-    except (StudyError, PlayError) as err:
-        print(f"duel2d-league gifs: error: {err}", file=sys.stderr)
-        return 2
+    written = watch.write_gifs(args.study, seed=args.seed, episodes=args.episodes, env_seed=args.env_seed,
+                               on_gif=tell)
     print(f"gifs: wrote {plural(len(written), 'GIF')}; duel2d-league report {args.study} links them")
     return 0

@@ -9,16 +9,14 @@ import sys
 from pathlib import Path
 
 from agents.config import TrainConfig
-from agents.methods import METHODS, RunSpec, TrainError
-from agents.rundir import RunDirError
+from agents.methods import METHODS, RunSpec
 from agents.vbrs import VBRSConfig
 from duel2d.scripted import SCRIPTED
 from study import compare, crossplay, quickstart, sweep
-from study.cli.options import config_option, count, names, parse_seeds, seed_arg
-from study.grid import BETA_PREFIX, PRESETS, SweepError, make_grid
-from study.report.load import StudyError
-from study.report.text import plural
-from tomlconfig import ConfigError
+from study.cli.options import config_option, count, names, parse_seeds, seed_option
+from study.grid import BETA_PREFIX, PRESETS, make_grid
+from study.report import crossplay as report_crossplay
+from study.text import plural
 
 SWEEP_DESCRIPTION = f"""Run the multi-seed study of docs/model.md §4: one train-ego run per (method, seed), the
 seeds of a method trained together as one cohort in one single-threaded process, into OUT/<method>/seedNN/ (the
@@ -73,19 +71,15 @@ def add_sweep_parser(subparsers) -> None:
 
 def run_sweep(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    try:
-        grid = make_grid(args.preset, methods=args.methods, seeds=args.seeds, episodes=args.episodes,
-                         opponent=args.opponent, config_path=args.config, env_config_path=args.env_config,
-                         precision=args.precision)
-        print(sweep.opponent_line(grid), flush=True)
-        if args.dry_run:
-            print("\n".join(sweep.dry_run(grid, out)))
-            return 0
-        outcome = sweep.run_sweep(grid, out, workers=args.workers, ray=args.ray, quiet=args.quiet,
-                                  cohort_size=args.cohort_size)
-    except (SweepError, RunDirError, TrainError) as err:
-        print(f"duel2d-league sweep: error: {err}", file=sys.stderr)
-        return 2
+    grid = make_grid(args.preset, methods=args.methods, seeds=args.seeds, episodes=args.episodes,
+                     opponent=args.opponent, config_path=args.config, env_config_path=args.env_config,
+                     precision=args.precision)
+    print(sweep.opponent_line(grid), flush=True)
+    if args.dry_run:
+        print("\n".join(sweep.dry_run(grid, out)))
+        return 0
+    outcome = sweep.run_sweep(grid, out, workers=args.workers, ray=args.ray, quiet=args.quiet,
+                              cohort_size=args.cohort_size)
     return sweep.summarize(outcome, len(grid.seeds) * len(grid.groups), out)
 
 
@@ -104,11 +98,7 @@ def add_compare_parser(subparsers) -> None:
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    try:
-        print(compare.compare(args.a, args.b, args.episodes, args.allow_mismatch))
-    except StudyError as err:
-        print(f"duel2d-league compare: error: {err}", file=sys.stderr)
-        return 2
+    print(compare.compare(args.a, args.b, args.episodes, args.allow_mismatch))
     return 0
 
 
@@ -123,7 +113,7 @@ def add_crossplay_parser(subparsers) -> None:
     parser.add_argument("--no-scripted", action="store_true",
                         help=f"leave the scripted policies ({', '.join(SCRIPTED)}) out of the field")
     parser.add_argument("--episodes", type=count(1), default=100, help="games per run and opponent (default 100)")
-    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the arenas and sampling (default 0)")
+    seed_option(parser, "seed of the arenas and sampling")
     parser.add_argument("--out", default=None, help="output directory (default STUDY/crossplay)")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
     parser.set_defaults(handler=run_crossplay)
@@ -133,17 +123,13 @@ def run_crossplay(args: argparse.Namespace) -> int:
     def warn(line: str) -> None:
         print(f"duel2d-league crossplay: {line}", file=sys.stderr)
 
-    try:
-        result = crossplay.crossplay(args.study, args.field, scripted=not args.no_scripted, episodes=args.episodes,
-                                     seed=args.seed, out=args.out, quiet=args.quiet, message=warn)
-    except (StudyError, crossplay.CrossplayError, RunDirError) as err:
-        print(f"duel2d-league crossplay: error: {err}", file=sys.stderr)
-        return 2
-    games = sum(row.games for row in result["rows"])
-    print(f"crossplay: {plural(len(result['runs']), 'run')} x {plural(len(result['field']), 'opponent')}, "
-          f"{games:,} games ({plural(result['reused'], 'pairing')} of them reused from an earlier run); "
-          f"wrote {result['out'] / crossplay.CSV_FILE}, {crossplay.MD_FILE} and "
-          f"{crossplay.PNG_FILE}")
+    result = crossplay.crossplay(args.study, args.field, scripted=not args.no_scripted, episodes=args.episodes,
+                                 seed=args.seed, out=args.out, quiet=args.quiet, message=warn)
+    report_crossplay.write_crossplay(result)
+    games = sum(row.games for row in result.rows)
+    print(f"crossplay: {plural(len(result.runs), 'run')} x {plural(len(result.field), 'opponent')}, "
+          f"{games:,} games ({plural(result.reused, 'pairing')} of them reused from an earlier run); "
+          f"wrote {result.out / crossplay.CSV_FILE}, {report_crossplay.MD_FILE} and {report_crossplay.PNG_FILE}")
     return 0
 
 
@@ -151,14 +137,10 @@ def add_quickstart_parser(subparsers) -> None:
     parser = subparsers.add_parser("quickstart", help="league, sweep and report at a small budget (about a minute)",
                                    description=" ".join((quickstart.__doc__ or "").split("\n\n")[:2]))
     parser.add_argument("--out", default="runs/quickstart", help="output directory (default runs/quickstart)")
-    parser.add_argument("--seed", type=seed_arg, default=0, help="seed of the league (default 0)")
+    seed_option(parser, "seed of the league")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(handler=run_quickstart)
 
 
 def run_quickstart(args: argparse.Namespace) -> int:
-    try:
-        return quickstart.quickstart(Path(args.out), args.seed, quiet=args.quiet)
-    except (ConfigError, TrainError, RunDirError, SweepError, StudyError) as err:
-        print(f"duel2d-league quickstart: error: {err}", file=sys.stderr)
-        return 2
+    return quickstart.quickstart(Path(args.out), args.seed, quiet=args.quiet)

@@ -1,6 +1,6 @@
 """The study report, ``duel2d-league report STUDY``: Tables 2 and 3 and the figures of docs/model.md §4.
 
-It reads a study directory (study.report.load) and writes ``REPORT.md`` and its PNG figures
+It reads a study directory (study.studydir) and writes ``REPORT.md`` and its PNG figures
 into it (study.report.markdown):
 
 - Table 2: per method, the final win rate (mean of each seed's last 10 evaluation points)
@@ -22,13 +22,15 @@ into it (study.report.markdown):
 A partial study is reported as far as it goes: missing methods and seeds are named, runs
 that have not reached their last evaluation are left out of tables and figures (and
 named), and a test without at least two paired seeds is skipped with its reason. A damaged
-run (agents/rundir.py says what damage is: a rate outside [0, 1], rates that do not sum to 1,
+run (agents/run/rundir.py says what damage is: a rate outside [0, 1], rates that do not sum to 1,
 a row cut short, ...) is another matter: the report refuses the study, naming each damaged
 file and line, unless ``--skip-damaged`` leaves those runs out, which the report then says.
 
-One module per job: load (the study directory), window (the early and late windows), tables
-(Tables 2, 3, 3b, 5, the schedule, wall time), aggregate (rliable), speed (Table 4), figures,
-markdown (REPORT.md); text holds the wording they share. Its subcommand is study.cli.report.
+One module per job: window (the early and late windows), tables (Tables 2, 3, 3b, 5, the
+schedule, wall time), aggregate (rliable), speed (Table 4), figures, markdown (REPORT.md), and
+crossplay (CROSSPLAY.md and the cross-play heatmap, of study.crossplay's games); study.text holds
+the wording they share. The study directory they read is study.studydir's. Its subcommands are in
+study.cli.report and study.cli.study.
 """
 
 from study.report.markdown import write_report

@@ -12,7 +12,7 @@ from collections.abc import Callable
 import numpy as np
 
 from study.report.tables import BASELINE
-from study.report.text import cell
+from study.text import cell
 
 BOOTSTRAP_REPS = 2000
 

@@ -13,9 +13,9 @@ import numpy as np
 
 from study import stats
 from study.grid import MAIN_METHODS, ablation
-from study.report.load import DEFAULT_BETA_MAX, RunData, Study, dynamic_groups
 from study.report.tables import VBRS_BASELINE
 from study.report.window import early_window
+from study.studydir import DEFAULT_BETA_MAX, RunData, Study, dynamic_groups
 
 
 def curve(runs: list[RunData], column: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:

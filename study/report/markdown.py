@@ -7,16 +7,6 @@ from pathlib import Path
 from study import stats
 from study.report.aggregate import render_aggregate
 from study.report.figures import Figure, make_figures
-from study.report.load import (
-    GIF_DIR,
-    Study,
-    check_one_opponent,
-    damaged_runs,
-    describe_opponent,
-    load_study,
-    opponents,
-    refuse_damage,
-)
 from study.report.speed import render_table4
 from study.report.tables import (
     BASELINE,
@@ -31,6 +21,16 @@ from study.report.tables import (
     table2,
     table3,
     vbrs_variants,
+)
+from study.studydir import (
+    GIF_DIR,
+    Study,
+    check_one_opponent,
+    damaged_runs,
+    describe_opponent,
+    load_study,
+    opponents,
+    refuse_damage,
 )
 
 REPORT_FILE = "REPORT.md"

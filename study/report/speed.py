@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from study.report.load import RunData, Study
 from study.report.tables import BASELINE, holm_note, measure_rows
 from study.report.window import early_window
+from study.studydir import RunData, Study
 
 SPEED_THRESHOLDS = (0.5, 0.8, 0.95)
 SPEED_POINTS = 5   # the moving mean of "episodes to X": a point and the 4 before it, 250 episodes at e = 50

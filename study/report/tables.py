@@ -14,12 +14,12 @@ from typing import Any
 import numpy as np
 
 from agents.methods import METHODS
-from agents.progress import hms
+from agents.run.progress import hms
 from study import stats
 from study.grid import parse_group
-from study.report.load import Study, dynamic_groups
-from study.report.text import cell, plural
 from study.report.window import early_window
+from study.studydir import Study, dynamic_groups
+from study.text import cell, plural
 
 BASELINE = "ppo"
 VBRS_BASELINE = "vbrs"   # what fixed beta and the beta_max sweep vary
@@ -228,7 +228,7 @@ def machine(entry: dict[str, Any]) -> str:
 
 
 def render_machines(study: Study) -> list[str]:
-    """Where each group's finished runs trained (their provenance.toml, agents/provenance.py): one row
+    """Where each group's finished runs trained (their provenance.toml, agents/run/provenance.py): one row
     per group and machine, commit and cohort sizes; a run resumed elsewhere shows in two rows."""
     rows = []
     for group in study.groups:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from study.report.load import Study
+from study.studydir import Study
 
 PAPER_EPISODES, ZOOM_EPISODES = 20_000, 4_000
 

@@ -1,4 +1,5 @@
-"""The wording every section of the report shares: a number as a table cell, a count with its noun."""
+"""The wording that the study's outputs share (the report's sections, the sweep's and the commands' lines):
+a number as a table cell, a count with its noun."""
 
 from __future__ import annotations
 

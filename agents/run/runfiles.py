@@ -1,6 +1,6 @@
 """One run's files while a cohort trains it: resumed or started, appended to, checkpointed.
 
-:class:`RunFiles` writes a run's directory (its files and their formats: agents/rundir.py)
+:class:`RunFiles` writes a run's directory (its files and their formats: agents/run/rundir.py)
 exactly as the run would write it trained alone: it starts the files anew, resumes from the
 checkpoint (each CSV cut to the rows the checkpoint knows) or extends a finished run from the
 state before its last rollout; then, every iteration, it appends the run's rows and writes its
@@ -16,28 +16,20 @@ import csv
 import io
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from agents.cohort import Counters, Row
+from agents.cohort import Counters, Row, RunSnapshot
 from agents.config import TrainConfig
+from agents.learner import LearnerState
 from agents.methods import RunSpec, TrainError, resolved_toml
 from agents.networks import Actor
-from agents.rundir import (
-    DamagedFileError,
-    RunDir,
-    atomic_write,
-    load_checkpoint,
-    resume_differences,
-    save_actor,
-    save_checkpoint,
-)
-from duel2d import ACT_DIM, OBS_DIM
+from agents.run.checkpoint import Checkpoint, RunPoint
+from agents.run.rundir import RunDir, resume_differences, save_actor
+from agents.run.storage import DamagedFileError, atomic_write, save_archive
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig
-
-CHECKPOINT_VERSION = 3  # of the checkpoint layout below: a checkpoint of another version is refused
 
 
 def check_resumable(run_dir: RunDir, config_text: str) -> str:
@@ -110,7 +102,7 @@ class TrainedRun:
     out: Path
     status: str                  # "done" or "failed"
     counters: Counters
-    learner_state: dict[str, Any] | None
+    learner_state: LearnerState | None
     actor: Actor | None
     error: str | None = None
 
@@ -132,24 +124,23 @@ class RunFiles:
         self.config_text = resolved_toml(run, hp, method_cfg, duel_config)
         self.eval_log, self.train_log = CsvLog(self.dir.eval_path), CsvLog(self.dir.train_path)
         self.wall_before, self.last_win = 0.0, math.nan
-        self.state: dict[str, Any] | None = None   # the checkpoint's run state, when resuming
+        self.state: RunSnapshot | None = None   # where the run stands, once it has trained or resumed
         self.done = False
-        self.saved: dict[str, Any] = self._point()  # where the last checkpoint stands
+        self.saved: RunPoint = self._point()     # where the last checkpoint stands
 
     @property
     def counters(self) -> Counters:
         """Where the run stands (all 0 before its first iteration)."""
-        return Counters(**self.state["counters"]) if self.state is not None else Counters()
+        return replace(self.state.counters) if self.state is not None else Counters()
 
-    def _point(self) -> dict[str, Any]:
+    def _point(self) -> RunPoint:
         """Where the run stands now, as a checkpoint records it."""
-        return {"run": self.state, "eval_rows": self.eval_log.rows, "train_rows": self.train_log.rows,
-                "wall_s": self.wall_before, "last_win_rate": self.last_win}
+        return RunPoint(self.state, self.eval_log.rows, self.train_log.rows, self.wall_before, self.last_win)
 
-    def _go_to(self, point: dict[str, Any]) -> None:
-        self.eval_log.keep(point["eval_rows"])
-        self.train_log.keep(point["train_rows"])
-        self.state, self.wall_before, self.last_win = point["run"], point["wall_s"], point["last_win_rate"]
+    def _go_to(self, point: RunPoint) -> None:
+        self.eval_log.keep(point.eval_rows)
+        self.train_log.keep(point.train_rows)
+        self.state, self.wall_before, self.last_win = point.run, point.wall_s, point.last_win_rate
         self.saved = point
 
     def open(self) -> None:
@@ -162,23 +153,17 @@ class RunFiles:
             self.dir.provenance_path.unlink(missing_ok=True)  # started anew: the last attempt no longer counts
             atomic_write(self.dir.config_path, self.config_text.encode())
             return
-        saved = load_checkpoint(self.dir.checkpoint_path, weights_only=False)
-        if not isinstance(saved, dict) or saved.get("version") != CHECKPOINT_VERSION:
-            raise TrainError(f"{self.dir.checkpoint_path} is not a checkpoint of this version; delete "
-                             f"{self.dir.path} to start over")
-        self._go_to({k: saved[k] for k in ("run", "eval_rows", "train_rows", "wall_s", "last_win_rate")})
-        self.done = saved["done"]
+        checkpoint = self.dir.read_checkpoint()
+        self._go_to(checkpoint.point)
+        self.done = checkpoint.done
         if how == "extend":
-            if self.done:  # its last rollout ended the run without an update: redo it under the new length
-                if "before_last" not in saved:
-                    raise TrainError(f"{self.dir.path} finished without the state an extension needs (an "
-                                     f"older checkpoint); train it anew in another --out")
-                self._go_to(saved["before_last"])
+            if checkpoint.before_last is not None:  # its last rollout ended the run without an update: redo it
+                self._go_to(checkpoint.before_last)
                 self.done = False
             self.dir.actor_path.unlink(missing_ok=True)
             atomic_write(self.dir.config_path, self.config_text.encode())
 
-    def record(self, train_row: Row | None, eval_rows: list[Row], wall: float, state: dict[str, Any],
+    def record(self, train_row: Row | None, eval_rows: list[Row], wall: float, state: RunSnapshot,
                done: bool) -> None:
         """Append the iteration's rows, then checkpoint (rows first: a kill between the two redoes
         the iteration, which gives the same rows); a finished run also writes its final actor."""
@@ -191,18 +176,18 @@ class RunFiles:
             train_row["wall_s"] = self.wall_before + wall
             self.train_log.append(train_row)
         self.state, self.done = state, done
-        self.saved = {**self._point(), "wall_s": self.wall_before + wall}
-        checkpoint = {"version": CHECKPOINT_VERSION, "config": self.config_text, **self.saved, "done": done}
-        if done:  # an extension goes on from before the last rollout, which a longer run would update on
-            checkpoint["before_last"] = before
-            save_actor(self.dir.actor_path, self.actor(), episodes=state["counters"]["episodes"])
-        save_checkpoint(self.dir.checkpoint_path, checkpoint)
+        self.saved = replace(self._point(), wall_s=self.wall_before + wall)
+        # an extension goes on from before the last rollout, which a longer run would update on
+        checkpoint = Checkpoint(self.config_text, self.saved, done, before if done else None)
+        if done:
+            save_actor(self.dir.actor_path, self.actor(), episodes=state.counters.episodes)
+        save_archive(self.dir.checkpoint_path, checkpoint.to_dict())
 
     def actor(self) -> Actor:
-        hp = self.hp
-        actor = Actor(OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
+        """The run's actor where it stands (after its first iteration)."""
         assert self.state is not None
-        actor.load_state_dict(self.state["learner"]["components"]["actor"])
+        actor = Actor.from_config(self.hp)
+        actor.load_state_dict(self.state.learner.actor)
         return actor
 
     def result(self, error: str | None = None) -> TrainedRun:
@@ -210,7 +195,7 @@ class RunFiles:
         status = "failed" if error else "done"
         if self.state is None:
             return TrainedRun(self.run, self.dir.path, status, self.counters, None, None, error)
-        return TrainedRun(self.run, self.dir.path, status, self.counters, self.state["learner"], self.actor(), error)
+        return TrainedRun(self.run, self.dir.path, status, self.counters, self.state.learner, self.actor(), error)
 
 
 def tensorboard_writer(logdir: str | None) -> Any:

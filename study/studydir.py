@@ -1,9 +1,11 @@
-"""Reading a study directory: its runs' CSVs and configs, their opponents, and the runs that are damaged.
+"""The study directory: its runs' CSVs and configs, their opponents, and the runs that are damaged.
 
-A study directory holds ``study.toml`` (written by ``duel2d-league sweep``) and, for each
-method (group) and seed, ``<group>/seedNN/eval.csv``; the report needs only those CSV files
-(``study.toml`` and each run's ``config.toml`` add the expected grid and run length). A damaged
-run (agents/rundir.py says what damage is) is kept apart, with what is wrong with it.
+A study directory holds ``study.toml`` (written by ``duel2d-league sweep``, study/grid.py) and, for
+each method (group) and seed, a run directory ``<group>/seedNN/`` (agents/run/rundir.py); the
+report needs only the runs' ``eval.csv`` files (``study.toml`` and each run's ``config.toml`` add
+the expected grid and run length). :func:`load_study` reads it as a :class:`Study`, which the
+report, compare, crossplay and gifs all read. A damaged run (agents/run/rundir.py says what damage
+is) is kept apart, with what is wrong with it.
 """
 
 from __future__ import annotations
@@ -17,12 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from agents.provenance import read_segments
-from agents.rundir import EVAL_FILE, DamagedFileError, RunDir
+from agents.run.provenance import read_segments
+from agents.run.rundir import EVAL_FILE, RunDir
+from agents.run.storage import DamagedFileError
 from agents.vbrs import VBRSConfig
 from duel2d.scripted import SCRIPTED
 from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
-from study.report.text import plural
+from study.text import plural
 
 SEED_DIR = re.compile(r"^seed(\d+)$")
 GIF_DIR = "gifs"   # STUDY/gifs/<method>.gif, written by study.watch, linked by the report
@@ -40,7 +43,7 @@ class RunData:
     path: Path
     columns: dict[str, np.ndarray]
     target: int | None          # training episodes the run was asked for, where known
-    done: bool                  # every evaluation point of the run is there (agents/rundir.py)
+    done: bool                  # every evaluation point of the run is there (agents/run/rundir.py)
     wall_s: float | None = None  # its training time so far, across resumes (train.csv), where known
     opponent: tuple[str, str | None] = ("unknown", None)   # see opponent_of
     config: dict[str, Any] = field(default_factory=dict)   # its config.toml, where it has one

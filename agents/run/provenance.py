@@ -1,4 +1,4 @@
-"""Where and how a run trained: ``provenance.toml`` beside its ``config.toml`` (agents/rundir.py).
+"""Where and how a run trained: ``provenance.toml`` beside its ``config.toml`` (agents/run/rundir.py).
 
 A run's bits depend on more than its config: torch's kernels differ between CPUs (AMX, AVX512-BF16,
 AVX2) and between versions, and a bf16 stack takes one of two paths (agents/stacked.py). A run
@@ -24,13 +24,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.rundir import RunDir, atomic_write
+from agents.run.rundir import RunDir
+from agents.run.storage import atomic_write
 from agents.stacked import bf16_path
 from tomlconfig import toml_value
 
 CPU_FLAGS = ("amx_tile", "avx512_bf16", "avx512f", "avx2")   # those that decide a bf16 run's kernels
 UNKNOWN = "unknown"
-CODE = Path(__file__).resolve().parents[1]   # the checkout the trainer runs from
+CODE = Path(__file__).resolve().parents[2]   # the checkout the trainer runs from (agents/run/ is two below it)
 
 
 @cache
@@ -88,7 +89,7 @@ def read_segments(run_dir: str | Path) -> list[dict[str, Any]]:
 def append_segment(run_dir: str | Path, entry: dict[str, Any]) -> None:
     """Add one segment to the run's provenance.toml, the file written whole (a kill leaves the old one)."""
     segments = [*read_segments(run_dir), entry]
-    text = "# Where and how this run trained, a segment per start or resume (agents/provenance.py)\n"
+    text = "# Where and how this run trained, a segment per start or resume (agents/run/provenance.py)\n"
     for seg in segments:
         text += "\n[[segment]]\n" + "".join(f"{key} = {toml_value(value)}\n" for key, value in seg.items())
     atomic_write(RunDir(run_dir).provenance_path, text.encode())

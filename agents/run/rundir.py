@@ -1,6 +1,6 @@
 """A run directory: the files one training run writes, their formats, and the one place that reads them.
 
-``train-ego`` (agents/train.py, a run's files written by agents/runfiles.py) writes, into its ``--out``:
+``train-ego`` (agents/train.py, a run's files written by agents/run/runfiles.py) writes, into its ``--out``:
 
 - ``config.toml``: the resolved config (agents/methods.py, ``resolved_toml``): the shared keys,
   ``[run]`` (with ``opponent_sha256``, the sha256 of the opponent's weights, "" for a scripted
@@ -17,16 +17,17 @@
   ``env_steps``, ``beta``, the learner's statistics (losses, entropy, approx KL, clip fraction,
   each critic's explained variance, ...: agents/learner.py), ``train_win_rate``,
   ``episode_length`` and ``wall_s``;
-- ``checkpoint.pt``: everything a resume needs, written after every iteration: the run's state
-  (its learner's networks, optimisers and method state in single-run layouts, its generator,
-  its arenas and opponent, its counters), the CSV rows written so far and, for a finished
-  run, the state before its last rollout (which ended the run without the update that a longer
-  run makes, so that a larger ``episodes`` extends the run). Rerunning the same command resumes
-  from it, in any cohort, and gives the same files as an uninterrupted run;
-- ``actor.pt``: the final actor of a finished run, weights only (``league.load_policy`` and
-  ``play --a RUN_DIR`` play it; a published study keeps it);
+- ``checkpoint.pt``: everything a resume needs, written after every iteration, as plain data
+  (agents/run/checkpoint.py): the run's state (its learner's networks, optimisers and method state in
+  single-run layouts, its generator, its arenas and its opponent's state, its counters), the CSV
+  rows written so far and, for a finished run, the state before its last rollout (which ended
+  the run without the update that a longer run makes, so that a larger ``episodes`` extends the
+  run). Rerunning the same command resumes from it, in any cohort, and gives the same files as
+  an uninterrupted run;
+- ``actor.pt``: the final actor of a finished run, weights only (:meth:`RunDir.read_actor` reads
+  it; ``league.load_policy`` and ``play --a RUN_DIR`` play it; a published study keeps it);
 - ``provenance.toml``: where and how it trained, a segment per start or resume (the commit,
-  torch and numpy, the CPU, the bf16 path, the cohort size: agents/provenance.py);
+  torch and numpy, the CPU, the bf16 path, the cohort size: agents/run/provenance.py);
 - ``error.txt``: why a run failed (a non-finite loss, or a refusal under a sweep);
 - ``.run.lock``: held (:class:`DirLock`) by the one process that writes the run.
 
@@ -41,31 +42,30 @@ the rows its checkpoint knows, which cuts that row. Only the sweep, which is abo
 the run, opens the checkpoint to tell; the report does not (see :meth:`RunDir.status`), so to
 the report any row cut short is damage.
 
-Every file is written whole or not at all (a tmp file, then ``os.replace``), so a kill
-never leaves half a file. Checkpoints and opponent files are ``torch.save`` archives: zip
-files that carry a CRC-32 of every member; :func:`load_checkpoint` checks every CRC before
-it unpickles anything, so a flipped byte is refused instead of trained on.
+Every file but the CSVs is written whole or not at all (agents/run/storage.py), so a kill never
+leaves half of it; the CSVs are appended to, a row per evaluation or update, so a kill can leave
+half a row, which is the damage described above. ``checkpoint.pt`` and ``actor.pt`` are checked
+``torch.save`` archives, read weights only (agents/run/storage.py): a flipped byte is refused
+instead of trained on, and a file with pickled code in it is refused instead of run.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import os
-import pickle
 import tomllib
-import zipfile
-from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from filelock import FileLock, Timeout
 
-from agents.config import differing_keys
+from agents.config import TrainConfig, differing_keys
 from agents.networks import Actor
+from agents.run.checkpoint import VERSION as CHECKPOINT_VERSION
+from agents.run.checkpoint import Checkpoint
+from agents.run.storage import DamagedFileError, DirLock, RefusedFileError, RunDirError, load_archive, save_archive
+from duel2d.physics import DuelConfig
 
 CONFIG_FILE, EVAL_FILE, TRAIN_FILE = "config.toml", "eval.csv", "train.csv"
 CHECKPOINT_FILE, ERROR_FILE, LOCK_FILE = "checkpoint.pt", "error.txt", ".run.lock"
@@ -76,95 +76,11 @@ RATE_COLUMNS = ("win_rate", "loss_rate", "draw_rate")
 RATE_SUM_TOLERANCE = 1e-6   # rates of whole-episode counts, printed at full precision: their sums are off by ~1e-16
 
 
-class RunDirError(ValueError):
-    """A run directory, or a file in it, that cannot be used as asked; exit code 2."""
-
-
-class DamagedFileError(RunDirError):
-    """A file that is not what it should be: truncated, emptied, altered or foreign."""
-
-
-class RunBusy(RunDirError):
-    """Another process holds the directory's lock."""
-
-
-# --- whole-file writes and checked reads ----------------------------------------------------
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write a tmp file, then os.replace it: a kill never leaves half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def write_csv(path: Path, columns: Sequence[str], rows: Iterable[dict[str, Any]]) -> Path:
-    """A whole CSV of ``rows`` under a header of ``columns`` (missing cells empty), written atomically."""
-    text = io.StringIO(newline="")
-    writer = csv.DictWriter(text, columns)
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write(path, text.getvalue().encode())
-    return path
-
-
-def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """``torch.save`` into a zip archive with a CRC-32 per member, written atomically."""
-    buffer = io.BytesIO()
-    torch.save(state, buffer)
-    atomic_write(Path(path), buffer.getvalue())
-
-
-def verify_archive(path: Path, remedy: str) -> None:
-    """Refuse a file that is not an intact ``torch.save`` archive (every member's CRC checked)."""
-    try:
-        with zipfile.ZipFile(path) as archive:
-            bad = archive.testzip()
-    except (zipfile.BadZipFile, EOFError, ValueError) as err:
-        raise DamagedFileError(f"{path} is damaged: not a complete torch archive ({err}); {remedy}") from None
-    if bad is not None:
-        raise DamagedFileError(f"{path} is damaged: the checksum of its member {bad!r} does not match its "
-                               f"content; {remedy}")
-
-
-def load_checkpoint(path: Path, *, weights_only: bool, remedy: str | None = None) -> Any:
-    """``torch.load`` of a file that :func:`verify_archive` passed; DamagedFileError otherwise."""
-    path = Path(path)
-    remedy = remedy or f"delete {path.parent} to start that run from nothing"
-    verify_archive(path, remedy)
-    try:
-        return torch.load(path, map_location="cpu", weights_only=weights_only)
-    except pickle.UnpicklingError as err:  # weights-only loading met a global: code, not data
-        raise DamagedFileError(f"{path}: refused: it holds pickled objects other than tensors and plain values, "
-                               f"which could run code ({str(err).splitlines()[-1].strip()[:200]})") from None
-    except Exception as err:  # an intact archive that torch still cannot read: not ours
-        raise DamagedFileError(f"{path} is not readable ({type(err).__name__}: {str(err).splitlines()[0]}); "
-                               f"{remedy}") from None
-
-
 def save_actor(path: Path, actor: Actor, *, episodes: int) -> None:
     """A finished run's actor, weights only (plain tensors and values, safe to load anywhere), checksummed
     like every archive here: ``format``, ``network`` (the actor's layout), ``state_dict``, ``episodes``."""
-    save_checkpoint(path, {"format": ACTOR_FORMAT, "network": actor.layout(), "episodes": episodes,
+    save_archive(path, {"format": ACTOR_FORMAT, "network": actor.layout(), "episodes": episodes,
                            "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()}})
-
-
-class DirLock:
-    """An exclusive lock of a directory (``filelock``: ``flock`` on POSIX, released when its holder
-    dies), taken without waiting: :class:`RunBusy` if another holds it."""
-
-    def __init__(self, path: Path, what: str):
-        self.lock, self.what = FileLock(path, timeout=0), what
-
-    def __enter__(self) -> DirLock:
-        try:
-            self.lock.acquire()
-        except Timeout:
-            raise RunBusy(f"{self.what} is in use by another process ({self.lock.lock_file} is locked); wait for it "
-                          f"to finish, or stop it") from None
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.lock.release()
 
 
 def resume_differences(stored: dict[str, Any], requested: dict[str, Any]) -> tuple[list[str], bool]:
@@ -183,6 +99,16 @@ def resume_differences(stored: dict[str, Any], requested: dict[str, Any]) -> tup
 
 
 # --- reading a run -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunActor:
+    """A run's trained actor (:meth:`RunDir.read_actor`): the network (its layout: ``actor.layout()``),
+    the training episodes behind it and the arena that it trained in."""
+
+    actor: Actor
+    episodes: int
+    arena: DuelConfig
+
 
 @dataclass(frozen=True)
 class RunStatus:
@@ -337,16 +263,64 @@ class RunDir:
             raise DamagedFileError(f"{self.train_path}: iterations are not 1, 2, ... in order (a repeated row?)")
         return columns
 
+    def read_checkpoint(self) -> Checkpoint:
+        """The run's checkpoint (agents/run/checkpoint.py), read weights-only (nothing in it runs);
+        DamagedFileError for one that is damaged, refused or of another layout."""
+        remedy = f"delete {self.path} to start that run from nothing"
+        try:
+            saved = load_archive(self.checkpoint_path, remedy)
+        except RefusedFileError as err:
+            raise RefusedFileError(f"{err} (a checkpoint written before version {CHECKPOINT_VERSION} pickled the "
+                                   f"run's opponent: finish that run with the code that wrote it)") from None
+        try:
+            return Checkpoint.from_dict(saved)
+        except ValueError as err:
+            raise DamagedFileError(f"{self.checkpoint_path}: not a checkpoint this code resumes ({err}); {remedy}"
+                                   ) from None
+
     def resume_rows(self) -> tuple[int, int]:
         """(eval.csv rows, train.csv rows) that a resume from the checkpoint keeps; DamagedFileError
-        for a checkpoint that is damaged or holds no such counts."""
-        saved = load_checkpoint(self.checkpoint_path, weights_only=False)
-        eval_rows, train_rows = (saved.get("eval_rows"), saved.get("train_rows")) if isinstance(saved, dict) else (
-            None, None)
-        if not (isinstance(eval_rows, int) and isinstance(train_rows, int) and min(eval_rows, train_rows) >= 0):
-            raise DamagedFileError(f"{self.checkpoint_path}: no row counts of eval.csv and train.csv; delete "
-                                   f"{self.path} to start that run from nothing")
-        return eval_rows, train_rows
+        for a checkpoint that does not read."""
+        point = self.read_checkpoint().point
+        return point.eval_rows, point.train_rows
+
+    def read_actor(self) -> RunActor:
+        """The run's trained actor: a finished run's ``actor.pt``, else its checkpoint's (where training
+        stands), with the arena of its ``config.toml``. RunDirError for a directory that has neither
+        file or no config, DamagedFileError for a file that does not read."""
+        if not self.config_path.is_file():
+            raise RunDirError(f"{self.path}: not a train-ego run directory (no {CONFIG_FILE})")
+        config = self.read_config()
+        try:
+            arena = DuelConfig.from_dict(config.get("env", {}))
+        except ValueError as err:
+            raise DamagedFileError(f"{self.config_path}: its [env] is not an arena here ({err})") from None
+        layout: Any   # as read from the file: checked by building the network
+        weights: Any
+        episodes: Any
+        if self.actor_path.is_file():
+            path = self.actor_path
+            saved = load_archive(path, "train the run again, or delete the file to play its checkpoint")
+            if not isinstance(saved, dict) or saved.get("format") != ACTOR_FORMAT:
+                raise DamagedFileError(f"{path}: not a run's actor file (no format tag {ACTOR_FORMAT!r})")
+            layout, weights, episodes = (saved.get(key) for key in ("network", "state_dict", "episodes"))
+        elif self.checkpoint_path.is_file():
+            path, run = self.checkpoint_path, self.read_checkpoint().point.run
+            if run is None:
+                raise DamagedFileError(f"{path}: holds no trained actor yet")
+            try:
+                hp = TrainConfig.from_dict({k: v for k, v in config.items() if not isinstance(v, dict)})
+            except ValueError as err:
+                raise DamagedFileError(f"{self.config_path}: {err}") from None
+            layout, weights, episodes = Actor.from_config(hp).layout(), run.learner.actor, run.counters.episodes
+        else:
+            raise RunDirError(f"{self.path}: not a train-ego run directory (no {ACTOR_FILE} or {CHECKPOINT_FILE})")
+        try:
+            actor = Actor(**layout)
+            actor.load_state_dict(weights)
+            return RunActor(actor.eval(), int(episodes), arena)
+        except (TypeError, ValueError, RuntimeError, KeyError) as err:
+            raise DamagedFileError(f"{path}: its network does not load: {err}") from None
 
     def status(self, config_text: str | None = None, *, episodes: int | None = None,
                eval_every: int | None = None) -> RunStatus:
@@ -355,9 +329,9 @@ class RunDir:
         unknown length counts as done.
 
         With ``config_text`` (a sweep, about to resume the run) and a checkpoint, the checkpoint
-        is opened, as the resume will open it: a row the resume cuts is no damage, and CSVs with
-        fewer rows than the checkpoint knows are. Without (the report), the checkpoint is never
-        opened: a published study has none, and it is a pickle, which could run code.
+        is read (weights only, as the resume reads it): a row the resume cuts is no damage, and CSVs
+        with fewer rows than the checkpoint knows are. Without (the report), the checkpoint is never
+        opened: a published study has none.
         """
         if not self.config_path.exists() and not self.eval_path.exists():
             return RunStatus("new")
@@ -383,17 +357,3 @@ class RunDir:
                     return RunStatus("damaged", note=f"{path} has {have} rows, its checkpoint expects {known}")
         done = not extends and found.size > 0 and (planned is None or found.size == planned.size)
         return RunStatus("done" if done else "partial", int(found[-1]) if found.size else 0)
-
-
-def writable_dir(path: str | Path) -> Path:
-    """``path`` as a directory this process can write (made if missing); RunDirError in one line if not."""
-    path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise RunDirError(f"cannot write to {path}: it exists and is not a directory") from None
-    except OSError as err:
-        raise RunDirError(f"cannot write to {path}: {err.strerror or err}") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise RunDirError(f"cannot write to {path}: not writable (read-only file system or no permission)")
-    return path
