@@ -6,9 +6,10 @@
   ``compare`` of the two studies it names.
 - A hardening arm's rounds.csv is its exploiters' evaluations and its B files, every column of it.
 - A study's opponent is named by the sha256 of its weights, in study.toml and in every run's config.
-- The README's figures of the hard study, its opponent's tournament and its judges are those of the
-  reports and data they quote; where the README gives a number no report prints (a paired interval),
-  it is computed again here from the same data.
+- The figures that the README and the study pages of the documentation (docs/studies/) give of the
+  hard study, its opponent's tournament and its judges, and the README's verdicts of every study, are
+  those of the reports and data they quote; where a page gives a number no report prints (a paired
+  interval), it is computed again here from the same data.
 """
 
 from __future__ import annotations
@@ -31,12 +32,14 @@ from league.policy import load_opponent, load_policy
 from study import stats
 from study.crossplay import CSV_FILE, field_rates, read_played
 from study.report import write_report
-from study.report.load import Study, load_study
 from study.report.tables import BASELINE, final_rates
+from study.studydir import Study, load_study
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "results"
 README = ROOT / "README.md"
+HARD_PAGE = ROOT / "docs" / "studies" / "hard.md"   # the hard study and its opponent, docs/studies/hard.md
+PAGES = [README, *sorted((ROOT / "docs").rglob("*.md"))]   # every text that may quote a published number
 HARD = RESULTS / "hard"
 OPPONENTS = HARD / "opponent"
 STUDIES = sorted(p.parent for p in RESULTS.glob("**/study.toml") if (p.parent / "REPORT.md").exists())
@@ -82,7 +85,7 @@ def matched(pattern: str, text: str) -> tuple[str, ...]:
 
 def flat(text: str) -> str:
     """Markdown prose with its line breaks and indentation folded into single spaces, so a pattern
-    matches a sentence wherever the README wraps it."""
+    matches a sentence wherever a page wraps it."""
     return " ".join(text.split())
 
 
@@ -95,7 +98,7 @@ def claims(pattern: str, text: str) -> list[tuple[str, ...]]:
 
 
 def assert_reads(claimed: str, value: float, what: object) -> None:
-    """``claimed``, a decimal as the README writes it, is ``value`` to as many decimals (1e-9 spare for the
+    """``claimed``, a decimal as a page writes it, is ``value`` to as many decimals (1e-9 spare for the
     float error of a value half-way between two)."""
     decimals = len(claimed.partition(".")[2])
     assert abs(float(claimed) - value) <= 0.5 * 10.0 ** -decimals + 1e-9, f"{what}: written {claimed}, source {value!r}"
@@ -106,11 +109,13 @@ def assert_all_read(claimed: Iterable[str], values: Iterable[float], what: objec
         assert_reads(one, value, what)
 
 
-def readme_section(heading: str) -> str:
-    """The README's section under ``heading`` (a heading line's start), up to the next heading."""
-    text = README.read_text()
+def page_section(heading: str, page: Path = HARD_PAGE) -> str:
+    """The section of a markdown page under ``heading`` (a heading line's start, ``## ...``), up to the next
+    heading of its level or above; its subsections are part of it."""
+    text = page.read_text()
     start = text.index(heading)
-    end = re.search(r"\n#{2,3} ", text[start + len(heading):])
+    level = len(heading) - len(heading.lstrip("#"))
+    end = re.search(rf"\n#{{1,{level}}} ", text[start + len(heading):])
     return text[start:start + len(heading) + end.start()] if end else text[start:]
 
 
@@ -183,6 +188,7 @@ def test_a_published_crossplay_is_its_csv_and_the_command_it_names(path, tmp_pat
 
     from study import crossplay as crossplay_module
     from study.crossplay import crossplay
+    from study.report.crossplay import write_crossplay
 
     with (path.parent / CSV_FILE).open(newline="") as fh:
         played = {row["group"] for row in csv.DictReader(fh)}
@@ -204,9 +210,9 @@ def test_a_published_crossplay_is_its_csv_and_the_command_it_names(path, tmp_pat
     result = crossplay(command[2], field, out=out, scripted="--no-scripted" not in command,
                        episodes=int(command[command.index("--episodes") + 1]),
                        seed=int(command[command.index("--seed") + 1]))
-    assert result["reused"] == len(result["rows"])
+    assert result.reused == len(result.rows)
     assert (out / CSV_FILE).read_bytes() == (path.parent / CSV_FILE).read_bytes()
-    assert result["text"] == committed
+    assert write_crossplay(result) == committed
 
 
 # --- the hardening rounds ----------------------------------------------------------------------------
@@ -300,11 +306,11 @@ def test_the_hardening_rounds_evaluations_are_whole_games_that_agree_across_arms
         assert all(rates == found[0][1] for _, rates in found), found
 
 
-def test_the_readme_rounds_table_is_the_rounds_csv():
-    """The README's table of the two arms' rounds: each arm's exploiters' mean final win rate (min-max),
+def test_the_hard_study_page_rounds_table_is_the_rounds_csv():
+    """The hard study page's table of the two arms' rounds: each arm's exploiters' mean final win rate (min-max),
     and the uniform B_k's win and loss rates against the start and the scripted partners."""
     uniform, pfsp = rounds(OPPONENTS / "uniform"), rounds(OPPONENTS / "pfsp")
-    rows = table(readme_section("### The hardened opponent"), "round k")
+    rows = table(page_section(HARDENED_HEADING), "round k")
     assert [int(row["round k"].split()[0]) for row in rows] == list(range(len(uniform)))
     exploiter_columns = ("exploiter_win_rate", "exploiter_win_min", "exploiter_win_max")
 
@@ -369,7 +375,7 @@ def test_a_study_names_its_opponent_by_the_weights_it_trained_against(study):
     """Every run's config.toml names study.toml's opponent and its sha256. A study that publishes its
     opponent (the file lies in the study's directory: the paper study's, the hard study's) holds exactly
     those weights there; any other study's are those of a committed opponent file (a gate ran against a
-    path that was later given the next candidate, README)."""
+    path that was later given the next candidate, docs/studies/hard.md)."""
     meta = tomllib.loads((study / "study.toml").read_text())
     configs = sorted(study.glob("*/seed*/config.toml"))
     assert configs
@@ -384,9 +390,10 @@ def test_a_study_names_its_opponent_by_the_weights_it_trained_against(study):
         assert holds_it or meta["opponent_sha256"] in committed_opponents(), f"{study}: no committed file holds it"
 
 
-# --- the README on the hard study --------------------------------------------------------------------
+# --- the hard study's page (docs/studies/hard.md) -------------------------------------------------
 
-HARD_HEADING = "### The hard study (`results/hard/`)"
+HARD_HEADING = "## The results so far"          # docs/studies/hard.md: the study's groups as they come in
+HARDENED_HEADING = "## The hardened opponent"   # docs/studies/hard.md: its opponent's rounds, judges, tournament
 
 
 def hard_report() -> dict[str, str]:
@@ -405,8 +412,8 @@ def field_rates_by_run() -> dict[str, dict[str, dict[int, float]]]:
     return field_rates(rows, sorted({row.group for row in rows}))
 
 
-def test_the_readme_hard_study_table_is_its_reports():
-    """Every row of the README's table of the hard study: Tables 2 and 3 of REPORT.md, the final loss rate
+def test_the_hard_study_page_table_is_its_reports():
+    """Every row of the hard study page's table of its results: Tables 2 and 3 of REPORT.md, the final loss rate
     (from the runs' eval.csv: the report has no table of it), Table 5's draw rate, and CROSSPLAY.md's
     field rates with their p."""
     report, crossplay = hard_report(), crossplay_report()
@@ -418,7 +425,7 @@ def test_the_readme_hard_study_table_is_its_reports():
     field = {rate: (by_method(table(crossplay[f"## Field {rate}"], "method")),
                     by_method(table(crossplay[f"## Field {rate}: each method against `{BASELINE}`"], "method")))
              for rate in ("win rate", "loss rate")}
-    rows = by_method(table(readme_section(HARD_HEADING), "method"))
+    rows = by_method(table(page_section(HARD_HEADING), "method"))
     assert BASELINE in rows
     for method, row in rows.items():
         assert row["final win rate [95% t]"] == f"{summary[method]['mean']} {summary[method]['95% t-interval']}"
@@ -442,7 +449,7 @@ def test_the_readme_hard_study_table_is_its_reports():
 
 
 def method_bullets(text: str) -> dict[str, str]:
-    """A README section's bullets that open with a method's name in bold (``**PBRS ...**``), by method."""
+    """A page section's bullets that open with a method's name in bold (``**PBRS ...**``), by method."""
     found = {}
     for bullet in flat(text).split(" - **")[1:]:
         method = bullet.split()[0].lower()
@@ -451,13 +458,13 @@ def method_bullets(text: str) -> dict[str, str]:
     return found
 
 
-def test_the_readme_hard_study_prose_is_its_reports_and_data():
+def test_the_hard_study_page_prose_is_its_reports_and_data():
     """The hard study's bullets: PPO's own final rates; each method's difference to ``ppo`` with the 95% t
     interval of its seed-paired differences (from the runs' eval.csv) and Table 3's p, and the whole-run
     win rate (Table 4) and draw rate (Table 5) against ``ppo``'s; cross-play's field (the players every
     run played, those left out) and each method's field rates against ``ppo``'s with their paired
     interval (from crossplay.csv) and CROSSPLAY.md's p; the report's wall times."""
-    text = flat(readme_section(HARD_HEADING))
+    text = flat(page_section(HARD_HEADING))
     report, crossplay = hard_report(), crossplay_report()
     win, loss, draw = (finals(HARD, rate) for rate in RATES)
     against = by_method(table(section(report, "## Table 3:"), "method"))
@@ -469,7 +476,7 @@ def test_the_readme_hard_study_prose_is_its_reports_and_data():
                     (mean(win[BASELINE]), mean(finals(RESULTS / "paper")[BASELINE]), mean(loss[BASELINE]),
                      mean(draw[BASELINE])), "PPO's final win rate, the paper study's, PPO's loss and draw rates")
 
-    bullets = method_bullets(readme_section(HARD_HEADING))
+    bullets = method_bullets(page_section(HARD_HEADING))
     assert bullets
     against_ppo = {"whole-run mean win rate": ("## Table 4", "mean win rate, whole run"),
                    "draws less": ("## Table 5", "final draw rate")}
@@ -510,11 +517,12 @@ def test_the_readme_hard_study_prose_is_its_reports_and_data():
         assert time == wall[method]["wall time of its slowest run"], method
 
 
-def test_the_readme_quotes_the_hard_ppo_group_as_published():
-    """Wherever else the README gives the hard study's ``ppo`` group (the summary at its top, the gate):
+def test_the_pages_quote_the_hard_ppo_group_as_published():
+    """Wherever else the README and the documentation give the hard study's ``ppo`` group (the README's
+    summary at its top, the gate on the hard study's page):
     its mean, interval, SD and seeds' final win rates, its loss and draw rates, and the figures it is set
     beside (the gate against B_2 alone, the paper study's ``ppo``)."""
-    text = flat(README.read_text())
+    text = flat("\n".join(page.read_text() for page in PAGES))
     win, loss, draw = (finals(HARD, rate) for rate in RATES)
     seeds = sorted(win[BASELINE])
     summary = stats.summarize([win[BASELINE][seed] for seed in seeds])
@@ -536,9 +544,9 @@ def test_the_readme_quotes_the_hard_ppo_group_as_published():
                     "the gate against B_2 alone: loss, draw rate")
 
 
-# --- the README on the hardened opponent: its tournament and its judges ------------------------------
+# --- the hard study's page on the hardened opponent: its tournament and its judges ------------------
 
-def test_the_readme_tournament_is_its_payoff_and_ratings():
+def test_the_hard_study_page_tournament_is_its_payoff_and_ratings():
     """The tournament's size, the ratings and ranks it names, and the games of B_2 and the strong B_1
     against the stage-3 opponent and each other, as payoff.csv (row's win rate against column: a loss of
     the row is the column's win) and ratings.csv give them."""
@@ -547,7 +555,7 @@ def test_the_readme_tournament_is_its_payoff_and_ratings():
         payoff = {row["player"]: row for row in csv.DictReader(fh)}
     with (tournament / "ratings.csv").open(newline="") as fh:
         ratings = {row["player"]: row for row in csv.DictReader(fh)}
-    text = flat(readme_section("### The hardened opponent"))
+    text = flat(page_section(HARDENED_HEADING))
 
     def plays(player: str, other: str, won: str, lost: str) -> None:
         assert_reads(won, float(payoff[player][other]), (player, "wins against", other))
@@ -571,7 +579,7 @@ def test_the_readme_tournament_is_its_payoff_and_ratings():
     plays("strong/b_01", "b_02", won, lost)
 
 
-JUDGED_EPISODES = 8000   # the README's judges: fresh PPO over 8,000 episodes against each B
+JUDGED_EPISODES = 8000   # the hard study page's judges: fresh PPO over 8,000 episodes against each B
 
 
 def judged(root: Path, seeds: list[int]) -> dict[str, dict[int, float]]:
@@ -583,7 +591,7 @@ def judged(root: Path, seeds: list[int]) -> dict[str, dict[int, float]]:
 
 @functools.cache
 def judges() -> dict[str, dict[str, dict[int, float]]]:
-    """The README's names of the judged opponents -> their judges' final rates: fresh PPO against each B
+    """The hard study page's names of the judged opponents -> their judges' final rates: fresh PPO against each B
     (the judge whose study.toml names the B's weights), and for the start the paper study's ``ppo`` runs
     (whose opponent it is) over as many episodes."""
     metas = {path.parent: tomllib.loads(path.read_text()) for path in (OPPONENTS / "judge").glob("*/study.toml")}
@@ -598,11 +606,11 @@ def judges() -> dict[str, dict[str, dict[int, float]]]:
     return {**found, "the start": found["B_0"]}
 
 
-def test_the_readme_judges_table_and_comparisons_are_their_runs():
-    """The README's table of the judges is their runs' eval.csv, seed by seed; each seed-paired comparison
+def test_the_hard_study_page_judges_table_and_comparisons_are_their_runs():
+    """The hard study page's table of the judges is their runs' eval.csv, seed by seed; each seed-paired comparison
     it draws is the mean difference of those runs with its 95% t interval; and the least Wilcoxon p of
     that many pairs is what it says."""
-    hardened = readme_section("### The hardened opponent")
+    hardened = page_section(HARDENED_HEADING)
     found = judges()
     rows = table(hardened, "opponent")
     assert len(rows) == len(found) - 1   # "the start" is B_0's second name
@@ -623,3 +631,102 @@ def test_the_readme_judges_table_and_comparisons_are_their_runs():
     assert int(pairs) == len(found["B_0"]["win_rate"])
     assert_reads(least, stats.paired_test(np.arange(1.0, int(pairs) + 1), np.zeros(int(pairs))).p_value,
                  "the least p of a two-sided Wilcoxon test")
+
+
+# --- the verdicts: the README's bullets and the study pages' opening paragraphs ----------------------
+
+STUDY_PAGES = ROOT / "docs" / "studies"
+
+
+def verdicts(page: str) -> list[str]:
+    """A study's verdicts as the pages state them: the README's bullet that links the study's page, and
+    the page's text before its first section."""
+    found = page_section("## What the studies found", README)
+    [bullet] = [b for b in flat(found).split(" - **")[1:] if f"](docs/studies/{page})" in b]
+    lead = (STUDY_PAGES / page).read_text().split("\n## ", 1)[0]
+    return [bullet, flat(lead)]
+
+
+def finals_upto(root: Path, group: str, episodes: int) -> dict[int, float]:
+    """Seed -> the final win rate of a run of ``group`` over its first ``episodes`` episodes."""
+    runs = study_data(root).runs[group]
+    return {seed: stats.final_value(run.columns["win_rate"][run.episodes <= episodes]) for seed, run in runs.items()}
+
+
+def test_the_hard_study_verdicts_are_its_runs():
+    """PPO's final win rate and interval, and the seed-paired difference from it, with its interval, of every
+    other group whose runs of all the study's seeds have finished (a group still training is not named)."""
+    win = finals(HARD)
+    seeds = tomllib.loads((HARD / "study.toml").read_text())["seeds"]
+    complete = sorted(group for group in win if group != BASELINE and set(seeds) <= set(win[group]))
+    summary = stats.summarize([win[BASELINE][seed] for seed in sorted(win[BASELINE])])
+    for text in verdicts("hard.md"):
+        [claimed] = claims(rf"PPO ends at ({NUMBER}) \[({NUMBER}), ({NUMBER})\]", text)
+        assert_all_read(claimed, (summary.mean, summary.ci_low, summary.ci_high), "ppo's final win rate")
+        quoted = claims(rf"`([^`]+)` {INTERVAL}", text)
+        assert sorted(group for group, *_ in quoted) == complete
+        for group, *interval in quoted:
+            assert_all_read(interval, paired(win[group], win[BASELINE]), (group, "against ppo"))
+
+
+def test_the_paper_study_verdicts_are_its_runs():
+    win = finals(RESULTS / "paper")
+    difference = paired(win["vbrs"], win[BASELINE])
+    seeds = sorted(win[BASELINE])
+    p = stats.paired_test([win["vbrs"][s] for s in seeds], [win[BASELINE][s] for s in seeds]).p_value
+    readme, page = verdicts("paper.md")
+    [interval] = claims(rf"Dynamic VBRS against PPO {INTERVAL}", readme)
+    assert_all_read(interval, difference, "vbrs against ppo")
+    [(ppo,)] = claims(rf"PPO already wins ({NUMBER}) of its final games", readme)
+    assert_reads(ppo, mean(win[BASELINE]), "ppo's final win rate")
+    for text in (page, flat(README.read_text().split("\n## ", 1)[0])):
+        [(bound, vbrs, ppo, claimed_p, low, high)] = claims(
+            rf"no better than PPO by more than ({NUMBER}) \(final win rates ({NUMBER}) against ({NUMBER}), "
+            rf"p = ({NUMBER}); the seed-paired difference's 95% interval is \[({NUMBER}), ({NUMBER})\]\)", text)
+        assert_all_read((vbrs, ppo, claimed_p, low, high),
+                        (mean(win["vbrs"]), mean(win[BASELINE]), p, *difference[1:]), "the paper study's verdict")
+        assert bound == high.lstrip("+"), "the bound is the interval's upper end"
+
+
+def test_the_misalignment_verdicts_are_its_runs():
+    """At x5 and x25: PPO's and VBRS's final win rates, VBRS's seed-paired difference with its interval and
+    p; PPO's at x1, the paper study's runs over the same 6,000 episodes."""
+    x5, x25 = (finals(RESULTS / "misalignment" / scale) for scale in ("x5", "x25"))
+    x1 = mean(finals_upto(RESULTS / "paper", BASELINE, 6000))
+    readme, page = verdicts("misalignment.md")
+    [(ppo, baseline)] = claims(rf"final win rate ({NUMBER}), from ({NUMBER})\)", readme)
+    assert_all_read((ppo, baseline), (mean(x5[BASELINE]), x1), "ppo at x5 and x1")
+    [(*at_x5, d25, low25, high25)] = claims(rf"`vbrs` {INTERVAL} against PPO at x5, {INTERVAL} at x25", readme)
+    assert_all_read(at_x5, paired(x5["vbrs"], x5[BASELINE]), "vbrs against ppo at x5")
+    assert_all_read((d25, low25, high25), paired(x25["vbrs"], x25[BASELINE]), "vbrs against ppo at x25")
+    seeds = sorted(x5[BASELINE])
+    p = stats.paired_test([x5["vbrs"][s] for s in seeds], [x5[BASELINE][s] for s in seeds]).p_value
+    [claimed] = claims(rf"falls from ({NUMBER}) to ({NUMBER}) and VBRS's is ({NUMBER}) \(seed-paired difference "
+                       rf"({NUMBER}), Wilcoxon p = ({NUMBER})", page)
+    assert_all_read(claimed, (x1, mean(x5[BASELINE]), mean(x5["vbrs"]), paired(x5["vbrs"], x5[BASELINE])[0], p),
+                    "the misalignment page's verdict")
+    [claimed] = claims(rf"at x25 both have given up winning \(({NUMBER}) and ({NUMBER})\)", page)
+    assert_all_read(claimed, (mean(x25[BASELINE]), mean(x25["vbrs"])), "x25's final win rates")
+
+
+def test_the_precision_verdicts_are_its_runs():
+    fp32, bf16 = (finals(RESULTS / "precision" / precision) for precision in ("fp32", "bf16"))
+    for text in verdicts("precision.md"):
+        quoted = claims(rf"`([^`]+)` {INTERVAL}", text)
+        assert sorted(group for group, *_ in quoted) == sorted(fp32)
+        for group, *interval in quoted:
+            assert_all_read(interval, paired(bf16[group], fp32[group]), (group, "bf16 - fp32"))
+
+
+def test_the_bf16_paths_verdicts_are_their_runs():
+    """Pooled over every (group, seed) pair: the mean difference of final win rate, fp32 path - native."""
+    native, fp32 = (finals(RESULTS / "bf16-paths" / path) for path in ("native", "fp32"))
+    differences = [fp32[group][seed] - native[group][seed] for group in native for seed in sorted(native[group])]
+    pooled = (float(np.mean(differences)), *stats.t_interval(differences))
+    readme, page = verdicts("bf16-paths.md")
+    [claimed] = claims(rf"pooled over (\d+) pairs: {INTERVAL}\)", readme)
+    [(mean_claim, low, high, pairs)] = claims(
+        rf"pooled mean difference of ({NUMBER}), 95% CI \[({NUMBER}), ({NUMBER})\] over (\d+) pairs", page)
+    for count, *interval in (claimed, (pairs, mean_claim, low, high)):
+        assert int(count) == len(differences)
+        assert_all_read(interval, pooled, "the bf16 paths, pooled")
