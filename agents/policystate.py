@@ -72,9 +72,14 @@ def _state(value: Any) -> Any:
     return policy_state(value)
 
 
+def _kept_attributes(policy: object) -> dict[str, Any]:
+    """The attributes of ``policy`` that its state keeps, by name, in sorted order."""
+    return {name: value for name, value in sorted(vars(policy).items()) if _kept(value)}
+
+
 def policy_state(policy: object) -> dict[str, Any]:
     """What playing has changed in ``policy`` (the module docstring), by attribute name, as plain data."""
-    return {name: _state(value) for name, value in vars(policy).items() if _kept(value)}
+    return {name: _state(value) for name, value in _kept_attributes(policy).items()}
 
 
 def _load(value: Any, state: Any, where: str) -> Any:
@@ -102,9 +107,10 @@ def _load(value: Any, state: Any, where: str) -> Any:
 def load_policy_state(policy: object, state: Any, where: str = "opponent") -> None:
     """Set ``policy``, built as the one :func:`policy_state` read, to that state; ValueError for the state
     of another kind of policy."""
-    mine = sorted(name for name, value in vars(policy).items() if _kept(value))
-    if not isinstance(state, dict) or sorted(state) != mine:
+    kept = _kept_attributes(policy)
+    if not isinstance(state, dict) or sorted(state) != list(kept):
         found = sorted(state) if isinstance(state, dict) else type(state).__name__
-        raise ValueError(f"{where}: the state of a policy with {found}, not this {type(policy).__name__}'s {mine}")
-    for name in mine:
-        setattr(policy, name, _load(getattr(policy, name), state[name], f"{where}.{name}"))
+        raise ValueError(f"{where}: the state of a policy with {found}, not this {type(policy).__name__}'s "
+                         f"{list(kept)}")
+    for name, value in kept.items():
+        setattr(policy, name, _load(value, state[name], f"{where}.{name}"))

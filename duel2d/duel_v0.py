@@ -229,12 +229,16 @@ class DuelEnv(ParallelEnv):
             placed["headings"][i] = [hx / norm, hy / norm]
         return placed
 
-    def step(self, actions: dict[str, Any]):
+    def _check_step_call(self, actions: Any) -> None:
+        """Refuse a step with no live agents or with actions that are not a mapping of agent to action."""
         if not self.agents:
             raise ValueError("step() called with no live agents: the episode has ended (or never began); "
                              "call reset() first")
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+
+    def step(self, actions: dict[str, Any]):
+        self._check_step_call(actions)
         if len(actions) != 2 or "a" not in actions or "b" not in actions:
             _check_action_keys(actions)
         # Both actions are checked before anything moves: a refused step leaves the state as it was.

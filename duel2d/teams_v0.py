@@ -64,7 +64,6 @@ Every constant and formula is fixed by ``docs/model.md`` §1 and §5; the dynami
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -130,11 +129,7 @@ class TeamEnv(DuelEnv):
         return self._team_infos(self.agents, self._view, zeros, zeros, zeros.astype(bool), [_NONE] * len(self.agents))
 
     def step(self, actions: dict[str, Any]):
-        if not self.agents:
-            raise ValueError("step() called with no live agents: the episode has ended (or never began); "
-                             "call reset() first")
-        if not isinstance(actions, Mapping):
-            raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
+        self._check_step_call(actions)
         for agent in actions:
             if agent not in self._index:
                 raise ValueError(f"action for unknown agent {agent!r}; agents are {self.possible_agents}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 import duel2d  # noqa: F401  (registers duel2d/duel-v0 and duel2d/Ego-v0)
 from duel2d import duel_v0
@@ -70,3 +71,25 @@ def expected_shaping(cos_self, cos_opp, d):
     r_ang = (cos_self - cos_opp) / 2.0
     w = math.exp(-((d - D_SAFE) ** 2) / (2.0 * SIGMA ** 2))
     return K_ANG * r_ang + K_DIST * w * r_ang
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Tiny networks on 2 shared cores run faster on one thread; the count is restored after."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def ray_local():
+    """A local Ray on one CPU for an RLlib test; skips where the ``rllib`` extra is not installed."""
+    reason = "RLlib is in the rllib extra, not in test: pip install -e '.[test,rllib]'"
+    ray = pytest.importorskip("ray", reason=reason)
+    pytest.importorskip("ray.rllib", reason=reason)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()

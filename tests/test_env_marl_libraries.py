@@ -18,17 +18,6 @@ from duel2d import ACT_DIM, OBS_DIM, DuelConfig, Outcome, duel_v0
 TEN_STEPS = DuelConfig(max_cycles=10)
 
 
-@pytest.fixture
-def one_torch_thread():
-    """Tiny networks on 2 shared cores run faster on one thread; the count is restored after."""
-    import torch
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 # --- Tianshou -------------------------------------------------------------------------------
 
 def tianshou_ppo(env):
@@ -95,16 +84,6 @@ def test_tianshou_ppo_trains_and_reads_one_seats_return(one_torch_thread):
 
 
 # --- RLlib ----------------------------------------------------------------------------------
-
-@pytest.fixture
-def ray_local():
-    reason = "RLlib is in the rllib extra, not in test: pip install -e '.[test,rllib]'"
-    ray = pytest.importorskip("ray", reason=reason)
-    pytest.importorskip("ray.rllib", reason=reason)
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
-    yield
-    ray.shutdown()
-
 
 def test_rllib_ppo_trains_and_reports_per_seat_returns(ray_local, one_torch_thread):
     from ray.rllib.algorithms.ppo import PPOConfig

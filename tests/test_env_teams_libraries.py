@@ -24,17 +24,6 @@ from duel2d import DuelConfig, Outcome, TeamLayout, teams_v0
 TEN_STEPS = DuelConfig(max_cycles=10)
 
 
-@pytest.fixture
-def one_torch_thread():
-    """Tiny networks on 2 shared cores run faster on one thread; the count is restored after."""
-    import torch
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 class BlackDeath(BaseParallelWrapper):
     """SuperSuit's ``black_death_v3`` with its episode end fixed: an eliminated agent stays in ``agents``,
     observing zeros with reward 0 (and empty infos), until the env's episode ends, which it reports to every
@@ -107,16 +96,6 @@ def test_torchrl_groups_by_team_and_rolls_out_across_eliminations():
 
 
 # --- RLlib: multi-agent PPO, one policy per team ---------------------------------------------------------------
-
-@pytest.fixture
-def ray_local():
-    reason = "RLlib is in the rllib extra, not in test: pip install -e '.[test,rllib]'"
-    ray = pytest.importorskip("ray", reason=reason)
-    pytest.importorskip("ray.rllib", reason=reason)
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
-    yield
-    ray.shutdown()
-
 
 def test_rllib_multi_agent_ppo_with_one_policy_per_team(ray_local, one_torch_thread):
     from ray.rllib.algorithms.ppo import PPOConfig
