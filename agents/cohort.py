@@ -10,6 +10,10 @@ episodes call for (agents/evaluation.py; all of the iteration's in one batch), t
 every run that is not over. A run is over when its finished episodes reach its ``episodes``
 (its last rollout has no update) or when a loss of its update is not finite (it failed).
 
+What a cohort of another game builds in its own way is a method of its own: the opponent's factory,
+the learner, the collector and the evaluation (agents/teams.py's :class:`agents.teams.TeamCohort`
+trains team a of the team duels so).
+
 Run r draws only from its own generator and arenas, and its networks compute its rows alone,
 so its numbers are those it gets trained alone; :meth:`Cohort.run_state` is everything it needs
 to go on exactly, in any cohort. All runs must stand at the same iteration (Adam's step count
@@ -28,7 +32,7 @@ import torch
 
 from agents.config import TrainConfig
 from agents.evaluation import evaluate_together
-from agents.learner import LearnerState
+from agents.learner import Learner, LearnerState
 from agents.methods import RunSpec, make_learner
 from agents.networks import Actor
 from agents.opponents import opponent_factory
@@ -69,15 +73,37 @@ class Cohort:
         if len({(run.method, run.seat) for run in runs}) != 1:
             raise ValueError("a cohort trains runs of one method in one seat")
         self.runs, self.hp, self.duel_config = runs, hp, duel_config
-        self.make_opponent = make_opponent or opponent_factory(runs[0].opponent, duel_config)
+        self.make_opponent = make_opponent or self.opponent_factory(runs[0].opponent, hp, duel_config)
         self.axis = RunAxis([run.seed for run in runs])
-        self.learner = make_learner(runs[0].method, hp, method_cfg, self.axis, duel_config)
-        env = DuelVectorEnv(len(runs) * hp.num_envs, duel_config,
-                            seed=[run.seed * hp.num_envs + i for run in runs for i in range(hp.num_envs)])
-        opponents = [self.make_opponent(derive_seed(run.seed, 1)) for run in runs]
-        self.collector = RolloutCollector(env, opponents, hp.num_steps, seat="ab".index(runs[0].seat))
+        self.learner = self.new_learner(runs[0].method, method_cfg)
+        self.collector = self.new_collector()
         self.counters = [Counters() for _ in runs]
         self.errors: list[str | None] = [None] * len(runs)
+
+    # --- what a cohort of another game (agents/teams.py) builds in its own way ----------------
+
+    @staticmethod
+    def opponent_factory(spec: str, hp: TrainConfig, duel_config: DuelConfig | None) -> Callable[[int], Policy]:
+        """``seed -> opponent`` for a scripted name (an opponent file's loader is passed to the cohort instead)."""
+        return opponent_factory(spec, duel_config)
+
+    def new_learner(self, method: str, method_cfg: TomlConfig | None) -> Learner[Any]:
+        return make_learner(method, self.hp, method_cfg, self.axis, self.duel_config)
+
+    def new_collector(self) -> RolloutCollector:
+        """Every run's arenas, seeded as the run's own (``seed * num_envs + i``), and its opponent."""
+        runs, hp = self.runs, self.hp
+        env = DuelVectorEnv(len(runs) * hp.num_envs, self.duel_config, seed=self.arena_seeds())
+        opponents = [self.make_opponent(derive_seed(run.seed, 1)) for run in runs]
+        return RolloutCollector(env, opponents, hp.num_steps, seat="ab".index(runs[0].seat))
+
+    def arena_seeds(self) -> list[int]:
+        """The seed of every arena of the cohort: run seeded s has arenas s * num_envs + i."""
+        return [run.seed * self.hp.num_envs + i for run in self.runs for i in range(self.hp.num_envs)]
+
+    def evaluate(self, requests: list[tuple[Actor, int]]) -> list[Row]:
+        """Evaluations ``(actor, index)`` in one batch (agents/evaluation.py)."""
+        return evaluate_together(requests, self.make_opponent, self.hp, self.duel_config, self.runs[0].seat)
 
     def finished(self, r: int) -> bool:
         return self.counters[r].episodes >= self.runs[r].episodes
@@ -102,8 +128,7 @@ class Cohort:
         requests = [(r, row) for r, rows in due.items() for row in rows]
         if requests:
             actors = {r: self.actor(r) for r, rows in due.items() if rows}
-            scores = evaluate_together([(actors[r], int(row["episode"]) // self.hp.eval_every) for r, row in requests],
-                                       self.make_opponent, self.hp, self.duel_config, self.runs[0].seat)
+            scores = self.evaluate([(actors[r], int(row["episode"]) // self.hp.eval_every) for r, row in requests])
             beta = self.learner.beta
             for (r, row), score in zip(requests, scores):
                 row.update(score)
@@ -149,7 +174,7 @@ class Cohort:
             rows.append({"episode": counters.next_eval, "env_steps": steps})
             counters.next_eval += hp.eval_every
         counters.episodes = int(cumulative[-1])
-        counters.env_steps += batch.num_steps
+        counters.env_steps += batch.env_steps
         return rows
 
     def run_state(self, r: int) -> RunSnapshot:

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from duel2d import OBS_DIM
 from tomlconfig import ConfigError, TomlConfig, param
 
 ACTORS = ("ppo", "a2c")
@@ -48,6 +49,12 @@ class TrainConfig(TomlConfig):
                            choices=("fp32", "bf16"))
     torch_threads: int = param(1, "torch.set_num_threads for a run (1: fastest and deterministic here)",
                                low=1)
+
+    @property
+    def input_dim(self) -> int:
+        """What the actor and every critic read: the duel's own-frame observation (docs/model.md §1.6). A team
+        run's config (agents/teams.py) reads more."""
+        return OBS_DIM
 
     def check(self) -> None:
         if self.log_std_min > self.log_std_max:

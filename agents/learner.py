@@ -49,7 +49,6 @@ from agents.optim import StackedAdam
 from agents.rollout import Rollout
 from agents.runaxis import RunAxis, RunState
 from agents.stacked import StackedActor, StackedCritic, StackedNet
-from duel2d import OBS_DIM
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig
 
@@ -91,10 +90,11 @@ class Learner(Generic[C]):
         self.last: Stats = {}  # tensors of the last update, for tests and diagnostics
 
     def new_critic(self) -> StackedCritic:
-        """A critic per run, each drawn next from its run's stream of initial weights."""
+        """A critic per run, reading what the actor reads (``hp.input_dim``), each drawn next from its run's
+        stream of initial weights."""
         hp = self.hp
-        return StackedCritic.from_critics(self.axis.each(lambda: Critic(OBS_DIM, hp.hidden_units, hp.hidden_layers)),
-                                          hp.precision)
+        return StackedCritic.from_critics(
+            self.axis.each(lambda: Critic(hp.input_dim, hp.hidden_units, hp.hidden_layers)), hp.precision)
 
     @property
     def beta(self) -> torch.Tensor:

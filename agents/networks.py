@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from agents.config import TrainConfig
-from duel2d import ACT_DIM, OBS_DIM
+from duel2d import ACT_DIM
 
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -89,8 +89,9 @@ class Actor(nn.Module):
 
     @classmethod
     def from_config(cls, hp: TrainConfig) -> Actor:
-        """The actor a run of ``hp`` trains: this env's observation and action sizes, the config's layers."""
-        return cls(OBS_DIM, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
+        """The actor a run of ``hp`` trains: its input (``hp.input_dim``) and this env's action sizes, the config's
+        layers."""
+        return cls(hp.input_dim, ACT_DIM, hp.hidden_units, hp.hidden_layers, hp.log_std_min, hp.log_std_max)
 
     def layout(self) -> dict[str, int | float]:
         """The constructor's arguments: ``Actor(**actor.layout())`` builds the same network."""

@@ -8,7 +8,8 @@ observation s_t, its raw unclipped action and log-probability, its preset reward
 ``final_observation``, the observation the step reached before any auto-reset (on an episode's
 last step it is not the next episode's first observation, which the env already returns in its
 place). Critics can therefore evaluate V(s_{t+1}) in one batch, and a time-limit truncation
-bootstraps from V(final observation) (docs/model.md §2.4).
+bootstraps from V(final observation) (docs/model.md §2.4). A team's collector (agents/teams.py) fills
+the same buffer (:class:`RolloutBuffer`), one column per member of each arena.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from agents.networks import ActorPolicy, act_together, copies_of_one_actor
 from agents.policystate import arrays, load_policy_state, policy_state, tensors
 from agents.runaxis import RunAxis
 from agents.stacked import StackedActor
-from duel2d import ACT_DIM, DuelVectorEnv
+from duel2d import ACT_DIM, DuelVectorEnv, TeamVectorEnv
 from duel2d.match import reset_policy
 
 Policy = Callable[[np.ndarray], np.ndarray]  # own-frame observations (m, 28) -> actions (m, 2)
@@ -44,6 +45,7 @@ class Rollout:
     episodes_per_step: np.ndarray  # (R, T) episodes that ended at step t, over the run's arenas
     outcomes: list[np.ndarray]     # per run, (episodes,) the learner's +1 / -1 / 0 of each finished episode
     lengths: list[np.ndarray]      # per run, (episodes,) their lengths
+    columns_per_arena: int = 1     # learners per arena: N = arenas x this (a team's members, agents/teams.py)
 
     @property
     def dones(self) -> torch.Tensor:
@@ -55,6 +57,11 @@ class Rollout:
         """Steps per run."""
         return self.obs.shape[1] * self.obs.shape[2]
 
+    @property
+    def env_steps(self) -> int:
+        """Arena steps per run: its steps over the learners of an arena (one, but for a team's members)."""
+        return self.num_steps // self.columns_per_arena
+
     def flat(self, x: torch.Tensor) -> torch.Tensor:
         """[R, T, N, ...] -> [R, T * N, ...]."""
         return x.reshape(x.shape[0], self.num_steps, *x.shape[3:])
@@ -62,6 +69,36 @@ class Rollout:
     def unflat(self, x: torch.Tensor) -> torch.Tensor:
         """[R, T * N, ...] -> [R, T, N, ...]."""
         return x.reshape(x.shape[0], *self.obs.shape[1:3], *x.shape[2:])
+
+
+class RolloutBuffer:
+    """What a collector fills while it plays: the tensors of a :class:`Rollout`, [run, step, column, ...], as
+    arrays, and each run's finished episodes."""
+
+    def __init__(self, runs: int, steps: int, columns: int, obs_dim: int, act_dim: int):
+        self.obs = np.zeros((runs, steps, columns, obs_dim), dtype=np.float32)
+        self.next_obs = np.zeros((runs, steps, columns, obs_dim), dtype=np.float32)
+        self.actions = torch.zeros((runs, steps, columns, act_dim))
+        self.logprobs = torch.zeros((runs, steps, columns))
+        self.rewards = np.zeros((runs, steps, columns), dtype=np.float32)
+        self.terminated = np.zeros((runs, steps, columns), dtype=bool)
+        self.truncated = np.zeros((runs, steps, columns), dtype=bool)
+        self.outcomes: list[list[np.ndarray]] = [[] for _ in range(runs)]
+        self.lengths: list[list[np.ndarray]] = [[] for _ in range(runs)]
+
+    def add_episodes(self, runs: np.ndarray, done: np.ndarray, outcome: np.ndarray, length: np.ndarray) -> None:
+        """The learners' outcomes and the lengths of the episodes that ended (``done``: [run, arena]) in ``runs``."""
+        for r in runs:
+            if done[r].any():
+                self.outcomes[r].append(outcome[r, done[r]])
+                self.lengths[r].append(length[r, done[r]])
+
+    def rollout(self, episodes_per_step: np.ndarray, columns_per_arena: int = 1) -> Rollout:
+        return Rollout(torch.from_numpy(self.obs), self.actions, self.logprobs, torch.from_numpy(self.rewards),
+                       torch.from_numpy(self.terminated).float(), torch.from_numpy(self.truncated).float(),
+                       torch.from_numpy(self.next_obs), episodes_per_step,
+                       [np.concatenate(o) if o else np.zeros(0, np.int8) for o in self.outcomes],
+                       [np.concatenate(n) if n else np.zeros(0, np.int64) for n in self.lengths], columns_per_arena)
 
 
 class PolicyBlocks:
@@ -116,7 +153,7 @@ class RolloutCollector:
     opponents in one batch (:class:`PolicyBlocks`), and one ``env.step`` moves every arena.
     """
 
-    def __init__(self, env: DuelVectorEnv, opponents: list[Policy], num_steps: int, seat: int = 0):
+    def __init__(self, env: DuelVectorEnv | TeamVectorEnv, opponents: list[Policy], num_steps: int, seat: int = 0):
         if env.num_envs % len(opponents):
             raise ValueError(f"{env.num_envs} arenas do not split evenly between {len(opponents)} runs")
         self.runs, self.arenas = len(opponents), env.num_envs // len(opponents)
@@ -138,45 +175,28 @@ class RolloutCollector:
         """
         R, T, N = self.runs, self.num_steps, self.arenas
         obs_dim = self.obs.shape[-1]
-        obs = np.zeros((R, T, N, obs_dim), dtype=np.float32)
-        next_obs = np.zeros((R, T, N, obs_dim), dtype=np.float32)
-        actions = torch.zeros((R, T, N, actor.act_dim))
-        logprobs = torch.zeros((R, T, N))
-        rewards = np.zeros((R, T, N), dtype=np.float32)
-        terminated = np.zeros((R, T, N), dtype=bool)
-        truncated = np.zeros((R, T, N), dtype=bool)
+        buffer = RolloutBuffer(R, T, N, obs_dim, actor.act_dim)
         joint = np.zeros((R * N, 2, actor.act_dim), dtype=np.float32)
         ego_actions = joint.reshape(R, N, 2, -1)[:, :, self.seat]
-        outcomes: list[list[np.ndarray]] = [[] for _ in range(R)]
-        lengths: list[list[np.ndarray]] = [[] for _ in range(R)]
         runs = np.flatnonzero(axis.active.numpy())
         for t in range(T):
             current = self.obs.reshape(R, N, 2, obs_dim)
-            obs[runs, t] = current[runs, :, self.seat]
-            action, logprob = actor.sample(torch.from_numpy(obs[:, t]), axis.generators)
-            actions[:, t], logprobs[:, t] = action, logprob
+            buffer.obs[runs, t] = current[runs, :, self.seat]
+            action, logprob = actor.sample(torch.from_numpy(buffer.obs[:, t]), axis.generators)
+            buffer.actions[:, t], buffer.logprobs[:, t] = action, logprob
             ego_actions[runs] = action.numpy()[runs]
             joint[:, self.other] = self.opponents(self.obs[:, self.other], runs)
             self.obs, reward, ended_by_win, timed_out, info = self.env.step(joint)
-            rewards[runs, t] = reward.reshape(R, N, 2)[runs, :, self.seat]
-            terminated[runs, t] = ended_by_win.reshape(R, N)[runs]
-            truncated[runs, t] = timed_out.reshape(R, N)[runs]
-            next_obs[runs, t] = info["final_observation"].reshape(R, N, 2, obs_dim)[runs, :, self.seat]
+            buffer.rewards[runs, t] = reward.reshape(R, N, 2)[runs, :, self.seat]
+            buffer.terminated[runs, t] = ended_by_win.reshape(R, N)[runs]
+            buffer.truncated[runs, t] = timed_out.reshape(R, N)[runs]
+            buffer.next_obs[runs, t] = info["final_observation"].reshape(R, N, 2, obs_dim)[runs, :, self.seat]
             done = ended_by_win | timed_out
             if done.any():
-                outcome, length = info["outcome"].reshape(R, N, 2), info["episode_length"].reshape(R, N)
-                run_done = done.reshape(R, N)
-                for r in runs:
-                    if run_done[r].any():
-                        outcomes[r].append(outcome[r, run_done[r], self.seat])
-                        lengths[r].append(length[r, run_done[r]])
+                buffer.add_episodes(runs, done.reshape(R, N), info["outcome"].reshape(R, N, 2)[..., self.seat],
+                                    info["episode_length"].reshape(R, N))
                 self.opponents.reset(done)
-        ended = terminated | truncated
-        return Rollout(torch.from_numpy(obs), actions, logprobs, torch.from_numpy(rewards),
-                       torch.from_numpy(terminated).float(), torch.from_numpy(truncated).float(),
-                       torch.from_numpy(next_obs), ended.sum(axis=2),
-                       [np.concatenate(o) if o else np.zeros(0, np.int8) for o in outcomes],
-                       [np.concatenate(n) if n else np.zeros(0, np.int64) for n in lengths])
+        return buffer.rollout((buffer.terminated | buffer.truncated).sum(axis=2))
 
     def run_state(self, r: int) -> dict[str, Any]:
         """Run r's arenas (RNGs included), current observation and opponent's state: enough to go on

@@ -11,6 +11,9 @@ so that a cohort steps together. Runs use ``torch.set_num_threads(torch_threads)
 default): for 128-unit layers one thread is faster than several on this machine, and results
 are then reproducible.
 
+Runs of a :class:`agents.teams.TeamTrainConfig` train team a of the team duels (docs/model.md §5.8) in a
+:class:`agents.teams.TeamCohort`, with the same files, checkpoints and resume.
+
 The command line and the league import the trainer's names from here.
 """
 
@@ -31,12 +34,13 @@ from agents.cohort import Cohort
 from agents.config import TrainConfig
 from agents.learner import LearnerState
 from agents.methods import RunSpec, TrainError
-from agents.opponents import opponent_factory, opponent_identity
+from agents.opponents import opponent_identity
 from agents.rollout import Policy
 from agents.run.progress import Progress
 from agents.run.provenance import append_segment, segment
 from agents.run.runfiles import RunFiles, TrainedRun, tensorboard_writer, write_scalars
 from agents.run.storage import RunDirError, writable_dir
+from agents.teams import TeamCohort, TeamTrainConfig
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig
 
@@ -64,7 +68,7 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
     except RunDirError as err:
         raise TrainError(str(err)) from None
     torch.set_num_threads(hp.torch_threads)
-    make_opponent = make_opponent or opponent_factory(runs[0].opponent, duel_config)
+    make_opponent = make_opponent or cohort_type(hp).opponent_factory(runs[0].opponent, hp, duel_config)
     identity = opponent_identity(make_opponent)
     for run in runs:
         if run.opponent_sha256 not in ("", identity):
@@ -115,7 +119,7 @@ def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, met
                  init_learner: LearnerState | None, progress: Progress, writer: Any,
                  on_iteration: Callable[[Cohort], None] | None, one_iteration: bool) -> dict[int, str]:
     """Train runs standing at one iteration as one cohort, to their ends (or one iteration); errors by index."""
-    cohort = Cohort([f.run for f in files], hp, method_cfg, make_opponent, duel_config)
+    cohort = cohort_type(hp)([f.run for f in files], hp, method_cfg, make_opponent, duel_config)
     for r, f in enumerate(files):
         if f.state is not None:
             try:
@@ -150,6 +154,11 @@ def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, met
     for f in files:
         f.wall_before += time.perf_counter() - start
     return errors
+
+
+def cohort_type(hp: TrainConfig) -> type[Cohort]:
+    """The cohort that trains runs of ``hp``: a team's (agents/teams.py) or a duel's."""
+    return TeamCohort if isinstance(hp, TeamTrainConfig) else Cohort
 
 
 def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path, *,

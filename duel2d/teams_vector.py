@@ -43,6 +43,8 @@ class TeamVectorEnv:
     ``final_observation`` (num_envs, 2n, obs_dim: what the step reached, before the reset), ``outcome``
     (num_envs, 2n: the team's signed result, +1 win, -1 loss, 0 draw, from each agent's view) and
     ``episode_length`` (num_envs,). ``world`` is the :class:`duel2d.teams_world.TeamWorld` of the arenas.
+    :meth:`arena_state` saves a range of arenas and :meth:`set_arena_state` restores them exactly (a run's
+    checkpoint, agents/teams.py), as :class:`duel2d.DuelVectorEnv`'s do.
     """
 
     def __init__(self, num_envs: int, team_size: int = 2, config: DuelConfig | None = None,
@@ -70,6 +72,35 @@ class TeamVectorEnv:
             self._start(i)
         return self.world.observations(), {}
 
+    def arena_state(self, arenas: slice) -> dict:
+        """The state of arenas ``arenas``: their agents' positions, velocities, headings and who is in play and
+        shown, step counts and spawn RNGs, enough for :meth:`set_arena_state` to go on exactly (as
+        :meth:`duel2d.DuelVectorEnv.arena_state`: pymunk keeps nothing across steps but which bodies it holds)."""
+        if not self._rngs:
+            raise ValueError("arena_state() called before reset()")
+        world = self.world
+        state = {key: getattr(world, key)[arenas].copy() for key in _ARENA_ARRAYS}
+        return {**state, "rngs": [rng.bit_generator.state for rng in self._rngs[arenas]]}
+
+    def set_arena_state(self, arenas: slice, state: dict) -> None:
+        """Put arenas ``arenas`` back where :meth:`arena_state` found them (after a reset of this env); an
+        eliminated agent's body leaves the space again."""
+        if not self._rngs:
+            raise ValueError("set_arena_state() called before reset()")
+        indices = range(*arenas.indices(self.num_envs))
+        if len(state["rngs"]) != len(indices):
+            raise ValueError(f"the state holds {len(state['rngs'])} arenas, the slice {len(indices)}")
+        world = self.world
+        for i in indices:  # every body of these arenas back in the space, then out again for those not in play
+            world.start(i, world.positions[i])
+        for key in _ARENA_ARRAYS:
+            getattr(world, key)[arenas] = state[key]
+        out = np.zeros_like(world.alive)
+        out[arenas] = ~state["alive"]
+        world._leave(out)
+        for rng, rng_state in zip(self._rngs[arenas], state["rngs"]):
+            rng.bit_generator.state = rng_state
+
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         if not self._rngs:
             raise ValueError("step() called before reset()")
@@ -93,3 +124,6 @@ class TeamVectorEnv:
                 self._start(i)
             observations[step.ended] = self.world.observations()[step.ended]
         return observations, step.reward, step.terminated, step.truncated, infos
+
+
+_ARENA_ARRAYS = ("positions", "velocities", "headings", "steps", "alive", "shown")  # a TeamWorld's state per arena

@@ -3,19 +3,23 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 from agents.config import TrainConfig
 from agents.methods import METHODS, EgoConfig, RunSpec
 from agents.opponents import OpponentLoader, opponent_factory
+from agents.rollout import Policy
 from agents.run.rundir import RunDir
+from agents.teams import TeamTrainConfig, team_method, team_opponent_factory
 from agents.train import train_ego
 from duel2d.scripted import SCRIPTED
 from study.cli.options import config_option, seed_option
+from tomlconfig import ConfigError
 
 DESCRIPTION = f"""Train seat a with one of the learners of docs/model.md §2 against a frozen opponent in
 seat b, evaluating every {TrainConfig().eval_every} training episodes (docs/model.md §4; the config's eval_every).
 Writes config.toml, eval.csv, train.csv and checkpoint.pt into --out; rerunning the same command resumes
-from the checkpoint."""
+from the checkpoint. With --env teams it trains team a of the team duels instead (docs/model.md §5.8)."""
 
 
 def add_train_ego_parser(subparsers, load_opponent_file: OpponentLoader | None = None) -> argparse.ArgumentParser:
@@ -40,6 +44,12 @@ def add_train_ego_parser(subparsers, load_opponent_file: OpponentLoader | None =
                              "the package)")
     parser.add_argument("--out", required=True, metavar="DIR", help="run directory")
     config_option(parser, TrainConfig, "actor", override="the config's 'actor'")
+    parser.add_argument("--env", choices=("duel", "teams"), default="duel",
+                        help="the game: duel2d's duel, or its team duels (duel2d.teams_v0), team a trained with one "
+                             "shared actor against a frozen team b: a 1v1 opponent lifted onto each member, or a "
+                             "team run directory; docs/model.md §5.8 (default duel)")
+    config_option(parser, TeamTrainConfig, "team_size", type=int, override=str(TeamTrainConfig().team_size),
+                  show_built_in=False, note=", with --env teams")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--tensorboard", metavar="DIR", default=None,
                         help="also write the scalars for TensorBoard into DIR (needs tensorboard)")
@@ -51,7 +61,16 @@ def run_train_ego(args: argparse.Namespace, load_opponent_file: OpponentLoader |
     config = EgoConfig.from_toml(args.config)
     hp = config.train if args.actor is None else config.train.replace(actor=args.actor)
     run = RunSpec(method=args.method, opponent=args.opponent, seed=args.seed, episodes=args.episodes)
-    make_opponent = opponent_factory(args.opponent, load_file=load_opponent_file)
+    if args.env == "teams":
+        team_method(args.method)
+        size = {} if args.team_size is None else {"team_size": args.team_size}
+        hp = TeamTrainConfig.from_dict({**hp.to_dict(), **size})
+        make_opponent: Callable[[int], Policy] = team_opponent_factory(args.opponent, hp.team_size,
+                                                                       load_file=load_opponent_file)
+    elif args.team_size is not None:
+        raise ConfigError("--team-size: only with --env teams")
+    else:
+        make_opponent = opponent_factory(args.opponent, load_file=load_opponent_file)
     trainer = train_ego(run, hp, config.method_config(args.method), args.out, quiet=args.quiet,
                         tensorboard=args.tensorboard, make_opponent=make_opponent)
     last = RunDir(args.out).read_eval()
