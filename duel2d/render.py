@@ -124,7 +124,10 @@ class Renderer:
 
 
 def save_gif(frames, path: str | Path, fps: int = 10) -> Path:
-    """Write RGB frames (each H x W x 3 uint8) as an animated GIF with matplotlib's Pillow writer."""
+    """Write RGB frames (each H x W x 3 uint8) as an animated GIF with matplotlib's Pillow writer, ``fps``
+    frames a second; ValueError, before anything is written, for no frames or an ``fps`` that is not positive."""
+    if not fps > 0:  # also NaN; the Pillow writer divides by it
+        raise ValueError(f"save_gif: fps must be a positive number of frames per second, got {fps!r}")
     from matplotlib.animation import PillowWriter
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

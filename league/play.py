@@ -3,13 +3,16 @@ recorded as a GIF (``duel2d-league play``)."""
 
 from __future__ import annotations
 
+import tempfile
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
 
 import numpy as np
+import torch
 
 from agents.methods import SEED_MAX
 from agents.run.storage import RunDirError, writable_dir
@@ -28,16 +31,44 @@ class PlayResult:
     gif: Path | None      # the GIF written, if one was asked for
 
 
+def writable_file(path: str | Path) -> Path:
+    """``path`` as a file that this process can write, checked before any work that ends in writing it: not
+    a directory, in a directory that it can write (made if missing) and in which a new file can be made;
+    RunDirError in one line if not. The last is tried with a file that is removed at once, since where no
+    file can be made (``/proc``) ``os.access`` still says yes to root."""
+    path = Path(path)
+    if path.is_dir():
+        raise RunDirError(f"cannot write to {path}: it is a directory; give a file name")
+    folder = writable_dir(path.parent)
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{path.name}.", suffix=".probe"):
+            pass
+    except OSError as err:
+        raise RunDirError(f"cannot write to {path}: {err.strerror or err}") from None
+    return path
+
+
 def check_gif_path(path: Path) -> None:
     """Refuse a GIF path that could not be written, before any episode is played."""
     if path.suffix.lower() != ".gif":
         raise PlayError(f"--gif {path}: the file name must end in .gif")
-    if path.is_dir():
-        raise PlayError(f"--gif {path}: is a directory; give a file name ending in .gif")
     try:
-        writable_dir(path.parent)
+        writable_file(path)
     except RunDirError as err:
         raise PlayError(f"--gif {path}: {err}") from None
+
+
+@contextmanager
+def torch_threads(count: int) -> Iterator[None]:
+    """torch on ``count`` threads for the block, the count it had restored after. Playing runs on one, as a
+    training run does (TrainConfig.torch_threads): a policy's small network on a batch of a few observations
+    runs fastest so, and on a busy machine further threads only wait for a core."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def seat_policy(name: str, seed: int):
@@ -68,24 +99,25 @@ def play(policy_a: str, policy_b: str, *, episodes: int, seed: int, gif: Path | 
     env = duel_v0.parallel_env(render_mode="rgb_array" if gif else None)
     tally: Counter[str] = Counter()
     frames = []
-    for episode in range(episodes):
-        observations, _ = env.reset(seed=seed + episode)
-        for policy in policies.values():
-            policy.reset(np.ones(1, dtype=bool))
-        steps = 0
-        while env.agents:
+    with torch_threads(1):
+        for episode in range(episodes):
+            observations, _ = env.reset(seed=seed + episode)
+            for policy in policies.values():
+                policy.reset(np.ones(1, dtype=bool))
+            steps = 0
+            while env.agents:
+                if gif:
+                    frames.append(env.render())
+                actions = {agent: policies[agent](observations[agent][None])[0] for agent in env.agents}
+                observations, *_ = env.step(actions)
+                steps += 1
             if gif:
                 frames.append(env.render())
-            actions = {agent: policies[agent](observations[agent][None])[0] for agent in env.agents}
-            observations, *_ = env.step(actions)
-            steps += 1
-        if gif:
-            frames.append(env.render())
-        assert env.last_outcome is not None, "an episode that ended has an outcome"
-        outcome = env.last_outcome["a"]  # seat a's "win" / "lose" / "draw" (infos hold the Outcome code)
-        tally[outcome] += 1
-        if on_episode is not None:
-            on_episode(episode, outcome, steps)
+            assert env.last_outcome is not None, "an episode that ended has an outcome"
+            outcome = env.last_outcome["a"]  # seat a's "win" / "lose" / "draw" (infos hold the Outcome code)
+            tally[outcome] += 1
+            if on_episode is not None:
+                on_episode(episode, outcome, steps)
     fps = cast(int, env.metadata["render_fps"])  # the metadata dict holds values of several types
     written = None if gif is None else save_gif(frames, gif, fps=fps)
     env.close()

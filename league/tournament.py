@@ -33,6 +33,7 @@ from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
 from league.harden import HARDENING_DIR
 from league.partners import SCRIPTED_PARTNERS
+from league.play import torch_threads
 from league.policy import load_policy
 
 ELO_SCALE = 400.0 / math.log(10.0)  # Elo points per unit of log-odds
@@ -85,7 +86,7 @@ Players = Mapping[str, Callable[[int], BatchPolicy]]  # a player's name -> ``see
 
 def round_robin(players: Players, episodes: int, seed: int, config: DuelConfig | None = None,
                 progress: Callable[[int, int], None] | None = None) -> TournamentResult:
-    """Play every pair in both seatings, ``episodes`` each (at least 1)."""
+    """Play every pair in both seatings, ``episodes`` each (at least 1), torch on one thread."""
     if episodes < 1:
         raise ValueError(f"a tournament plays at least 1 episode per pair and seating, got {episodes}")
     names = list(players)
@@ -93,16 +94,17 @@ def round_robin(players: Players, episodes: int, seed: int, config: DuelConfig |
     wins = np.zeros((n, n))
     games = np.zeros((n, n))
     pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
-    for k, (i, j) in enumerate(pairs):
-        match_seed = seed + 100_003 * k
-        result = play_episodes(players[names[i]](match_seed + 1), players[names[j]](match_seed + 2),
-                               episodes, match_seed, config)
-        wins[i, j] += np.sum(result.outcome == 1)
-        wins[j, i] += np.sum(result.outcome == -1)
-        games[i, j] += episodes
-        games[j, i] += episodes
-        if progress is not None:
-            progress(k + 1, len(pairs))
+    with torch_threads(1):
+        for k, (i, j) in enumerate(pairs):
+            match_seed = seed + 100_003 * k
+            result = play_episodes(players[names[i]](match_seed + 1), players[names[j]](match_seed + 2),
+                                   episodes, match_seed, config)
+            wins[i, j] += np.sum(result.outcome == 1)
+            wins[j, i] += np.sum(result.outcome == -1)
+            games[i, j] += episodes
+            games[j, i] += episodes
+            if progress is not None:
+                progress(k + 1, len(pairs))
     return TournamentResult(names, wins, games, fit_elo(wins, games))
 
 

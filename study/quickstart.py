@@ -1,9 +1,12 @@
-"""``duel2d-league quickstart``: the whole pipeline at a small budget, in about a minute.
+"""``duel2d-league quickstart``: the whole pipeline at a small budget, in about 1.5 minutes.
 
 A short opponent curriculum (stages of 300, 300 and 3 x 100 episodes), a sweep of ``ppo``
 and ``vbrs`` over 2 seeds x 200 episodes against the opponent it made, then the report.
 The same steps at full size are ``train-opponent``, ``sweep --preset paper`` and ``report``.
-Measured on an idle 2-core machine: 1 min 03 s (2 min 03 s with set-up).
+About 1.5 minutes on an idle 2-core machine, measured as CPU time on a busy one (two training
+jobs on its 2 cores): 2 min 05 s in all its processes, 1 min 37 s of it one after the other (the
+league and the report in the command's own process, then the longer of the sweep's two cohorts,
+which run side by side).
 """
 
 from __future__ import annotations

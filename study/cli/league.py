@@ -10,6 +10,7 @@ from pathlib import Path
 
 from agents.methods import TrainError
 from agents.run.progress import StatusLine
+from agents.run.storage import writable_dir
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
 from league import curriculum, harden, harden_train, play, policy, tournament
@@ -92,11 +93,12 @@ def run_tournament(args: argparse.Namespace) -> int:
     players, repeats = tournament.league_players(args.league_dir, args.also)  # refuses a bad file before any game
     for path, name in repeats:
         print(f"{path}: the same network as {name}, which plays for both", file=sys.stderr)
+    out = writable_dir(args.out or Path(args.league_dir) / "tournament")  # refused before the games, not after
     status = StatusLine(args.quiet)
     result = tournament.round_robin(players, args.episodes, args.seed,
                          progress=lambda done, total: status.write(f"tournament: {done}/{total} pairings played"))
     status.close()
-    paths = tournament.write_results(result, args.out or Path(args.league_dir) / "tournament")
+    paths = tournament.write_results(result, out)
     best = result.ranking()[0]
     print(f"strongest: {result.names[best]} (Elo {result.ratings[best]:.0f}); wrote "
           + ", ".join(str(p) for p in paths.values()))
@@ -115,6 +117,7 @@ def add_mix_parser(subparsers) -> None:
 
 
 def run_mix(args: argparse.Namespace) -> int:
+    play.writable_file(args.out)  # refused before any member is read
     weights = args.weights if args.weights is not None else [1 / len(args.members)] * len(args.members)
     members = [policy.load_policy(m) for m in args.members]
     episodes = sum(int(m.info.get("episodes", 0)) for m in members)
