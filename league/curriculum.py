@@ -24,6 +24,10 @@ Every stage is one ``train-ego`` run (agents/train.py) in its own directory unde
 (``stage1``, ``stage2``, ``selfplay_01`` ...), warm-started from the previous stage's
 learner (networks and optimiser states), so a kill at any point resumes where it was:
 finished stages are read back, the interrupted one continues from its checkpoint.
+``league.toml`` records the seed and the ``[curriculum]`` budgets the directory was trained with;
+a rerun with another seed or other budgets is refused before anything is written, naming what
+changed (a stage trained longer would leave the later stages trained from its old end), except
+``iterations``: more iterations train on from the last snapshot, fewer stop earlier.
 ``opponent.pt`` is the last snapshot; ``stages.csv`` gathers every stage's evaluation
 points (win, loss and draw rates against the current partner) and ``stages.png`` plots them.
 
@@ -36,16 +40,18 @@ runs the hardening rounds alone, from any opponent file, into ``--out``.
 from __future__ import annotations
 
 import csv
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agents.config import differing_keys
 from agents.methods import RunSpec, TrainError
 from agents.networks import Actor
 from agents.run.rundir import RunDir
 from agents.run.runfiles import TrainedRun
-from agents.run.storage import DirLock, RunDirError, writable_dir, write_csv
+from agents.run.storage import DamagedFileError, DirLock, RunDirError, atomic_write, writable_dir, write_csv
 from agents.runaxis import derive_seed
 from agents.train import train_ego
 from duel2d.physics import DuelConfig
@@ -55,6 +61,13 @@ from league.harden import HARDENING_DIR
 from league.harden_train import train_hardening, trained_actor
 from league.partners import selfplay_partner
 from league.policy import save_policy
+from tomlconfig import toml_value
+
+LEAGUE_FILE = "league.toml"   # the seed and budgets a league directory was trained with
+# The [curriculum] keys a finished stage depends on, with the command-line option that sets each;
+# ``iterations`` only decides how many self-play stages run.
+RECORDED_KEYS = {"stage1_episodes": "--stage-episodes S1", "stage2_episodes": "--stage-episodes S2",
+                 "selfplay_episodes": "--stage-episodes S3", "selfplay_past_share": "[curriculum] selfplay_past_share"}
 
 
 @dataclass(frozen=True)
@@ -101,7 +114,65 @@ def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: boo
     except RunDirError as err:
         raise TrainError(str(err)) from None
     with DirLock(out / ".league.lock", f"league directory {out}"):
+        check_league(out, config.curriculum, seed)
         return _train_league(config, seed, out, quiet, duel_config or DuelConfig(), on_stage)
+
+
+def stage_seed(seed: int, index: int) -> int:
+    """The ``train-ego`` seed of the curriculum's stage ``index`` (0-based) for the league seed ``seed``."""
+    return derive_seed(seed, index) % 2**31
+
+
+def league_manifest(cfg: CurriculumConfig, seed: int) -> dict[str, Any]:
+    """What ``league.toml`` records: the seed and the budgets of :data:`RECORDED_KEYS`."""
+    return {"seed": seed, "curriculum": {key: getattr(cfg, key) for key in RECORDED_KEYS}}
+
+
+def _named(differences: list[str]) -> list[str]:
+    """``table.key (stored ..., requested ...)`` differences with the option that sets each key."""
+    options = {"seed": "--seed", **{f"curriculum.{key}": option for key, option in RECORDED_KEYS.items()}}
+    return [f"{options[key]} ({key}: {values[1:-1]})" if key in options else f"{key} {values}"
+            for key, _, values in (d.partition(" ") for d in differences)]
+
+
+def _stage_differences(out: Path, cfg: CurriculumConfig, seed: int) -> list[str]:
+    """What the stages trained so far in a league directory without ``league.toml`` say differs: each
+    stage's seed and episodes, as its ``config.toml`` records them."""
+    differences: list[str] = []
+    for index, stage in enumerate(stages(cfg)):
+        run_dir = RunDir(out / stage.name)
+        if not run_dir.config_path.is_file():
+            continue
+        run = run_dir.read_config().get("run", {})
+        key = ("stage1_episodes", "stage2_episodes", "selfplay_episodes")[stage.stage - 1]
+        if run.get("seed") != stage_seed(seed, index):
+            differences.append(f"--seed (seed: {stage.name} was trained with another seed than {seed})")
+        if run.get("episodes") != stage.episodes:
+            differences.append(f"{RECORDED_KEYS[key]} (curriculum.{key}: {stage.name} was trained "
+                               f"{run.get('episodes')!r} episodes, requested {stage.episodes})")
+    return list(dict.fromkeys(differences))
+
+
+def check_league(out: Path, cfg: CurriculumConfig, seed: int) -> None:
+    """Refuse, before anything is written, to resume a league directory trained with another seed or other
+    budgets (league.toml, or for a directory from before it, its stages' configs); then record these."""
+    path = out / LEAGUE_FILE
+    requested = league_manifest(cfg, seed)
+    try:
+        if path.is_file():
+            differences = _named(differing_keys(tomllib.loads(path.read_text()), requested))
+        else:
+            differences = _stage_differences(out, cfg, seed)
+    except (tomllib.TOMLDecodeError, DamagedFileError) as err:
+        raise TrainError(f"{out}: not readable as a league directory ({err}); delete it to start over") from None
+    if differences:
+        raise TrainError(f"{out} holds a league trained with other settings; refusing to resume (its finished "
+                         f"stages would not be those settings'). Differences: " + "; ".join(differences)
+                         + ". Use another --out, or delete it to start over.")
+    lines = ["# What this league directory was trained with (league/curriculum.py); a rerun must match it.",
+             f"seed = {seed}", "[curriculum]"]
+    lines += [f"{key} = {toml_value(value)}" for key, value in requested["curriculum"].items()]
+    atomic_write(path, ("\n".join(lines) + "\n").encode())
 
 
 def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_config: DuelConfig,
@@ -112,7 +183,7 @@ def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_
     share = config.curriculum.selfplay_past_share
     for index, stage in enumerate(stages(config.curriculum)):
         make_partner = partner_factory(stage, frozen, share, config.train.num_envs, duel_config)
-        run = RunSpec(method="ppo", opponent=stage.partner, seed=derive_seed(seed, index) % 2**31,
+        run = RunSpec(method="ppo", opponent=stage.partner, seed=stage_seed(seed, index),
                       episodes=stage.episodes, seat="b")
         trainer = train_ego(run, config.train, None, out / stage.name, quiet=quiet, make_opponent=make_partner,
                             duel_config=duel_config,

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from agents.networks import Actor, ActorPolicy, weights_digest
+from agents.opponents import opponent_identity
 from agents.run.rundir import ACTOR_FILE, CHECKPOINT_FILE, RunDir
 from agents.run.storage import DamagedFileError, RunDirError, load_archive, save_archive
 from duel2d import ACT_DIM
@@ -259,6 +260,21 @@ def load_opponent_policy(path: str | Path, *, deterministic: bool = False, seed:
         return MixturePolicy([record_actor(path, m) for m in members], weights, deterministic=deterministic, seed=seed,
                              info=info)
     return ActorPolicy(record_actor(path, payload), deterministic=deterministic, seed=seed, info=info)
+
+
+def opponent_sha256(path: str | Path) -> str:
+    """The identity that a run trained against the opponent file (or train-ego run directory) ``path``
+    records as ``[run] opponent_sha256`` (agents.opponents.opponent_identity), read in the arena it was
+    trained in; OpponentFileError for what is no opponent."""
+    if Path(path).is_dir():
+        try:
+            arena = RunDir(path).read_actor().arena
+        except RunDirError as err:
+            raise OpponentFileError(str(err)) from None
+    else:
+        arena = file_arena(read_policy_file(path), path)
+    policy = load_opponent_policy(path, env_config=arena)
+    return opponent_identity(lambda seed: policy)
 
 
 def load_opponent(path: Path, seed: int) -> ActorPolicy | MixturePolicy:

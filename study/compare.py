@@ -36,6 +36,7 @@ from study.studydir import (
     check_one_opponent,
     describe_opponent,
     load_study,
+    opponent_key,
     opponents,
     refuse_damage,
 )
@@ -77,7 +78,8 @@ def mismatches(first: Study, second: Study, episodes: int | None) -> list[str]:
     """What sets the two studies apart besides their results, each as one phrase (none: the same grid)."""
     found = []
     identities = [list(opponents(study)) for study in (first, second)]
-    if identities[0] != identities[1]:
+    keys = [[opponent_key(identity) for identity in found] for found in identities]   # weights, not path spellings
+    if keys[0] != keys[1]:
         found.append("opponent (A " + ", ".join(map(describe_opponent, identities[0])) + "; B "
                      + ", ".join(map(describe_opponent, identities[1])) + ")")
     lengths = [run_length(study) or study.meta.get("episodes") for study in (first, second)]

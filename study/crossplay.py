@@ -14,7 +14,8 @@ plays its final ``actor.pt`` in seat a against each member of the field in seat 
   run's ``[run] opponent_sha256``, or whose scripted name is its ``[run] opponent``, is left
   out for that run (a run from before the digest was recorded is matched by the opponent's
   path instead); nor, when it trained against a mixture (league.policy.MixturePolicy) whose
-  file is found from the working directory, where the sweep ran, any of its members;
+  file is found from the working directory, where the sweep ran, any of its members. A file
+  found there that holds other weights than the runs recorded is refused;
 - seeds: field member j (0-based, in field order) is played in arenas ``seed + 100003 j + i``,
   i < ``episodes``, by every run alike. The run's policy samples its actions with the torch
   seed ``SeedSequence([seed, j, s, 0])`` and the opponent (a network's torch generator, a
@@ -23,7 +24,9 @@ plays its final ``actor.pt`` in seat a against each member of the field in seat 
   with the same sampling seeds, the common random numbers that the seed-paired tests pair.
   All runs play an opponent in one batch, each run's games exactly those it would play alone.
 
-It writes into ``--out`` (default ``STUDY/crossplay/``) ``crossplay.csv``: one row per run and
+It first says how many games it will play (those of the pairings that no earlier row stands for),
+then plays them on one torch thread (league.play.torch_threads), as training does. It writes into
+``--out`` (default ``STUDY/crossplay/``) ``crossplay.csv``: one row per run and
 field member it played (group, seed, opponent, games, wins, losses, draws; a left-out pairing has
 no row), and what identifies the games: the member's field index, the arena seed, the run's and
 the member's weights sha256. It is rewritten atomically after each field member, so that a killed
@@ -57,9 +60,10 @@ from agents.run.storage import atomic_write, writable_dir
 from duel2d.match import BatchPolicy, play_episodes
 from duel2d.scripted import SCRIPTED, make_policy
 from league.harden import HARDENING_DIR
+from league.play import torch_threads
 from league.policy import MixturePolicy, OpponentFileError, load_opponent_policy, load_policy
 from league.tournament import HARDENED_PATTERN, SNAPSHOT_PATTERN, distinct_networks
-from study.studydir import Study, damaged_runs, load_study
+from study.studydir import Study, check_opponent_file, damaged_runs, load_study
 from study.text import plural
 
 CROSSPLAY_DIR = "crossplay"
@@ -191,6 +195,7 @@ def collect_runs(study: Study) -> tuple[list[Run], list[tuple[str, str]]]:
                 continue
             opponent, sha = data.opponent
             if (opponent, sha) not in members:
+                check_opponent_file(study.root, data.opponent)   # a file found here that holds other weights
                 members[opponent, sha] = mixture_members(opponent, sha)
             runs.append(Run(group, seed, actor, opponent, sha, members[opponent, sha]))
     return runs, skipped
@@ -245,6 +250,13 @@ def read_played(path: Path) -> tuple[dict[GameKey, Row], str | None]:
     return {row.key: row for row in rows}, None
 
 
+def pairings(runs: list[Run], field: list[Member], episodes: int, seed: int) -> list[list[tuple[Run, GameKey]]]:
+    """For each field member, the runs that play it (not those it trained), each with the key of its games."""
+    digests = {run.name: weights_digest(run.actor) for run in runs}
+    return [[(run, (run.group, run.seed, member.name, episodes, j, seed, digests[run.name], member.digest))
+             for run in runs if not run.spared(member)] for j, member in enumerate(field)]
+
+
 def play_field(runs: list[Run], field: list[Member], episodes: int, seed: int,
                played: dict[GameKey, Row] | None = None, save: Callable[[list[Row]], None] | None = None,
                progress: Callable[[int, str, int], None] | None = None) -> list[Row]:
@@ -252,13 +264,10 @@ def play_field(runs: list[Run], field: list[Member], episodes: int, seed: int,
     whose row is in ``played`` is not played again. After each member that played games, ``save``
     gets the rows so far with the rows of ``played`` still to come."""
     played = played or {}
-    digests = {run.name: weights_digest(run.actor) for run in runs}
     rows: list[Row] = []
     reused = 0
-    for j, member in enumerate(field):
-        players = [run for run in runs if not run.spared(member)]
-        keys: list[GameKey] = [(run.group, run.seed, member.name, episodes, j, seed, digests[run.name],
-                                member.digest) for run in players]
+    for j, (member, pairs) in enumerate(zip(field, pairings(runs, field, episodes, seed))):
+        players, keys = [run for run, _ in pairs], [key for _, key in pairs]
         todo = [run for run, key in zip(players, keys) if key not in played]
         results = {}
         if todo:
@@ -275,7 +284,7 @@ def play_field(runs: list[Run], field: list[Member], episodes: int, seed: int,
             if run.name in results:
                 wins, losses, draws = results[run.name]
                 rows.append(Row(run.group, run.seed, member.name, episodes, wins, losses, draws, j, seed,
-                                digests[run.name], member.digest))
+                                key[6], member.digest))
             else:
                 rows.append(played[key])
                 reused += 1
@@ -359,6 +368,12 @@ def crossplay(study_dir: str | Path, field_paths: list[str], *, episodes: int, s
     played, note = read_played(target / CSV_FILE)
     if note is not None:
         (message or print)(note)
+    keys = [key for pairs in pairings(runs, field, episodes, seed) for _, key in pairs]
+    todo = sum(key not in played for key in keys)
+    (message or print)(f"crossplay: {plural(todo * episodes, 'game')} to play: {plural(todo, 'pairing')} of "
+                       f"{plural(len(runs), 'run')} and {plural(len(field), 'field member')}, {episodes} games each"
+                       + (f" ({plural(len(keys) - todo, 'pairing')} already in {target / CSV_FILE})"
+                          if todo < len(keys) else ""))
     status = StatusLine(quiet)
     start = time.perf_counter()
 
@@ -371,7 +386,8 @@ def crossplay(study_dir: str | Path, field_paths: list[str], *, episodes: int, s
     def save(rows: list[Row]) -> None:
         atomic_write(target / CSV_FILE, csv_text(rows).encode())
 
-    rows = play_field(runs, field, episodes, seed, played, save, progress)
+    with torch_threads(1):
+        rows = play_field(runs, field, episodes, seed, played, save, progress)
     status.close()
     save(rows)
     return CrossplayResult(study, list(field_paths), episodes, seed, scripted, target, field, runs, rows, notes,

@@ -342,8 +342,9 @@ def merged_preset(old: dict[str, Any], merged: dict[str, Any], grid: Grid) -> st
 
 def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
     """The study document to write: this grid, merged with the groups and seeds of an existing
-    study.toml of the same opponent and hyperparameters and as many episodes or fewer (a longer request
-    extends the runs; else SweepError)."""
+    study.toml of the same opponent (a scripted name, or an opponent file's weights sha256, however its
+    path is spelled now) and hyperparameters and as many episodes or fewer (a longer request extends the
+    runs; else SweepError)."""
     doc = study_document(grid)
     path = out / STUDY_FILE
     if not path.exists():
@@ -353,9 +354,12 @@ def merge_study(out: Path, grid: Grid) -> dict[str, Any]:
     except (OSError, tomllib.TOMLDecodeError) as err:
         raise SweepError(f"{path} is not readable as a study file ({err}); move it away to start a new study"
                          ) from None
+    # An opponent file is known by its weights: its path may be spelled another way, or the study moved.
+    by_weights = bool(doc["opponent_sha256"]) and old.get("opponent_sha256") == doc["opponent_sha256"]
     conflicts = [f"{key} (stored {old.get(key)!r}, requested {doc[key]!r})" for key in ("episodes", "opponent")
                  if old.get(key) != doc[key] and not (key == "episodes" and isinstance(old.get(key), int)
-                                                      and doc[key] > old[key])]  # longer: the runs are extended
+                                                      and doc[key] > old[key])  # longer: the runs are extended
+                 and not (key == "opponent" and by_weights)]
     if old.get("opponent_sha256", doc["opponent_sha256"]) != doc["opponent_sha256"]:
         conflicts.append(f"opponent_sha256 (stored {old['opponent_sha256']!r}, requested {doc['opponent_sha256']!r}: "
                          f"the opponent file holds other weights)")

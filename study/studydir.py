@@ -5,7 +5,11 @@ each method (group) and seed, a run directory ``<group>/seedNN/`` (agents/run/ru
 report needs only the runs' ``eval.csv`` files (``study.toml`` and each run's ``config.toml`` add
 the expected grid and run length). :func:`load_study` reads it as a :class:`Study`, which the
 report, compare, crossplay and gifs all read. A damaged run (agents/run/rundir.py says what damage
-is) is kept apart, with what is wrong with it.
+is) is kept apart, with what is wrong with it, and so is a run that its directory misnames: one
+whose ``config.toml`` trains another method, group or seed than its ``<group>/seedNN`` says, or
+more episodes than ``study.toml``'s (:func:`misnamed`), and a finished run that is a copy of
+another (the same ``config.toml`` and ``eval.csv``), which is one run, counted once. A run with
+fewer episodes than ``study.toml``'s is unfinished: a longer sweep has yet to extend it.
 """
 
 from __future__ import annotations
@@ -19,13 +23,16 @@ from typing import Any
 
 import numpy as np
 
+from agents.methods import METHODS, EgoConfig
 from agents.run.provenance import read_segments
-from agents.run.rundir import EVAL_FILE, RunDir
+from agents.run.rundir import CONFIG_FILE, EVAL_FILE, RunDir
 from agents.run.storage import DamagedFileError
 from agents.vbrs import VBRSConfig
 from duel2d.scripted import SCRIPTED
-from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, parse_group
+from league.policy import OpponentFileError, opponent_sha256
+from study.grid import MAIN_METHODS, STUDY_FILE, SweepError, method_table, parse_group
 from study.text import plural
+from tomlconfig import ConfigError
 
 SEED_DIR = re.compile(r"^seed(\d+)$")
 GIF_DIR = "gifs"   # STUDY/gifs/<method>.gif, written by study.watch, linked by the report
@@ -110,22 +117,92 @@ def describe_opponent(identity: tuple[str, str | None]) -> str:
     return f"`{name}`" + (" (no sha256 recorded)" if sha is None and name not in SCRIPTED else "")
 
 
+def opponent_key(identity: tuple[str, str | None]) -> str:
+    """What tells opponents apart: an opponent file's weights sha256 (however its path is spelled), else the name."""
+    name, sha = identity
+    return sha or name
+
+
 def opponents(study: Study) -> dict[tuple[str, str | None], list[str]]:
-    """Each opponent of the finished runs, the runs the tables hold, with those runs (``group/seedNN``)."""
+    """Each opponent of the finished runs, the runs the tables hold, with those runs (``group/seedNN``); runs
+    that recorded one opponent file under two spellings of its path are under the first."""
     found: dict[tuple[str, str | None], list[str]] = {}
+    first: dict[str, tuple[str, str | None]] = {}
     for group in study.groups:
         for seed, run in study.finished(group).items():
-            found.setdefault(run.opponent, []).append(f"{group}/seed{seed:02d}")
+            identity = first.setdefault(opponent_key(run.opponent), run.opponent)
+            found.setdefault(identity, []).append(f"{group}/seed{seed:02d}")
     return found
 
 
+def study_opponent_identity(study: Study) -> tuple[str, str | None]:
+    """The opponent that the study's finished runs recorded, else study.toml's (name, sha256)."""
+    found = opponents(study)
+    if found:
+        return next(iter(found))
+    sha = study.meta.get("opponent_sha256")
+    return str(study.meta.get("opponent", "")), sha if isinstance(sha, str) else None
+
+
+def check_opponent_file(root: Path, identity: tuple[str, str | None]) -> None:
+    """StudyError in one line where the opponent file that runs recorded, found from the working directory, holds
+    other weights than the sha256 they recorded (a relative path read from elsewhere than where the sweep ran)."""
+    name, sha = identity
+    if not sha or not Path(name).exists():
+        return
+    try:
+        here = opponent_sha256(name)
+    except OpponentFileError as err:
+        raise StudyError(f"{root}: its opponent {name}: {err}") from None
+    if here != sha:
+        raise StudyError(f"{root}: its opponent {name} holds other weights here (sha256 {here[:12]}) than its runs "
+                         f"trained against ({sha[:12]}); run from where the sweep ran")
+
+
 def check_one_opponent(study: Study) -> None:
-    """StudyError where the finished runs were trained against more than one opponent."""
+    """StudyError where the finished runs were trained against more than one opponent, or where their opponent's
+    file, found from here, holds other weights than they recorded (:func:`check_opponent_file`)."""
     found = opponents(study)
     if len(found) > 1:
         raise StudyError(f"{study.root}: the finished runs have {len(found)} opponents; refusing to mix them in "
                          f"one table: " + "; ".join(f"{describe_opponent(o)}: {', '.join(names)}"
                                                     for o, names in found.items()))
+    check_opponent_file(study.root, study_opponent_identity(study))
+
+
+def misnamed(group: str, seed: int, config: dict[str, Any], meta: dict[str, Any]) -> str | None:
+    """What in a run's config.toml disagrees with its directory ``<group>/seedNN`` and the study's study.toml,
+    if anything: its method, the key its group varies (its method table, where study.toml has the
+    hyperparameters), its seed, or more episodes than the study's."""
+    run = config.get("run", {})   # what it does not record cannot disagree: the name is all there is
+    try:
+        method = parse_group(group)[0]
+    except SweepError:
+        method = None
+    if method is not None and run.get("method", method) != method:
+        return f"its {CONFIG_FILE} trains {run['method']!r}, not {group}'s {method}"
+    if run.get("seed", seed) != seed:
+        return f"its {CONFIG_FILE} trains seed {run['seed']!r}, not {seed}"
+    episodes = meta.get("episodes")
+    if isinstance(episodes, int) and isinstance(run.get("episodes"), int) and run["episodes"] > episodes:
+        return f"its {CONFIG_FILE} trains {run['episodes']} episodes, more than the study's {episodes}"
+    hyperparameters = meta.get("hyperparameters")
+    if method is None or not isinstance(hyperparameters, dict):
+        return None
+    try:
+        table = method_table(group, EgoConfig.from_dict(hyperparameters, STUDY_FILE))
+    except (ConfigError, SweepError):
+        return None   # a study.toml of another version: it cannot say what the group's table is
+    name = METHODS[method].table
+    if table is None or name is None:
+        return None
+    wanted = tomllib.loads(table.to_toml())
+    stored = config.get(name, {})
+    differ = [f"{key} {stored[key]!r}, not {value!r}" for key, value in wanted.items()
+              if key in stored and stored[key] != value]
+    if differ:
+        return f"its {CONFIG_FILE} [{name}] is not {group}'s: " + ", ".join(differ)
+    return None
 
 
 def _group_order(name: str) -> tuple:
@@ -157,6 +234,7 @@ def load_study(root: str | Path) -> Study:
     study_episodes = meta.get("episodes") if isinstance(meta.get("episodes"), int) else None
     runs: dict[str, dict[int, RunData]] = {}
     damaged: dict[str, dict[int, str]] = {}
+    copies: dict[bytes, str] = {}   # a finished run's eval.csv and config.toml -> the first run that has them
     beta_max = dict(meta.get("beta_max", {}))
     for path, seed in run_paths:
         group = path.parent.name
@@ -165,13 +243,25 @@ def load_study(root: str | Path) -> Study:
         if status.kind == "damaged":
             damaged.setdefault(group, {})[seed] = status.note.replace(f"{run_dir.path}{os.sep}", "")
             continue
+        config = run_dir.read_config() if run_dir.config_path.exists() else {}   # status read it: it is TOML
+        problem = misnamed(group, seed, config, meta)
+        if problem is None and status.kind == "done" and "seed" in config.get("run", {}):  # a resolved config
+            name = f"{group}/seed{seed:02d}"
+            first = copies.setdefault(run_dir.config_path.read_bytes() + run_dir.eval_path.read_bytes(), name)
+            if first != name:
+                problem = f"a copy of {first} (the same {CONFIG_FILE} and {EVAL_FILE}): one run, counted once"
+        if problem is not None:
+            damaged.setdefault(group, {})[seed] = problem
+            continue
         columns = run_dir.read_eval(study_episodes)
         extra, wall_s = _from_train(run_dir, columns["episode"])
         columns.update(extra)
         target = run_dir.run_length(study_episodes)[0]
-        config = run_dir.read_config() if run_dir.config_path.exists() else {}   # status read it: it is TOML
-        runs.setdefault(group, {})[seed] = RunData(group, seed, path, columns, target, status.kind == "done",
-                                                   wall_s, opponent_of(config, meta), config, read_segments(path))
+        # a run shorter than the study's episodes is one a longer sweep has yet to extend
+        extended = study_episodes is None or target is None or target >= study_episodes
+        runs.setdefault(group, {})[seed] = RunData(group, seed, path, columns, study_episodes if not extended else
+                                                   target, status.kind == "done" and extended, wall_s,
+                                                   opponent_of(config, meta), config, read_segments(path))
         vbrs = config.get("vbrs", {})
         if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
             try:

@@ -238,19 +238,27 @@ def test_sweep_and_report_agree_on_a_damaged_finished_run(finished_study, capsys
     err = capsys.readouterr().err
     for name in damaged:
         assert f"NOT RUN {name}" in err
-    assert re.search(r"NOT RUN ppo/seed00: \S*eval.csv has 1 rows, its checkpoint expects 3", err)
+    assert re.search(r"NOT RUN ppo/seed00: \S*eval.csv has 1 of the 3 evaluation points of a finished run", err)
     assert (out / "ppo" / "seed00" / "eval.csv").read_text().count("\n") == 2  # left as it was
     assert main(["report", str(out)]) == 2
-    assert "3 damaged runs, nothing written" in one_line_error(capsys)   # ppo/seed00 is unfinished to it
+    assert "4 damaged runs, nothing written" in one_line_error(capsys)   # the same four as the sweep's
     assert not (out / "REPORT.md").exists()
     assert main(["report", str(out), "--skip-damaged"]) == 0
     text = (out / "REPORT.md").read_text()
-    for name in set(damaged) - {"ppo/seed00"}:    # the report opens no checkpoint: to it seed00 is unfinished
+    for name in damaged:
         assert re.search(rf"`{name}` left out, damaged \(`--skip-damaged`\): eval.csv", text), name
-    assert "`ppo`: unfinished runs left out" in text
+    assert re.search(r"`ppo/seed00` left out, damaged \(`--skip-damaged`\): eval.csv has 1 of the 3 evaluation "
+                     r"points of a finished run", text)
+    assert "unfinished runs left out" not in text
     assert not re.search(r"\bnan\b(?! \()", text.lower())  # a NaN printed as a number; "nan (why)" says why
     table2 = text.split("## Table 2", 1)[1].split("\n## ", 1)[0]
     assert "| `ppo` | 1 |" in table2 and "| `vbrs` | 1 |" in table2
+
+    run = RunDir(out / "ppo" / "seed02")   # a finished run whose eval.csv is emptied
+    run.eval_path.write_text("")
+    config_text = run.config_path.read_text()
+    for status in (run.status(), run.status(config_text)):   # the report's view, the sweep's
+        assert status.kind == "damaged" and "has 0 of the 3 evaluation points of a finished run" in status.note
 
 
 def test_a_dry_run_refuses_a_checkpoint_with_pickled_code_and_runs_nothing(finished_study, capsys):

@@ -32,10 +32,11 @@
 - ``.run.lock``: held (:class:`DirLock`) by the one process that writes the run.
 
 What a finished, intact run is, is decided here once, from the files a published study
-keeps (``config.toml`` and the CSVs), and both the sweep and the report ask
+keeps (``config.toml``, the CSVs and ``actor.pt``), and both the sweep and the report ask
 :meth:`RunDir.status`. A damaged file is named, with its line, with what is wrong and what
 to do. Damage is: an unreadable or non-finite cell, a rate outside [0, 1], win, loss and draw
-rates that do not sum to 1, evaluation points out of order, and a last row cut short. The
+rates that do not sum to 1, evaluation points out of order, a finished run (one with its ``actor.pt``)
+whose eval.csv lacks evaluation points, and a last row cut short. The
 one row cut short that is not damage is the half row a kill mid-append leaves in a run that
 will resume: the trainer appends rows, then checkpoints, and a resume rewrites each CSV to
 the rows its checkpoint knows, which cuts that row. Only the sweep, which is about to resume
@@ -73,7 +74,10 @@ ACTOR_FILE, ACTOR_FORMAT = "actor.pt", "duel2d-league/run-actor"
 PROVENANCE_FILE = "provenance.toml"
 EVAL_COLUMNS = ("episode", "env_steps", "win_rate", "loss_rate", "draw_rate", "j_hat", "beta")
 RATE_COLUMNS = ("win_rate", "loss_rate", "draw_rate")
-RATE_SUM_TOLERANCE = 1e-6   # rates of whole-episode counts, printed at full precision: their sums are off by ~1e-16
+# The trainer writes rates at full precision (their sums are off by ~1e-16); a hand-made CSV may round them. Three
+# rates rounded to RATE_DECIMALS decimals are each off by at most half a unit of the last, their sum by three halves.
+RATE_DECIMALS = 3
+RATE_SUM_TOLERANCE = 1.5 * 10.0 ** -RATE_DECIMALS + 1e-12
 
 
 def save_actor(path: Path, actor: Actor, *, episodes: int) -> None:
@@ -86,8 +90,9 @@ def save_actor(path: Path, actor: Actor, *, episodes: int) -> None:
 def resume_differences(stored: dict[str, Any], requested: dict[str, Any]) -> tuple[list[str], bool]:
     """What keeps a run of config ``stored`` from going on as ``requested`` (``table.key`` differences),
     and whether it is extended: requested with more episodes, all else equal (a run's first N episodes
-    do not depend on its length). A run from before ``[run] opponent_sha256`` existed matches a
-    scripted opponent (named by ``opponent`` alone) but no opponent file."""
+    do not depend on its length). An opponent file is known by its weights (``[run] opponent_sha256``), not
+    by how its path is spelled. A run from before ``[run] opponent_sha256`` existed matches a scripted
+    opponent (named by ``opponent`` alone) but no opponent file."""
     run, wanted = dict(stored.get("run", {})), requested.get("run", {})
     extends = (isinstance(run.get("episodes"), int) and isinstance(wanted.get("episodes"), int)
                and wanted["episodes"] > run["episodes"])
@@ -95,6 +100,8 @@ def resume_differences(stored: dict[str, Any], requested: dict[str, Any]) -> tup
         run["episodes"] = wanted["episodes"]
     if "opponent_sha256" not in run and wanted.get("opponent_sha256") == "":
         run["opponent_sha256"] = ""
+    if run.get("opponent_sha256") and run.get("opponent_sha256") == wanted.get("opponent_sha256"):
+        run["opponent"] = wanted.get("opponent")   # one opponent file, its path spelled another way (or moved)
     return differing_keys({**stored, "run": run}, requested), extends
 
 
@@ -172,8 +179,8 @@ def read_csv_columns(path: Path, required: tuple[str, ...], finite: bool,
 
 def check_rates(path: Path, columns: dict[str, np.ndarray]) -> None:
     """DamagedFileError at the first row with a rate outside [0, 1], or whose win, loss and draw
-    rates do not sum to 1 (within :data:`RATE_SUM_TOLERANCE`): every evaluation episode ends in
-    exactly one of the three."""
+    rates do not sum to 1 (within :data:`RATE_SUM_TOLERANCE`, which rates written to
+    :data:`RATE_DECIMALS` decimals or more meet): every evaluation episode ends in exactly one of the three."""
     rates = np.stack([columns[name] for name in RATE_COLUMNS], axis=1)
     outside = np.flatnonzero(((rates < 0) | (rates > 1)).any(axis=1))
     sums = rates.sum(axis=1)
@@ -185,7 +192,9 @@ def check_rates(path: Path, columns: dict[str, np.ndarray]) -> None:
         bad = ", ".join(f"{name} {rates[first, j]:g}" for j, name in enumerate(RATE_COLUMNS)
                         if not 0 <= rates[first, j] <= 1)
         raise DamagedFileError(f"{path}, line {first + 2}: {bad} outside [0, 1]")
-    raise DamagedFileError(f"{path}, line {first + 2}: win, loss and draw rates sum to {sums[first]:.6g}, not 1")
+    raise DamagedFileError(f"{path}, line {first + 2}: win, loss and draw rates sum to {sums[first]:.12g}, not 1 "
+                           f"(off by {abs(sums[first] - 1):.3g}; rates rounded to {RATE_DECIMALS} decimals are off by "
+                           f"at most {RATE_SUM_TOLERANCE:.3g})")
 
 
 class RunDir:
@@ -350,6 +359,10 @@ class RunDir:
             return RunStatus("damaged", note=f"{self.path / Path(err.filename).name} is missing")
         except (OSError, DamagedFileError) as err:
             return RunStatus("damaged", note=str(err))
+        if self.actor_path.is_file() and planned is not None and found.size < planned.size:
+            # actor.pt is written once the last evaluation point is: its rows are lost, not yet to come
+            return RunStatus("damaged", note=f"{self.eval_path} has {found.size} of the {planned.size} evaluation "
+                                             f"points of a finished run (it has its {ACTOR_FILE}): rows were lost")
         if resume is not None:
             for path, have, known in ((self.eval_path, found.size, resume[0]),
                                       (self.train_path, 0 if train is None else train["iteration"].size, resume[1])):
