@@ -12,12 +12,15 @@ path on every node (a shared filesystem). Both backends offer the same small int
 from __future__ import annotations
 
 import os
+import threading
 import time
 import traceback
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
+
+from tqdm import tqdm
 
 from agents.methods import resolved_toml
 from agents.opponents import opponent_factory
@@ -68,8 +71,10 @@ def _watch_sweep(pid: int) -> None:
 def _init_worker(sweep_pid: int) -> None:
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[var] = "1"
+    # tqdm's default lock is a multiprocessing semaphore, which a worker stopped by Ctrl-C never removes (the
+    # resource tracker then warns of a leak); a worker's bars are off and it writes from one thread.
+    tqdm.set_lock(threading.RLock())
     if os.name == "posix":
-        import threading
         threading.Thread(target=_watch_sweep, args=(sweep_pid,), name="watch-sweep", daemon=True).start()
 
 

@@ -497,3 +497,33 @@ def test_a_longer_sweep_extends_a_finished_study_to_what_a_long_one_gives(tmp_pa
     assert files(short) == files(long)
     assert tomllib.loads((short / "study.toml").read_text())["episodes"] == 20
     assert main(sweep_command(short, tiny_config, *base, "--episodes", "15")[3:]) == 2  # shorter: refused
+
+
+LEAKY_WORKER = """
+import multiprocessing, os
+from concurrent.futures import ProcessPoolExecutor
+from study.execute import _init_worker
+
+def bar_then_killed():
+    from tqdm import tqdm
+    tqdm(disable=True).close()  # what a worker's (quiet) progress makes
+    os._exit(1)                 # stopped as Ctrl-C stops a worker: no clean-up
+
+if __name__ == "__main__":
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
+                             initargs=(os.getpid(),)) as pool:
+        try:
+            pool.submit(bar_then_killed).result()
+        except Exception:
+            pass
+"""
+
+
+def test_a_worker_stopped_hard_leaks_no_semaphore(tmp_path):
+    """A sweep's Ctrl-C stops its workers without clean-up: nothing they made may be left for the
+    resource tracker to warn of ("leaked semaphore objects") after the sweep's last line."""
+    script = tmp_path / "leaky.py"
+    script.write_text(LEAKY_WORKER)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert "leaked semaphore" not in done.stderr, done.stderr

@@ -134,7 +134,7 @@ def run_crossplay(args: argparse.Namespace) -> int:
 
 
 def add_quickstart_parser(subparsers) -> None:
-    parser = subparsers.add_parser("quickstart", help="league, sweep and report at a small budget (about a minute)",
+    parser = subparsers.add_parser("quickstart", help="league, sweep and report at a small budget (about 1.5 minutes)",
                                    description=" ".join((quickstart.__doc__ or "").split("\n\n")[:2]))
     parser.add_argument("--out", default="runs/quickstart", help="output directory (default runs/quickstart)")
     seed_option(parser, "seed of the league")
