@@ -200,7 +200,7 @@ def test_the_readme_test_command_is_what_ci_runs_last():
     """The README's set-up block ends with the test command, and .ci/run's last line is that command."""
     [setup] = [b for b in BLOCKS if b.path == README and "bash .ci/setup" in b.code]
     command = setup.code.strip().splitlines()[-1].split("&&", 1)[1].strip()
-    assert command == ".venv/bin/python -m pytest -q"
+    assert command == ".venv/bin/python -m pytest -q -n 2"
     assert (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1] == command
     assert BLOCKS[0] is setup, "the README's first code block is its set-up"
 
