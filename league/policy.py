@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 
 from agents.networks import Actor, ActorPolicy, weights_digest
-from agents.opponents import opponent_identity
+from agents.opponents import network_inputs, opponent_identity
 from agents.run.rundir import ACTOR_FILE, CHECKPOINT_FILE, RunDir
 from agents.run.storage import DamagedFileError, RunDirError, load_archive, save_archive
-from duel2d import ACT_DIM
+from duel2d import ACT_DIM, OBS_DIM
 from duel2d.physics import DuelConfig
 
 FORMAT = "duel2d-league/opponent"
@@ -242,9 +242,20 @@ def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | No
 
 
 def load_opponent_policy(path: str | Path, *, deterministic: bool = False, seed: int | None = 0,
-                         env_config: DuelConfig | None = None) -> ActorPolicy | MixturePolicy:
-    """An opponent file (one network or a mixture), or a train-ego run directory's actor, as a policy."""
-    env_config = env_config if env_config is not None else DuelConfig()
+                         env_config: DuelConfig | None = None, duel: bool = True) -> ActorPolicy | MixturePolicy:
+    """An opponent file (one network or a mixture), or a train-ego run directory's actor, as a policy; with
+    ``duel``, refused unless its networks read a duel's observation (a team run's actor reads more)."""
+    policy = _load_opponent_policy(path, deterministic, seed, env_config if env_config is not None else DuelConfig())
+    inputs = network_inputs(policy)
+    if duel and inputs != {OBS_DIM}:
+        raise OpponentFileError(f"{path}: its network reads {', '.join(map(str, sorted(inputs)))} numbers, not a "
+                                f"duel's observation ({OBS_DIM}): a team run's actor plays in the team duels "
+                                f"(train-ego --env teams)")
+    return policy
+
+
+def _load_opponent_policy(path: str | Path, deterministic: bool, seed: int | None,
+                          env_config: DuelConfig) -> ActorPolicy | MixturePolicy:
     if Path(path).is_dir():
         return run_policy(path, deterministic=deterministic, seed=seed, env_config=env_config)
     payload = read_policy_file(path)
@@ -278,5 +289,6 @@ def opponent_sha256(path: str | Path) -> str:
 
 
 def load_opponent(path: Path, seed: int) -> ActorPolicy | MixturePolicy:
-    """The opponent loader the trainer takes (agents.opponents.OpponentLoader): sampling with ``seed``."""
-    return load_opponent_policy(path, seed=seed)
+    """The opponent loader the trainer takes (agents.opponents.OpponentLoader): sampling with ``seed``; the
+    trainer checks what its networks read itself (a team's opponent may be a team run's actor)."""
+    return load_opponent_policy(path, seed=seed, duel=False)

@@ -149,3 +149,13 @@ def test_bad_input_is_refused_in_one_line(args, says, tmp_path, capsys):
     assert says in error and error.count("\n") == 1
     assert not (tmp_path / "out").exists()
 
+
+
+def test_a_duels_player_refuses_a_team_runs_actor_in_one_line(tmp_path, capsys):
+    """play (and every duel consumer of league.policy) reads a duel's 28 numbers: a team run's actor, which
+    reads 15 n + 15, is refused naming that, not played until its first step fails."""
+    run = team_run(tmp_path / "team", 2)
+    assert main(["play", "--a", str(run), "--b", "stationary", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "reads 45 numbers, not a duel's observation (28)" in err and len(err.splitlines()) == 1
+    assert team_opponent_factory(str(run), 2, load_file=load_opponent)(0) is not None  # a team still plays it
