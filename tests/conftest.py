@@ -76,12 +76,10 @@ def expected_shaping(cos_self, cos_opp, d):
 @pytest.fixture
 def one_torch_thread():
     """Tiny networks on 2 shared cores run faster on one thread; the count is restored after."""
-    import torch
+    from league.play import torch_threads
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+    with torch_threads(1):
+        yield
 
 
 @pytest.fixture

@@ -58,13 +58,8 @@ RTOL_BF16 = 18 * 2.0 ** -8
 PATHS = [("fp32", None), ("bf16", "native"), ("bf16", "fp32")]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Runs train single-threaded (TrainConfig.torch_threads = 1); run independence is a claim about that."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+# Runs train single-threaded (TrainConfig.torch_threads = 1); run independence is a claim about that.
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @functools.cache
