@@ -3,7 +3,6 @@ recorded as a GIF (``duel2d-league play``)."""
 
 from __future__ import annotations
 
-import tempfile
 from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -15,7 +14,7 @@ import numpy as np
 import torch
 
 from agents.methods import SEED_MAX
-from agents.run.storage import RunDirError, writable_dir
+from agents.run.storage import RunDirError, writable_file
 from duel2d import duel_v0, save_gif
 from duel2d.scripted import SCRIPTED, make_policy
 from league.policy import OpponentFileError, load_opponent_policy
@@ -29,23 +28,6 @@ class PlayError(ValueError):
 class PlayResult:
     tally: Counter[str]   # seat a's outcomes: "win", "lose" and "draw"
     gif: Path | None      # the GIF written, if one was asked for
-
-
-def writable_file(path: str | Path) -> Path:
-    """``path`` as a file that this process can write, checked before any work that ends in writing it: not
-    a directory, in a directory that it can write (made if missing) and in which a new file can be made;
-    RunDirError in one line if not. The last is tried with a file that is removed at once, since where no
-    file can be made (``/proc``) ``os.access`` still says yes to root."""
-    path = Path(path)
-    if path.is_dir():
-        raise RunDirError(f"cannot write to {path}: it is a directory; give a file name")
-    folder = writable_dir(path.parent)
-    try:
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{path.name}.", suffix=".probe"):
-            pass
-    except OSError as err:
-        raise RunDirError(f"cannot write to {path}: {err.strerror or err}") from None
-    return path
 
 
 def check_gif_path(path: Path) -> None:

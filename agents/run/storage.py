@@ -18,6 +18,7 @@ import csv
 import io
 import os
 import pickle
+import tempfile
 import zipfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -125,4 +126,21 @@ def writable_dir(path: str | Path) -> Path:
         raise RunDirError(f"cannot write to {path}: {err.strerror or err}") from None
     if not os.access(path, os.W_OK | os.X_OK):
         raise RunDirError(f"cannot write to {path}: not writable (read-only file system or no permission)")
+    return path
+
+
+def writable_file(path: str | Path) -> Path:
+    """``path`` as a file that this process can write, checked before any work that ends in writing it: not
+    a directory, in a directory that it can write (made if missing) and in which a new file can be made;
+    RunDirError in one line if not. The last is tried with a file that is removed at once, since where no
+    file can be made (``/proc``) ``os.access`` still says yes to root."""
+    path = Path(path)
+    if path.is_dir():
+        raise RunDirError(f"cannot write to {path}: it is a directory; give a file name")
+    folder = writable_dir(path.parent)
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=f".{path.name}.", suffix=".probe"):
+            pass
+    except OSError as err:
+        raise RunDirError(f"cannot write to {path}: {err.strerror or err}") from None
     return path

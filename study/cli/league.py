@@ -10,7 +10,7 @@ from pathlib import Path
 
 from agents.methods import TrainError
 from agents.run.progress import StatusLine
-from agents.run.storage import writable_dir
+from agents.run.storage import writable_dir, writable_file
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
 from league import curriculum, harden, harden_train, play, policy, tournament
@@ -117,7 +117,7 @@ def add_mix_parser(subparsers) -> None:
 
 
 def run_mix(args: argparse.Namespace) -> int:
-    play.writable_file(args.out)  # refused before any member is read
+    writable_file(args.out)  # refused before any member is read
     weights = args.weights if args.weights is not None else [1 / len(args.members)] * len(args.members)
     members = [policy.load_policy(m) for m in args.members]
     episodes = sum(int(m.info.get("episodes", 0)) for m in members)
