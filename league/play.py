@@ -1,5 +1,5 @@
 """Duels between scripted or trained policies (opponent files, run directories): played, tallied, and
-recorded as a GIF (``duel2d-league play``)."""
+recorded as a GIF (``duel2d-league play``); with a team run on either side, team duels (duel2d.teams_v0)."""
 
 from __future__ import annotations
 
@@ -13,11 +13,16 @@ from typing import cast
 import numpy as np
 import torch
 
-from agents.methods import SEED_MAX
+from agents.methods import SEED_MAX, TrainError
+from agents.rollout import Policy
+from agents.run.rundir import RunDir
 from agents.run.storage import RunDirError, writable_file
-from duel2d import duel_v0, save_gif
+from agents.teams import TeamPolicy, is_team_run, team_opponent_factory
+from duel2d import duel_v0, save_gif, teams_v0
+from duel2d.duel_v0 import DuelEnv
+from duel2d.match import reset_policy
 from duel2d.scripted import SCRIPTED, make_policy
-from league.policy import OpponentFileError, load_opponent_policy
+from league.policy import OpponentFileError, load_opponent, load_opponent_policy
 
 
 class PlayError(ValueError):
@@ -65,6 +70,28 @@ def seat_policy(name: str, seed: int):
         raise PlayError(str(err)) from None
 
 
+def team_size_of(policy_a: str, policy_b: str) -> int | None:
+    """The team size of the team runs among the two policies (None: a duel); PlayError for two sizes."""
+    sizes = {int(RunDir(name).read_config()["team_size"]) for name in (policy_a, policy_b)
+             if Path(name).is_dir() and is_team_run(name)}
+    if len(sizes) > 1:
+        raise PlayError(f"{policy_a} and {policy_b}: team runs of different team sizes "
+                        f"({', '.join(map(str, sorted(sizes)))})")
+    return sizes.pop() if sizes else None
+
+
+def team_seat_policy(name: str, seed: int, team_size: int) -> TeamPolicy:
+    """A whole team's policy: a team run's actor, or any policy of :func:`seat_policy` lifted onto each member
+    (agents.teams.team_opponent_factory, as training lifts its opponent)."""
+    if name not in SCRIPTED and not Path(name).exists():
+        seat_policy(name, seed)  # the duel's refusal of an unknown name
+    try:
+        team = team_opponent_factory(name, team_size, load_file=load_opponent)
+        return TeamPolicy(team(seed), team.view, team_size)
+    except TrainError as err:
+        raise PlayError(str(err)) from None
+
+
 def play(policy_a: str, policy_b: str, *, episodes: int, seed: int, gif: Path | None = None,
          on_episode: Callable[[int, str, int], None] | None = None) -> PlayResult:
     """Play ``episodes`` episodes of ``policy_a`` in seat a against ``policy_b`` in seat b (each a name of
@@ -77,26 +104,54 @@ def play(policy_a: str, policy_b: str, *, episodes: int, seed: int, gif: Path | 
         raise PlayError(f"seed: a seed must be in [0, {SEED_MAX}] (32 bits), got {seed}")
     if gif is not None:
         check_gif_path(gif)
-    policies = {"a": seat_policy(policy_a, seed), "b": seat_policy(policy_b, seed + 1)}
-    env = duel_v0.parallel_env(render_mode="rgb_array" if gif else None)
+    render_mode = "rgb_array" if gif else None
+    team_size = team_size_of(policy_a, policy_b)
+    if team_size is None:
+        policies = {"a": seat_policy(policy_a, seed), "b": seat_policy(policy_b, seed + 1)}
+        env = duel_v0.parallel_env(render_mode=render_mode)
+
+        def act(observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+            return {agent: policies[agent](observations[agent][None])[0] for agent in env.agents}
+        return tally_episodes(env, list(policies.values()), act, "a", episodes=episodes, seed=seed, gif=gif,
+                             on_episode=on_episode)
+    teams = {"a": team_seat_policy(policy_a, seed, team_size), "b": team_seat_policy(policy_b, seed + 1, team_size)}
+    env = teams_v0.parallel_env(team_size=team_size, render_mode=render_mode)
+    members = {side: [f"{side}_{k}" for k in range(team_size)] for side in teams}
+    blank = np.zeros(env.observation_space("a_0").shape, dtype=np.float32)
+
+    def act_teams(observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Each team's rows in member order, an eliminated member's zeros (its action is not asked for)."""
+        actions: dict[str, np.ndarray] = {}
+        for side, team in teams.items():
+            rows = np.stack([observations.get(agent, blank) for agent in members[side]])[None]
+            actions.update(zip(members[side], team(rows)[0]))
+        return {agent: actions[agent] for agent in env.agents}
+    return tally_episodes(env, list(teams.values()), act_teams, "a_0", episodes=episodes, seed=seed, gif=gif,
+                         on_episode=on_episode)
+
+
+def tally_episodes(env: DuelEnv, policies: list[Policy],
+                  act: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]], seat_a: str, *, episodes: int,
+                  seed: int, gif: Path | None, on_episode: Callable[[int, str, int], None] | None) -> PlayResult:
+    """The episode loop of :func:`play`: ``act`` maps the observations to the actions of the agents in play;
+    the outcome tallied is ``seat_a``'s (a duel's seat a, a member of team a)."""
     tally: Counter[str] = Counter()
     frames = []
     with torch_threads(1):
         for episode in range(episodes):
             observations, _ = env.reset(seed=seed + episode)
-            for policy in policies.values():
-                policy.reset(np.ones(1, dtype=bool))
+            for policy in policies:
+                reset_policy(policy, np.ones(1, dtype=bool))
             steps = 0
             while env.agents:
                 if gif:
                     frames.append(env.render())
-                actions = {agent: policies[agent](observations[agent][None])[0] for agent in env.agents}
-                observations, *_ = env.step(actions)
+                observations, *_ = env.step(act(observations))
                 steps += 1
             if gif:
                 frames.append(env.render())
             assert env.last_outcome is not None, "an episode that ended has an outcome"
-            outcome = env.last_outcome["a"]  # seat a's "win" / "lose" / "draw" (infos hold the Outcome code)
+            outcome = env.last_outcome[seat_a]  # "win" / "lose" / "draw" (infos hold the Outcome code)
             tally[outcome] += 1
             if on_episode is not None:
                 on_episode(episode, outcome, steps)

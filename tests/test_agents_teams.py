@@ -11,12 +11,20 @@ from test_agents_train import Killed, kill_after, rows
 from agents.methods import RunSpec
 from agents.networks import Actor
 from agents.run.rundir import save_actor
-from agents.teams import TeamPolicy, TeamTrainConfig, team_input_dim, team_opponent_factory, with_index
+from agents.teams import (
+    TeamPolicy,
+    TeamTrainConfig,
+    play_team_episodes,
+    team_input_dim,
+    team_opponent_factory,
+    with_index,
+)
 from agents.train import train_cohort, train_ego
 from agents.vbrs import VBRSConfig
 from duel2d import TeamLayout, TeamVectorEnv
 from duel2d.physics import DuelConfig
-from league.policy import load_opponent, load_opponent_policy, save_policy
+from league.play import play, team_seat_policy
+from league.policy import OpponentFileError, load_opponent, load_opponent_policy, save_policy
 from study.cli import main
 
 TINY = TeamTrainConfig(num_envs=4, num_steps=32, epochs=2, minibatch=64, hidden_layers=2, hidden_units=16,
@@ -151,11 +159,34 @@ def test_bad_input_is_refused_in_one_line(args, says, tmp_path, capsys):
 
 
 
-def test_a_duels_player_refuses_a_team_runs_actor_in_one_line(tmp_path, capsys):
-    """play (and every duel consumer of league.policy) reads a duel's 28 numbers: a team run's actor, which
-    reads 15 n + 15, is refused naming that, not played until its first step fails."""
-    run = team_run(tmp_path / "team", 2)
-    assert main(["play", "--a", str(run), "--b", "stationary", "--episodes", "1"]) == 2
+def test_play_plays_a_team_run_in_the_team_duels_as_its_evaluation_does(tmp_path):
+    """play with a team run on a side plays teams_v0 (the PettingZoo env, as its GIF needs): episode by episode
+    the outcomes and lengths that the vector env gives the same policies from the same seeds."""
+    run = str(team_run(tmp_path / "team", 2))
+    seen = []
+    result = play(run, "chase", episodes=4, seed=3, gif=tmp_path / "teams.gif",
+                  on_episode=lambda _, outcome, steps: seen.append((outcome, steps)))
+    team_a, team_b = team_seat_policy(run, 3, 2), team_seat_policy("chase", 4, 2)
+    label = {1: "win", -1: "lose", 0: "draw"}
+    expected = []
+    for episode in range(4):
+        played = play_team_episodes(team_a, team_b, 1, [3 + episode], 2)
+        expected.append((label[int(played.outcome[0])], int(played.length[0])))
+    assert seen == expected and sum(result.tally.values()) == 4
+    assert result.gif is not None and result.gif.stat().st_size > 0
+
+
+def test_play_refuses_team_runs_of_two_sizes_in_one_line(tmp_path, capsys):
+    two, three = team_run(tmp_path / "two", 2), team_run(tmp_path / "three", 3)
+    assert main(["play", "--a", str(two), "--b", str(three), "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "reads 45 numbers, not a duel's observation (28)" in err and len(err.splitlines()) == 1
+    assert "team runs of different team sizes (2, 3)" in err and len(err.splitlines()) == 1
+
+
+def test_a_duels_consumer_refuses_a_team_runs_actor(tmp_path):
+    """The duel consumers of league.policy (tournament, crossplay, a duel's opponent) read a duel's 28 numbers:
+    a team run's actor, which reads 15 n + 15, is refused naming that, not played until its first step fails."""
+    run = team_run(tmp_path / "team", 2)
+    with pytest.raises(OpponentFileError, match=r"reads 45 numbers, not a duel's observation \(28\)"):
+        load_opponent_policy(run)
     assert team_opponent_factory(str(run), 2, load_file=load_opponent)(0) is not None  # a team still plays it

@@ -135,7 +135,8 @@ def add_play_parser(subparsers) -> None:
                                    description=play.__doc__)
     parser.add_argument("--episodes", type=count(1), default=5, help="number of episodes (default 5)")
     seed_option(parser, "seed of the first episode and of the policies")
-    policies = f"{', '.join(SCRIPTED)}, an opponent file, or a train-ego run directory (its final actor)"
+    policies = (f"{', '.join(SCRIPTED)}, an opponent file, or a train-ego run directory (its final actor); "
+                "a team run on either side plays the team duels, the other side lifted onto each member")
     parser.add_argument("--a", dest="policy_a", default="chase", metavar="POLICY",
                         help=f"seat a's policy: one of {policies} (default chase)")
     parser.add_argument("--b", dest="policy_b", default="random", metavar="POLICY",
