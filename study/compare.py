@@ -33,7 +33,7 @@ from study.report.window import run_length
 from study.studydir import (
     Study,
     StudyError,
-    check_one_opponent,
+    check_comparable,
     describe_opponent,
     load_study,
     opponent_key,
@@ -118,7 +118,7 @@ def compare(a: str, b: str, episodes: int | None = None, allow_mismatch: bool = 
     first, second = load_study(a), load_study(b)
     for study in (first, second):
         refuse_damage(study, "nothing compared", "repair or delete them")
-        check_one_opponent(study)
+        check_comparable(study)
     found = mismatches(first, second, episodes)
     if found and not allow_mismatch:
         raise StudyError(f"{a} and {b} are not studies of the same grid: they differ in " + "; ".join(found)

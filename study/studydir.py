@@ -170,6 +170,31 @@ def check_one_opponent(study: Study) -> None:
     check_opponent_file(study.root, study_opponent_identity(study))
 
 
+def game_of(config: dict[str, Any]) -> str:
+    """A run's game, from its config.toml: the duel, or team duels of its ``team_size``."""
+    size = config.get("team_size")
+    return "the duel (duel_v0)" if size is None else f"team duels, {size} vs {size} (teams_v0)"
+
+
+def games(study: Study) -> dict[str, list[str]]:
+    """Each game that the finished runs played, with those runs (``group/seedNN``)."""
+    found: dict[str, list[str]] = {}
+    for group in study.groups:
+        for seed, run in study.finished(group).items():
+            found.setdefault(game_of(run.config), []).append(f"{group}/seed{seed:02d}")
+    return found
+
+
+def check_comparable(study: Study) -> None:
+    """StudyError where the finished runs cannot share a table: more than one opponent
+    (:func:`check_one_opponent`), or more than one game (duels and team duels, or two team sizes)."""
+    check_one_opponent(study)
+    found = games(study)
+    if len(found) > 1:
+        raise StudyError(f"{study.root}: the finished runs play {len(found)} games; refusing to mix them in one "
+                         "table: " + "; ".join(f"{game}: {', '.join(names)}" for game, names in found.items()))
+
+
 def misnamed(group: str, seed: int, config: dict[str, Any], meta: dict[str, Any]) -> str | None:
     """What in a run's config.toml disagrees with its directory ``<group>/seedNN`` and the study's study.toml,
     if anything: its method, the key its group varies (its method table, where study.toml has the

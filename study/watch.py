@@ -14,7 +14,7 @@ from pathlib import Path
 
 from agents.run.rundir import ACTOR_FILE
 from league.play import PlayResult, play
-from study.studydir import GIF_DIR, Study, StudyError, check_one_opponent, load_study, opponents
+from study.studydir import GIF_DIR, Study, StudyError, check_comparable, load_study, opponents
 
 
 def gif_path(study_root: Path, group: str) -> Path:
@@ -27,7 +27,7 @@ def write_gifs(root: str | Path, *, seed: int = 0, episodes: int = 2, env_seed: 
     actor: ``episodes`` episodes against the study's opponent, from env seeds ``env_seed`` on
     (league.play.play). StudyError for a study without such a run, or whose opponent file is not found."""
     study = load_study(root)
-    check_one_opponent(study)
+    check_comparable(study)
     opponent = study_opponent(study)
     runs = {g: r for g in study.groups if (r := study.finished(g).get(seed)) is not None
             and (r.path / ACTOR_FILE).is_file()}

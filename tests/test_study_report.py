@@ -488,6 +488,28 @@ def test_the_report_names_the_opponent_and_refuses_runs_of_two(tmp_path, capsys)
     assert "Opponent of every run in the tables: `stationary`, from each" in (root / "REPORT.md").read_text()
 
 
+def test_the_report_names_a_team_game_and_refuses_runs_of_two_games(tmp_path, capsys):
+    root = tmp_path / "teams"
+    write_study_toml(root, ["ppo", "vbrs"], [0, 1])
+    runs = {(g, s): write_run(root, g, s, 0.5) for g in ("ppo", "vbrs") for s in (0, 1)}
+    for run in runs.values():
+        write_opponent(run, "stationary", "")
+    assert run_report(root, capsys)[0] == 0
+    assert "Game:" not in (root / "REPORT.md").read_text()          # a duel study's report, as it always was
+
+    for run in runs.values():
+        (run / "config.toml").write_text("team_size = 2\n" + (run / "config.toml").read_text())
+    assert run_report(root, capsys)[0] == 0
+    assert "Game: team duels, 2 vs 2 (teams_v0), from each run's `config.toml`" in (root / "REPORT.md").read_text()
+
+    config = runs[("vbrs", 1)] / "config.toml"
+    config.write_text(config.read_text().replace("team_size = 2", "team_size = 3"))
+    code, _, err = run_report(root, capsys)
+    assert code == 2 and err.count("\n") == 1 and "2 games; refusing to mix them" in err
+    assert ("team duels, 2 vs 2 (teams_v0): ppo/seed00, ppo/seed01, vbrs/seed00; "
+            "team duels, 3 vs 3 (teams_v0): vbrs/seed01") in err
+
+
 def test_ablation_groups_sit_beside_vbrs_in_table_3b_and_their_own_figure(tmp_path):
     root = tmp_path / "study"
     groups = ["ppo", "vbrs", "vbrs-l0=0.1", "vbrs-beta0=beta_max"]

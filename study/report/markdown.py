@@ -25,9 +25,11 @@ from study.report.tables import (
 from study.studydir import (
     GIF_DIR,
     Study,
-    check_one_opponent,
+    check_comparable,
     damaged_runs,
     describe_opponent,
+    game_of,
+    games,
     load_study,
     opponents,
     refuse_damage,
@@ -93,6 +95,9 @@ def render(study: Study, last: int, figures: list[Figure], figure_gaps: list[str
     if found:
         out.append(f"Opponent of every run in the tables: {describe_opponent(next(iter(found)))}, from each "
                    f"run's `config.toml` (else `study.toml`).")
+    played = [game for game in games(study) if game != game_of({})]
+    if played:  # a duel study's reports say nothing of the game, as they always have
+        out.append(f"Game: {played[0]}, from each run's `config.toml`; win, loss and draw are team a's.")
     out.append(f"Written by `duel2d-league report` from each run's `eval.csv`. Final win rate of a run: the mean "
                f"of its last {last} evaluation points (docs/model.md §4); seeds are paired by seed number.")
     out += ["", "## Coverage", "",
@@ -145,7 +150,7 @@ def write_report(root: str | Path, last: int = stats.FINAL_POINTS, skip_damaged:
     StudyError for a study with damaged runs, unless ``skip_damaged`` leaves them out (and the
     report names them)."""
     study = load_study(root)
-    check_one_opponent(study)
+    check_comparable(study)
     if not skip_damaged:
         refuse_damage(study, "nothing written", "--skip-damaged reports the study without them")
     figures, gaps = make_figures(study)
