@@ -92,7 +92,10 @@ class EgoConfig:
     methods: dict[str, TomlConfig]
 
     @classmethod
-    def from_dict(cls, values: dict[str, Any], origin: str = "config") -> EgoConfig:
+    def from_dict(cls, values: dict[str, Any], origin: str = "config",
+                  shared_keys: type[TrainConfig] = TrainConfig) -> EgoConfig:
+        """``shared_keys`` reads the keys outside the tables: TrainConfig, or a subclass with more of them (a team
+        run's, agents.teams.TeamTrainConfig)."""
         shared = {k: v for k, v in values.items() if not isinstance(v, dict)}
         # A run's resolved config.toml also holds [run] and maybe [env]; as --config they are ignored.
         tables = {k: v for k, v in values.items() if isinstance(v, dict) and k not in ("run", "env")}
@@ -101,7 +104,7 @@ class EgoConfig:
             raise ConfigError(f"{origin}: unknown table(s) {', '.join('[' + t + ']' for t in unknown)}; "
                               f"known tables: {', '.join('[' + t + ']' for t in TABLES)}")
         try:
-            train = TrainConfig.from_dict(shared)
+            train = shared_keys.from_dict(shared)
         except ConfigError as err:
             raise ConfigError(f"{origin}: {err}") from None
         methods = {}
@@ -113,11 +116,11 @@ class EgoConfig:
         return cls(train, methods)
 
     @classmethod
-    def from_toml(cls, path: str | Path | None) -> EgoConfig:
+    def from_toml(cls, path: str | Path | None, shared_keys: type[TrainConfig] = TrainConfig) -> EgoConfig:
         """Read ``path`` (every key optional); ``None`` gives the defaults (those of configs/ego.toml)."""
         if path is None:
-            return cls.from_dict({}, "defaults")
-        return cls.from_dict(read_toml(Path(path)), str(path))
+            return cls.from_dict({}, "defaults", shared_keys)
+        return cls.from_dict(read_toml(Path(path)), str(path), shared_keys)
 
     def method_config(self, method: str) -> TomlConfig | None:
         table = METHODS[method].table

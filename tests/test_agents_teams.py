@@ -8,7 +8,7 @@ import pytest
 import torch
 from test_agents_train import Killed, kill_after, rows
 
-from agents.methods import RunSpec
+from agents.methods import EgoConfig, RunSpec
 from agents.networks import Actor
 from agents.run.rundir import save_actor
 from agents.teams import (
@@ -157,6 +157,20 @@ def test_bad_input_is_refused_in_one_line(args, says, tmp_path, capsys):
     assert says in error and error.count("\n") == 1
     assert not (tmp_path / "out").exists()
 
+
+def test_a_team_runs_config_toml_is_a_config_for_the_team_duels_and_not_for_a_duel(tmp_path, capsys):
+    """A run's config.toml reads back as --config (as a duel run's does): its team size with it, unless
+    --team-size says another; a duel refuses it, naming the key."""
+    config = team_run(tmp_path / "team", 3) / "config.toml"
+    base = ["train-ego", "--quiet", "--method", "ppo", "--opponent", "stationary", "--episodes", "2",
+            "--config", str(config)]
+    assert main([*base, "--env", "teams", "--out", str(tmp_path / "three")]) == 0
+    assert EgoConfig.from_toml(tmp_path / "three" / "config.toml", TeamTrainConfig).train.team_size == 3
+    assert main([*base, "--env", "teams", "--team-size", "1", "--out", str(tmp_path / "one")]) == 0
+    assert EgoConfig.from_toml(tmp_path / "one" / "config.toml", TeamTrainConfig).train.team_size == 1
+    capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "duel")]) == 2
+    assert "unknown key(s) team_size" in capsys.readouterr().err and not (tmp_path / "duel").exists()
 
 
 def test_play_plays_a_team_run_in_the_team_duels_as_its_evaluation_does(tmp_path):

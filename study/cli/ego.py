@@ -58,13 +58,15 @@ def add_train_ego_parser(subparsers, load_opponent_file: OpponentLoader | None =
 
 
 def run_train_ego(args: argparse.Namespace, load_opponent_file: OpponentLoader | None) -> int:
-    config = EgoConfig.from_toml(args.config)
+    teams = args.env == "teams"
+    config = EgoConfig.from_toml(args.config, TeamTrainConfig if teams else TrainConfig)  # a team run's config too
     hp = config.train if args.actor is None else config.train.replace(actor=args.actor)
     run = RunSpec(method=args.method, opponent=args.opponent, seed=args.seed, episodes=args.episodes)
-    if args.env == "teams":
+    if teams:
         team_method(args.method)
-        size = {} if args.team_size is None else {"team_size": args.team_size}
-        hp = TeamTrainConfig.from_dict({**hp.to_dict(), **size})
+        assert isinstance(hp, TeamTrainConfig), "read with the team's keys"
+        if args.team_size is not None:
+            hp = hp.replace(team_size=args.team_size)
         make_opponent: Callable[[int], Policy] = team_opponent_factory(args.opponent, hp.team_size,
                                                                        load_file=load_opponent_file)
     elif args.team_size is not None:
