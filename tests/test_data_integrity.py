@@ -172,9 +172,11 @@ def test_a_run_its_directory_misnames_is_damage_not_another_seed(tmp_path, capsy
     assert re.search(rf"1 damaged run, nothing written: {re.escape(target)}: .*{why}", capsys.readouterr().err)
 
 
-def test_a_run_of_another_groups_table_is_damage(tmp_path):
+@pytest.mark.parametrize("shared", ["", "[hyperparameters]\nteam_size = 2\n"], ids=["duel", "teams"])
+def test_a_run_of_another_groups_table_is_damage(tmp_path, shared):
+    """Also in a study of team runs, whose hyperparameters hold a team's keys."""
     root = study_of(tmp_path / "study", groups=("vbrs", "vbrs-beta0.05"), seeds=(0,))
-    hyper = '[hyperparameters.vbrs]\nbeta_max = 0.01\n'
+    hyper = shared + '[hyperparameters.vbrs]\nbeta_max = 0.01\n'
     (root / "study.toml").write_text((root / "study.toml").read_text() + hyper)
     for group, beta in (("vbrs", 0.01), ("vbrs-beta0.05", 0.002)):   # the second was run with the wrong beta_max
         config = root / group / "seed00" / "config.toml"
