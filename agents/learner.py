@@ -67,7 +67,8 @@ class LearnerState:
     @property
     def actor(self) -> dict[str, torch.Tensor]:
         """The actor's state_dict (``agents.networks.Actor``)."""
-        return self.components["actor"]
+        actor: dict[str, torch.Tensor] = self.components["actor"]
+        return actor
 
     def with_actor(self, actor: nn.Module) -> LearnerState:
         """This state with ``actor``'s weights in place of its actor's (a warm start of the actor alone)."""

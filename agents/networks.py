@@ -12,9 +12,10 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Sequence
-from typing import TypeGuard
+from typing import Any, TypeGuard
 
 import numpy as np
+import numpy.typing as npt
 import torch
 from torch import nn
 
@@ -73,7 +74,8 @@ class Critic(nn.Module):
         self.net = mlp(obs_dim, 1, hidden_units, hidden_layers, out_gain=1.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs).squeeze(-1)
+        value: torch.Tensor = self.net(obs).squeeze(-1)
+        return value
 
 
 class Actor(nn.Module):
@@ -124,7 +126,8 @@ class ActorPolicy:
     torch generator seeded by ``seed``, so that a run replays exactly.
     """
 
-    def __init__(self, actor: Actor, *, deterministic: bool = False, seed: int | None = 0, info: dict | None = None):
+    def __init__(self, actor: Actor, *, deterministic: bool = False, seed: int | None = 0,
+                 info: dict[str, Any] | None = None):
         self.actor = actor
         self.deterministic = deterministic
         self.generator = torch.Generator()
@@ -135,7 +138,7 @@ class ActorPolicy:
         self.info = info or {}
 
     @torch.no_grad()
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
+    def __call__(self, obs: np.ndarray) -> npt.NDArray[np.float32]:
         batch = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         single = batch.ndim == 1
         if single:
@@ -144,8 +147,8 @@ class ActorPolicy:
             action, _ = self.actor(batch)
         else:
             action, _ = self.actor.sample(batch, generator=self.generator)
-        action = action.numpy()
-        return action[0] if single else action
+        actions: npt.NDArray[np.float32] = action.numpy()
+        return actions[0] if single else actions
 
     def reset(self, done: np.ndarray) -> None:
         """An actor keeps no per-episode state."""
@@ -164,12 +167,14 @@ def copies_of_one_actor(policies: Sequence[object]) -> TypeGuard[list[ActorPolic
 
 
 @torch.no_grad()
-def act_together(policies: list[ActorPolicy], obs: np.ndarray) -> np.ndarray:
+def act_together(policies: list[ActorPolicy], obs: np.ndarray) -> npt.NDArray[np.float32]:
     """Actions (k, m, act_dim) of copies of one actor, policy j on rows ``obs[j]`` (k, m, obs_dim),
     in one forward; each samples with its own generator, so its rows are those of ``policies[j](obs[j])``
     (a row's outputs do not depend on the rows beside it once a block has 4 rows or more: on an AMD EPYC
     with AVX2, sgemm rounds a product of 1-3 rows differently; tests/test_cohort_batching.py)."""
     k, m = obs.shape[:2]
+    mean: torch.Tensor
+    log_std: torch.Tensor
     mean, log_std = policies[0].actor(torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(k * m, -1))
     if policies[0].deterministic:
         return mean.reshape(k, m, -1).numpy()

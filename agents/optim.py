@@ -56,7 +56,7 @@ class StackedAdam:
     def step(self, loss: torch.Tensor) -> torch.Tensor:
         """One clipped Adam step per run on the per-run losses (R,); the gradient norms before clipping (R,)."""
         self.adam.zero_grad(set_to_none=True)
-        loss.sum().backward()
+        loss.sum().backward()  # type: ignore[no-untyped-call]  # torch's Tensor.backward is unannotated
         norms = clip_grad_norm_(self.params, self.max_grad_norm)
         self._step_active()
         return norms

@@ -112,7 +112,8 @@ class RND(Learner[RNDConfig]):
 
     def prediction_error(self, x: torch.Tensor) -> torch.Tensor:
         """e = ||f(x) - f_hat(x)||^2 over the output, for normalised observations x [R, B, obs_dim]."""
-        return (self.target(x) - self.predictor(x)).square().sum(-1)
+        error: torch.Tensor = (self.target(x) - self.predictor(x)).square().sum(-1)
+        return error
 
     def fit_predictor(self, x: torch.Tensor) -> torch.Tensor:
         """Train f_hat toward f on normalised observations x [R, B, obs_dim]; the mean minibatch loss (R,)."""

@@ -75,7 +75,7 @@ class RunAxis:
         minibatches, run r's drawn from its own generator alone."""
         for _ in range(epochs):
             permutations = torch.stack([torch.randperm(size, generator=g) for g in self.generators])
-            yield from permutations.split(minibatch, dim=1)
+            yield from permutations.split(minibatch, dim=1)  # type: ignore[no-untyped-call]  # unannotated in torch
 
     def stop(self, r: int) -> None:
         """Run r trains no more in this cohort (it finished, or failed)."""

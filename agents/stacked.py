@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Protocol, TypeVar
 
 import torch
 from torch import nn
@@ -93,15 +93,27 @@ def _padded(n: int) -> int:
     return -(-n // ALIGN) * ALIGN
 
 
-def seeded(seeds: Sequence[int], build: Callable[[], Any]) -> list[Any]:
+_Built = TypeVar("_Built")
+
+
+def seeded(seeds: Sequence[int], build: Callable[[], _Built]) -> list[_Built]:
     """``build()`` once per seed under ``torch.manual_seed(seed)``; the global RNG is saved and
     restored around it (``torch.random.fork_rng``), so this makes no net global draws."""
-    out = []
+    out: list[_Built] = []
     for seed in seeds:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             out.append(build())
     return out
+
+
+class _Context(Protocol):
+    """What the autograd functions here use of the ``ctx`` that torch passes them."""
+
+    saved_tensors: tuple[torch.Tensor, ...]
+
+    def mark_dirty(self, *args: torch.Tensor) -> None: ...
+    def save_for_backward(self, *tensors: torch.Tensor) -> None: ...
 
 
 class _ReLU16(torch.autograd.Function):
@@ -110,20 +122,20 @@ class _ReLU16(torch.autograd.Function):
     (measured), since torch's bf16 elementwise kernels convert to fp32 and back."""
 
     @staticmethod
-    def forward(ctx, h: torch.Tensor) -> torch.Tensor:
+    def forward(ctx: _Context, h: torch.Tensor) -> torch.Tensor:
         h.view(torch.int16).clamp_min_(0)
         ctx.mark_dirty(h)
         ctx.save_for_backward(h)
         return h
 
     @staticmethod
-    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+    def backward(ctx: _Context, grad: torch.Tensor) -> torch.Tensor:
         (out,) = ctx.saved_tensors
         grad = torch.ops.aten.threshold_backward(grad.view(torch.int16), out.view(torch.int16), 0)
         return grad.view(torch.bfloat16)
 
 
-_relu16 = _ReLU16.apply
+_relu16: Callable[[torch.Tensor], torch.Tensor] = _ReLU16.apply
 
 
 class _RoundBF16(torch.autograd.Function):
@@ -133,15 +145,15 @@ class _RoundBF16(torch.autograd.Function):
     bf16), so that every gradient the backward pass computes is rounded where the native one is."""
 
     @staticmethod
-    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+    def forward(ctx: _Context, x: torch.Tensor) -> torch.Tensor:
         return x.to(torch.bfloat16).float()
 
     @staticmethod
-    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+    def backward(ctx: _Context, grad: torch.Tensor) -> torch.Tensor:
         return grad.to(torch.bfloat16).float()
 
 
-_round_bf16 = _RoundBF16.apply
+_round_bf16: Callable[[torch.Tensor], torch.Tensor] = _RoundBF16.apply
 
 
 def linear_native_bf16(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -248,7 +260,8 @@ class StackedCritic(nn.Module):
         return cls(StackedMLP.from_modules([c.net for c in critics], precision))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs).squeeze(-1)
+        value: torch.Tensor = self.net(obs).squeeze(-1)
+        return value
 
     def load_run(self, r: int, state_dict: dict[str, torch.Tensor]) -> None:
         """Set run r from an ``agents.networks.Critic`` state_dict."""

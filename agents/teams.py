@@ -128,6 +128,8 @@ class TeamRolloutCollector(RolloutCollector):
     over the rows of ``view``); a member out of play gets the absorbing rows of docs/model.md §5.8.
     """
 
+    env: TeamVectorEnv
+
     def __init__(self, env: TeamVectorEnv, opponents: list[Policy], view: View, num_steps: int):
         if env.num_envs % len(opponents):
             raise ValueError(f"{env.num_envs} arenas do not split evenly between {len(opponents)} runs")

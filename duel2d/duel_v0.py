@@ -69,26 +69,34 @@ Every constant and formula is fixed by ``docs/model.md`` §1.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import OrderEnforcingWrapper
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
+from duel2d.backend import Flag, Number, Sight
 from duel2d.layout import ACT_DIM
 from duel2d.outcome import Outcome
 from duel2d.physics import DuelConfig, observation_bounds, state_bounds
-from duel2d.world import SingleWorld, World, draw_spawns, encoding
+from duel2d.world import SingleWorld, draw_spawns, encoding
+
+if TYPE_CHECKING:
+    from duel2d.render import Renderer  # imported where a frame is drawn: `import duel2d` stays light
 
 AGENTS = ("a", "b")
 OPTIONS = ("positions", "velocities", "headings")
 # PettingZoo's api_test and parallel_api_test call reset(options={"options": 1}) to probe the signature.
 PROBE_OPTIONS = ("options",)
 _NONE = int(Outcome.NONE)
+# An agent's info: its numbers and flags (floats, bools and ints in a duel), by name.
+Info = dict[str, Number | Flag]
+Observations = dict[str, npt.NDArray[np.float32]]
 
 
 def parallel_env(render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any) -> DuelEnv:
@@ -105,14 +113,14 @@ def env(render_mode: str | None = None, config: DuelConfig | None = None, **over
     return OrderEnforcingWrapper(raw_env(render_mode=render_mode, config=config, **overrides))
 
 
-class DuelEnv(ParallelEnv):
+class DuelEnv(ParallelEnv):  # type: ignore[misc]  # pettingzoo ships no type information
     """The PettingZoo front-end of one arena: ``world`` is its :class:`duel2d.world.SingleWorld`, whose
     ``positions``, ``velocities`` and ``headings`` are world-frame ``[[x, y], [x, y]]`` (seat a, then b)."""
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "name": "duel_v0", "is_parallelizable": True,
                                 "render_fps": 10}
     possible_agents = list(AGENTS)
-    world: World  # a SingleWorld; teams_v0's TeamEnv holds a TeamWorld
+    world: SingleWorld  # teams_v0's TeamEnv holds a TeamWorld
 
     def __init__(self, render_mode: str | None = None, config: DuelConfig | None = None, **overrides: Any):
         self._configure(render_mode, config, overrides)
@@ -135,7 +143,7 @@ class DuelEnv(ParallelEnv):
             config = config.replace(**overrides)
         self.config = config
         self.render_mode = render_mode
-        self._renderer: Any = None
+        self._renderer: Renderer | None = None
         self._np_random: np.random.Generator | None = None
         self._has_reset = False  # agents is empty both before the first reset and after an episode ends
         self.agents: list[str] = []
@@ -167,7 +175,8 @@ class DuelEnv(ParallelEnv):
 
     # --- episode ---------------------------------------------------------------------
 
-    def reset(self, seed: int | None = None, options: dict | None = None):
+    def reset(self, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[Observations, dict[str, Info]]:
         # Options are checked first: a refused reset draws nothing and changes nothing.
         placed = self._parse_options({} if options is None else options)
         if seed is not None or self._np_random is None:
@@ -183,10 +192,10 @@ class DuelEnv(ParallelEnv):
             self.render()
         return self._observations(), infos
 
-    def _reset_infos(self) -> dict[str, dict]:
+    def _reset_infos(self) -> dict[str, Info]:
         return self._infos(self.world.sight(), 0.0, 0.0, _NONE, _NONE)
 
-    def _option_pairs(self, options: dict, key: str):
+    def _option_pairs(self, options: dict[str, Any], key: str) -> Iterator[tuple[int, list[float]]]:
         table = options.get(key, {})
         if not isinstance(table, dict):
             raise ValueError(f"options[{key!r}] must be a dict from agent to an (x, y) pair, got {table!r}")
@@ -201,7 +210,7 @@ class DuelEnv(ParallelEnv):
                 raise ValueError(f"options[{key!r}][{agent!r}] must be two finite numbers, got {pair!r}")
             yield self.possible_agents.index(agent), values.tolist()
 
-    def _parse_options(self, options: dict) -> dict[str, dict[int, list[float]]]:
+    def _parse_options(self, options: dict[str, Any]) -> dict[str, dict[int, list[float]]]:
         """``options`` checked, as {option: {agent index: world-frame pair}}; headings normalised.
 
         An unknown key is an error: a typo ("position") would otherwise do nothing."""
@@ -237,7 +246,8 @@ class DuelEnv(ParallelEnv):
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
 
-    def step(self, actions: dict[str, Any]):
+    def step(self, actions: dict[str, Any]) -> tuple[Observations, dict[str, float], dict[str, bool], dict[str, bool],
+                                                    dict[str, Info]]:
         self._check_step_call(actions)
         if len(actions) != 2 or "a" not in actions or "b" not in actions:
             _check_action_keys(actions)
@@ -261,7 +271,7 @@ class DuelEnv(ParallelEnv):
     # --- what the agents see -----------------------------------------------------------
 
     @staticmethod
-    def _infos(sight: tuple, terminal: float, shaping: float, outcome_a: int, outcome_b: int) -> dict[str, dict]:
+    def _infos(sight: Sight, terminal: Number, shaping: Number, outcome_a: int, outcome_b: int) -> dict[str, Info]:
         """Each seat's info: its view of :meth:`SingleWorld.sight` (angles, distance, line of sight, who can
         fire), its reward split (docs/model.md §1.4) and its Outcome code. The same keys on every step,
         reset's infos included, each holding a number."""
@@ -274,7 +284,7 @@ class DuelEnv(ParallelEnv):
                       "can_fire": can_b, "reward_terminal": -terminal, "reward_shaping": -shaping,
                       "outcome": outcome_b}}
 
-    def _observations(self) -> dict[str, np.ndarray]:
+    def _observations(self) -> Observations:
         obs = self.world.observations()
         return {"a": obs[0], "b": obs[1]}
 
@@ -289,7 +299,7 @@ class DuelEnv(ParallelEnv):
 
     # --- rendering ---------------------------------------------------------------------
 
-    def render(self, *_: Any):
+    def render(self, *_ignored: Any) -> npt.NDArray[np.uint8] | None:
         """A frame in ``render_mode``; positional arguments are ignored (RLlib's wrapper passes the mode)."""
         self._require_reset("render()")
         if self.render_mode is None:
@@ -313,13 +323,13 @@ class DuelEnv(ParallelEnv):
             self._renderer.close()
             self._renderer = None
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_renderer"] = None
         return state
 
 
-class DuelAECEnv(parallel_to_aec_wrapper):
+class DuelAECEnv(parallel_to_aec_wrapper):  # type: ignore[misc]  # pettingzoo ships no type information
     """PettingZoo's parallel-to-AEC wrapper around :class:`DuelEnv` that checks each action at its own turn.
 
     PettingZoo's wrapper only stores seat a's action and hands both to the parallel step at seat b's
@@ -346,7 +356,7 @@ def _unknown_agent(agent: Any, agents: list[str]) -> ValueError:
     return ValueError(f"unknown agent {agent!r}; agents are {agents}")
 
 
-def _check_action_keys(actions: Mapping) -> None:
+def _check_action_keys(actions: Mapping[str, Any]) -> None:
     for agent in actions:
         if agent not in AGENTS:
             raise ValueError(f"action for unknown agent {agent!r}; agents are {list(AGENTS)}")

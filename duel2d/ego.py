@@ -7,8 +7,9 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+import numpy.typing as npt
 
-from duel2d.duel_v0 import AGENTS, DuelEnv
+from duel2d.duel_v0 import AGENTS, DuelEnv, Info
 from duel2d.layout import ACT_DIM
 from duel2d.physics import DuelConfig
 
@@ -45,13 +46,14 @@ class EgoEnv(gymnasium.Env):
         self.action_space = self.duel.action_space(seat)
         self._opponent_obs: Any = None  # the opponent's observation, from the first reset on
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[npt.NDArray[np.float32], Info]:
         super().reset(seed=seed)
         observations, infos = self.duel.reset(seed=seed, options=options)
         self._opponent_obs = observations[self.opponent_seat]
         return observations[self.seat], infos[self.seat]
 
-    def step(self, action):
+    def step(self, action: npt.ArrayLike) -> tuple[npt.NDArray[np.float32], float, bool, bool, Info]:
         opponent_action = np.asarray(self.opponent(self._opponent_obs), dtype=np.float64).reshape(ACT_DIM)
         actions = {self.seat: action, self.opponent_seat: opponent_action}
         observations, rewards, terminations, truncations, infos = self.duel.step(actions)
@@ -59,7 +61,7 @@ class EgoEnv(gymnasium.Env):
         seat = self.seat
         return observations[seat], float(rewards[seat]), terminations[seat], truncations[seat], infos[seat]
 
-    def render(self):
+    def render(self) -> npt.NDArray[np.uint8] | None:
         return self.duel.render()
 
     def close(self) -> None:

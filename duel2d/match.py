@@ -35,7 +35,7 @@ class MatchResult:
         return float(np.mean(self.outcome == 0))
 
 
-def reset_policy(policy, done: np.ndarray) -> None:
+def reset_policy(policy: object, done: np.ndarray) -> None:
     """Tell a stateful policy which arenas start a new episode (plain callables have no ``reset``)."""
     reset = getattr(policy, "reset", None)
     if reset is not None:

@@ -17,11 +17,13 @@ first-order contact model whose position error is at most ``|v'| dt`` on the imp
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Self
+from typing import Any, Self, cast
 
 import numpy as np
+import numpy.typing as npt
 import pymunk
 import pymunk.batch
 
@@ -189,10 +191,10 @@ class Contacts:
         self._flag = {"touched": False}
         space.on_collision(AGENT_COLLISION_TYPE, None, pre_solve=_flag_contact, data=self._flag)
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, object]:
         return {k: v for k, v in self.__dict__.items() if k not in ("_buffer", "agent_of_id")}
 
-    def __setstate__(self, state: dict) -> None:
+    def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
         self._buffer = pymunk.batch.Buffer()
         # pymunk gives bodies new ids when a space is copied or unpickled.
@@ -222,7 +224,8 @@ class Contacts:
                 rows.append((self.agent_of_id[id_b], nx, ny, gap))
         return rows
 
-    def resolve(self, positions, velocities) -> list[int]:
+    def resolve(self, positions: npt.NDArray[np.float64] | list[list[float]],
+                velocities: npt.NDArray[np.float64] | list[list[float]]) -> list[int]:
         """Apply the fetched contacts in place; returns the agents that touched something.
 
         ``positions[i]`` and ``velocities[i]`` are agent i's mutable (x, y) pairs (lists or
@@ -246,7 +249,7 @@ class Contacts:
         return touched
 
 
-def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict) -> None:
+def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict[str, bool]) -> None:
     flag["touched"] = True
 
 
@@ -257,7 +260,7 @@ def _flag_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, flag: dict) -> N
 SIGHT_MARGIN = 1e-6
 
 
-def line_of_sight(space: pymunk.Space, obstacles: tuple[Box, ...], a, b) -> bool:
+def line_of_sight(space: pymunk.Space, obstacles: tuple[Box, ...], a: Sequence[float], b: Sequence[float]) -> bool:
     """Whether no obstacle blocks the segment from a to b (docs/model.md §1.4): pymunk's segment query.
 
     Nearly every segment passes each box by more than ``SIGHT_MARGIN`` or crosses one of its edges
@@ -268,7 +271,8 @@ def line_of_sight(space: pymunk.Space, obstacles: tuple[Box, ...], a, b) -> bool
     """
     verdict = _sight_verdict(a[0], a[1], b[0], b[1], obstacles, SIGHT_MARGIN)
     if verdict is None:
-        return space.segment_query_first(tuple(a), tuple(b), 0.0, LINE_OF_SIGHT_FILTER) is None
+        start, end = cast("tuple[float, float]", tuple(a)), cast("tuple[float, float]", tuple(b))  # (x, y) pairs
+        return space.segment_query_first(start, end, 0.0, LINE_OF_SIGHT_FILTER) is None
     return verdict
 
 

@@ -6,10 +6,12 @@ import math
 import os
 import sys
 import warnings
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from duel2d.physics import DuelConfig
 
@@ -83,7 +85,9 @@ class Renderer:
         self._label = ax.text(low + 0.3, high - 0.8, "", fontsize=9)
         self._axes = ax
 
-    def draw(self, positions, headings, can_fire, step: int, lines=(), shown=None):
+    def draw(self, positions: Iterable[Sequence[float]], headings: Iterable[Sequence[float]],
+             can_fire: Sequence[object], step: int, lines: Sequence[tuple[Sequence[float], Sequence[float], str]] = (),
+             shown: Sequence[object] | None = None) -> npt.NDArray[np.uint8] | None:
         """Draw one state; returns an H x W x 3 uint8 frame (``None`` in human mode).
 
         ``lines`` are dashed segments (start, end, colour), lines of sight; ``shown`` (all by default) says
@@ -115,15 +119,17 @@ class Renderer:
                 self._plt.figure(self.figure.number)
                 self._plt.pause(1.0 / self.fps)
             return None
-        self._canvas.draw()
-        return np.asarray(self._canvas.buffer_rgba())[..., :3].copy()
+        # matplotlib's agg canvas is not annotated.
+        self._canvas.draw()  # type: ignore[no-untyped-call]
+        frame: npt.NDArray[np.uint8] = np.asarray(self._canvas.buffer_rgba())[..., :3].copy()  # type: ignore[no-untyped-call]
+        return frame
 
     def close(self) -> None:
         if self._plt is not None:
             self._plt.close(self.figure)
 
 
-def save_gif(frames, path: str | Path, fps: int = 10) -> Path:
+def save_gif(frames: Iterable[Any], path: str | Path, fps: int = 10) -> Path:  # render()'s frames, Optional in type
     """Write RGB frames (each H x W x 3 uint8) as an animated GIF with matplotlib's Pillow writer, ``fps``
     frames a second; ValueError, before anything is written, for no frames or an ``fps`` that is not positive."""
     if not fps > 0:  # also NaN; the Pillow writer divides by it
@@ -132,20 +138,20 @@ def save_gif(frames, path: str | Path, fps: int = 10) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    frames = [np.asarray(f) for f in frames]
-    if not frames:
+    stills = [np.asarray(f) for f in frames]
+    if not stills:
         raise ValueError("save_gif needs at least one frame")
-    height, width = frames[0].shape[:2]
+    height, width = stills[0].shape[:2]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure = Figure(figsize=(width / 100, height / 100), dpi=100)
     FigureCanvasAgg(figure)
     ax = figure.add_axes((0.0, 0.0, 1.0, 1.0))
     ax.axis("off")
-    image = ax.imshow(frames[0])
+    image = ax.imshow(stills[0])
     writer = PillowWriter(fps=fps)
     with writer.saving(figure, str(path), dpi=100):
-        for frame in frames:
+        for frame in stills:
             image.set_data(frame)
             writer.grab_frame()
     return path

@@ -10,6 +10,7 @@ per-episode state there.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from duel2d.layout import ACT_DIM, OPP_HEADING, OPP_POSITION, OWN_POSITION, OWN_VELOCITY
 from duel2d.physics import DuelConfig
@@ -78,7 +79,8 @@ class Bouncing:
         direction = self.start_direction.copy()
         direction[moving] = velocity[moving] / speed[moving, None]
         push = np.clip((self.target_speed - speed) / cfg.dt, -cfg.a_max, cfg.a_max)
-        return (push[:, None] * direction).astype(np.float32)
+        action: npt.NDArray[np.float32] = (push[:, None] * direction).astype(np.float32)
+        return action
 
 
 class Chase:
@@ -95,7 +97,9 @@ class Chase:
         direction = delta / np.maximum(distance, 1e-9)
         desired_speed = np.where(distance > self.stop_distance, cfg.v_max, 0.2 * cfg.v_max)
         velocity = obs[:, OWN_VELOCITY].astype(np.float64) * cfg.v_max
-        return np.clip((desired_speed * direction - velocity) / cfg.dt, -cfg.a_max, cfg.a_max).astype(np.float32)
+        action: npt.NDArray[np.float32] = np.clip((desired_speed * direction - velocity) / cfg.dt,
+                                                  -cfg.a_max, cfg.a_max).astype(np.float32)
+        return action
 
     def reset(self, done: np.ndarray) -> None:
         pass
@@ -133,13 +137,16 @@ class Flank(Chase):
         reach = np.maximum(np.linalg.norm(delta, axis=1, keepdims=True), 1e-9)
         desired = cfg.v_max * delta / reach
         velocity = obs[:, OWN_VELOCITY].astype(np.float64) * cfg.v_max
-        return np.clip((desired - velocity) / cfg.dt, -cfg.a_max, cfg.a_max).astype(np.float32)
+        action: npt.NDArray[np.float32] = np.clip((desired - velocity) / cfg.dt, -cfg.a_max,
+                                                  cfg.a_max).astype(np.float32)
+        return action
 
 
 SCRIPTED = ("stationary", "bouncing", "random", "chase", "flank")
 
 
-def make_policy(name: str, seed: int | None = None, config: DuelConfig | None = None):
+def make_policy(name: str, seed: int | None = None,
+                config: DuelConfig | None = None) -> Still | Bouncing | RandomPolicy | Chase:
     """A scripted policy by name: one of :data:`SCRIPTED`."""
     if name == "stationary":
         return Still()

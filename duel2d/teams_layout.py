@@ -67,7 +67,8 @@ class TeamLayout:
 
     @property
     def obs_dim(self) -> int:
-        return self.encoding.stop  # 14 n + 15
+        stop: int = self.encoding.stop  # 14 n + 15
+        return stop
 
     def state_agent(self, k: int) -> slice:
         """The entry of agent k (a_k for k < n, else b_{k - n}) in ``state()``."""
@@ -80,7 +81,8 @@ class TeamLayout:
 
     @property
     def state_dim(self) -> int:
-        return self.state_encoding.stop  # 14 n + 16
+        stop: int = self.state_encoding.stop  # 14 n + 16
+        return stop
 
     def observation_bounds(self, config: DuelConfig) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of an observation, as §1.6's: positions and e scale with the arena, velocities and headings

@@ -67,10 +67,11 @@ import math
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 from pettingzoo.utils import OrderEnforcingWrapper
 
-from duel2d.duel_v0 import DuelAECEnv, DuelEnv, _action_pair
+from duel2d.duel_v0 import DuelAECEnv, DuelEnv, Info, Observations, _action_pair
 from duel2d.layout import ACT_DIM
 from duel2d.outcome import Outcome
 from duel2d.physics import DuelConfig
@@ -103,7 +104,7 @@ class TeamEnv(DuelEnv):
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "name": "teams_v0", "is_parallelizable": True,
                                 "render_fps": 10}
-    world: TeamWorld
+    world: TeamWorld  # type: ignore[assignment]  # not a SingleWorld: TeamEnv overrides what reads the world's state
 
     def __init__(self, team_size: int = 2, render_mode: str | None = None, config: DuelConfig | None = None,
                  **overrides: Any):
@@ -123,12 +124,13 @@ class TeamEnv(DuelEnv):
         self._actions = np.zeros((1, 2 * n, ACT_DIM))
         self._view: TeamView | None = None  # the last step's (or reset's), for render()
 
-    def _reset_infos(self) -> dict[str, dict]:
+    def _reset_infos(self) -> dict[str, Info]:
         self._view = self.world.view(self.world.sight())
         zeros = np.zeros((1, 2 * self.team_size))
         return self._team_infos(self.agents, self._view, zeros, zeros, zeros.astype(bool), [_NONE] * len(self.agents))
 
-    def step(self, actions: dict[str, Any]):
+    def step(self, actions: dict[str, Any]) -> tuple[Observations, dict[str, float], dict[str, bool], dict[str, bool],
+                                                    dict[str, Info]]:
         self._check_step_call(actions)
         for agent in actions:
             if agent not in self._index:
@@ -164,7 +166,7 @@ class TeamEnv(DuelEnv):
         return {agent: row[self._index[agent]] for agent in agents}
 
     def _team_infos(self, agents: list[str], view: TeamView, terminal: np.ndarray, shaping: np.ndarray, hit: np.ndarray,
-               codes: list[int]) -> dict[str, dict]:
+               codes: list[int]) -> dict[str, Info]:
         """Each agent's info (docs/model.md §5.7): the same keys on every step, reset's included, each a number."""
         cos_self, cos_opp, distance, fires, target = (x[0].tolist() for x in view)
         terminal_row, shaping_row, hit_row = terminal[0].tolist(), shaping[0].tolist(), hit[0].tolist()
@@ -181,15 +183,16 @@ class TeamEnv(DuelEnv):
         obs = self.world.observations()[0]
         return {agent: obs[self._index[agent]] for agent in (self.agents if agents is None else agents)}
 
-    def state(self) -> np.ndarray:
+    def state(self) -> npt.NDArray[np.float32]:
         """World-frame state (docs/model.md §5.6): every agent's (position / 10, velocity / v_max, heading,
         alive) in index order, 0 once eliminated, then e (``TeamLayout.state_agent``, ``state_encoding``)."""
         self._require_reset("state()")
-        return self.world.states()[0]
+        state: npt.NDArray[np.float32] = self.world.states()[0]
+        return state
 
     # --- rendering ---------------------------------------------------------------------
 
-    def render(self, *_: Any):
+    def render(self, *_ignored: Any) -> npt.NDArray[np.uint8] | None:
         """A frame in ``render_mode``: the agents in play and those hit at the last step, team a in blues and
         team b in reds, each shot of the last step a green line; positional arguments are ignored."""
         self._require_reset("render()")

@@ -12,16 +12,32 @@ one seed per arena instead): the same spawns, observations and rewards.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, TypedDict
 
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
+from duel2d.backend import BoolArray
 from duel2d.layout import ACT_DIM
 from duel2d.physics import DuelConfig
 from duel2d.teams_world import TeamWorld
 from duel2d.vector import arena_seeds, checked_num_envs
 from duel2d.world import draw_spawns
+
+
+class TeamStepInfos(TypedDict):
+    """``TeamVectorEnv.step``'s infos (the class docstring says what each holds)."""
+
+    active: BoolArray
+    eliminated: BoolArray
+    reward_terminal: npt.NDArray[np.float64]
+    reward_shaping: npt.NDArray[np.float64]
+    episode_end: BoolArray
+    final_observation: npt.NDArray[np.float32]
+    outcome: npt.NDArray[np.int8]
+    episode_length: npt.NDArray[np.int64]
 
 
 class TeamVectorEnv:
@@ -62,7 +78,7 @@ class TeamVectorEnv:
     def _start(self, arena: int) -> None:
         self.world.start(arena, draw_spawns(self._rngs[arena], self.config, self.team_size))
 
-    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, dict]:
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[npt.NDArray[np.float32], dict[str, object]]:
         """Start a new episode in every arena; ``seed`` (or the constructor's) seeds arena i with
         seed + i, or with seed[i] where it lists one seed per arena."""
         if seed is not None or not self._rngs:
@@ -72,7 +88,7 @@ class TeamVectorEnv:
             self._start(i)
         return self.world.observations(), {}
 
-    def arena_state(self, arenas: slice) -> dict:
+    def arena_state(self, arenas: slice) -> dict[str, Any]:
         """The state of arenas ``arenas``: their agents' positions, velocities, headings and who is in play and
         shown, step counts and spawn RNGs, enough for :meth:`set_arena_state` to go on exactly (as
         :meth:`duel2d.DuelVectorEnv.arena_state`: pymunk keeps nothing across steps but which bodies it holds)."""
@@ -82,7 +98,7 @@ class TeamVectorEnv:
         state = {key: getattr(world, key)[arenas].copy() for key in _ARENA_ARRAYS}
         return {**state, "rngs": [rng.bit_generator.state for rng in self._rngs[arenas]]}
 
-    def set_arena_state(self, arenas: slice, state: dict) -> None:
+    def set_arena_state(self, arenas: slice, state: dict[str, Any]) -> None:
         """Put arenas ``arenas`` back where :meth:`arena_state` found them (after a reset of this env); an
         eliminated agent's body leaves the space again."""
         if not self._rngs:
@@ -101,7 +117,8 @@ class TeamVectorEnv:
         for rng, rng_state in zip(self._rngs[arenas], state["rngs"]):
             rng.bit_generator.state = rng_state
 
-    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    def step(self, actions: npt.ArrayLike) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.floating], BoolArray,
+                                                    BoolArray, TeamStepInfos]:
         if not self._rngs:
             raise ValueError("step() called before reset()")
         u = np.asarray(actions, dtype=np.float64)
@@ -115,7 +132,7 @@ class TeamVectorEnv:
         step = self.world.step(u)
         observations = self.world.observations()
         observations[~self.world.shown] = 0.0
-        infos = {"active": step.active, "eliminated": step.hit, "reward_terminal": step.terminal,
+        infos: TeamStepInfos = {"active": step.active, "eliminated": step.hit, "reward_terminal": step.terminal,
                  "reward_shaping": step.shaping, "episode_end": step.ended, "final_observation": observations.copy(),
                  "outcome": step.result[:, None] * self.world.team_signs.astype(np.int8),
                  "episode_length": self.world.steps.copy()}

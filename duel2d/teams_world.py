@@ -15,14 +15,17 @@ Arrays are indexed [arena, agent], agent k = a_k for k < n and b_{k - n} otherwi
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from collections.abc import Sequence
+from typing import Any, NamedTuple, cast
 
 import numpy as np
+import numpy.typing as npt
 
+from duel2d.backend import NUMPY, ArraySight, Pair, Vectors
 from duel2d.layout import OWN
 from duel2d.physics import DuelConfig
 from duel2d.teams_layout import ENTRY_ALIVE, ENTRY_DIM, TeamLayout
-from duel2d.world import NUMPY, Pair, World, aim, encoding, shaping_reward
+from duel2d.world import World, aim, encoding, shaping_reward
 
 
 class TeamView(NamedTuple):
@@ -62,7 +65,7 @@ class TeamWorld(World):
     where it was hit, §5.5).
     """
 
-    alive: Any  # (num_arenas, 2n) bool arrays, typed as World's state is
+    alive: Any  # (num_arenas, 2n) bool arrays (Any: numpy's stubs lose the dtype of their reshapes' reductions)
     shown: Any
 
     def __init__(self, config: DuelConfig, num_arenas: int, team_size: int):
@@ -89,7 +92,7 @@ class TeamWorld(World):
         self.alive = np.ones((self.num_arenas, 2 * self.team_size), dtype=bool)
         self.shown = self.alive.copy()
 
-    def _encoded_frames(self) -> np.ndarray:
+    def _encoded_frames(self) -> npt.NDArray[np.float32]:
         """Each agent's observation with e filled in (§1.6 in its team's frame) and 0 elsewhere."""
         n, e = self.team_size, self.layout.encoding
         frames = np.zeros((self.num_arenas, 2 * n, self.layout.obs_dim), dtype=np.float32)
@@ -113,7 +116,8 @@ class TeamWorld(World):
             self.space.remove(self.contacts.bodies[k], self._discs[k])
             self._bodies_changed = True
 
-    def start(self, arena: int, positions, velocities=None, headings=None) -> None:
+    def start(self, arena: int, positions: Vectors, velocities: Vectors | None = None,
+              headings: Sequence[Sequence[float] | None] | None = None) -> None:
         """Begin an episode in ``arena`` with every agent in play: world-frame positions in index order,
         velocities (at rest unless given) and headings (toward the centre where not given, §1.3)."""
         agents = 2 * self.team_size
@@ -128,7 +132,7 @@ class TeamWorld(World):
 
     # --- a step ------------------------------------------------------------------------------
 
-    def step(self, actions) -> TeamStep:  # type: ignore[override]
+    def step(self, actions: Vectors) -> TeamStep:  # type: ignore[override]  # a TeamStep, per agent, not a Step
         """One step of every arena with own-frame actions ``(num_arenas, 2n, 2)``, finite (the front-ends check
         them); the actions of agents out of play are ignored."""
         cfg, n = self.config, self.team_size
@@ -163,24 +167,24 @@ class TeamWorld(World):
         return ((p[:, :n, None, 0], p[:, :n, None, 1]), (p[:, None, n:, 0], p[:, None, n:, 1]),
                 (h[:, :n, None, 0], h[:, :n, None, 1]), (h[:, None, n:, 0], h[:, None, n:, 1]))
 
-    def sight(self) -> tuple:
+    def sight(self) -> ArraySight:
         """§5.2 for every pair (a_i, b_j) in play, arrays (arenas, n, n): (cos theta of a_i toward b_j, of b_j
         toward a_i, their distance, line of sight (True where not asked), a_i can fire at b_j, b_j at a_i)."""
         n = self.team_size
         able = self.alive[:, :n, None] & self.alive[:, None, n:]
-        return self.sight_between(*self._pairs(), able)
+        return cast("ArraySight", self.sight_between(*self._pairs(), able))  # a World's: arrays
 
     def _sides(self, of_a: np.ndarray, of_b: np.ndarray) -> np.ndarray:
         """Two pair arrays, of a_i's quantity toward b_j (``of_a``) and of b_j's toward a_i (``of_b``), end to
         end: (arenas, 2 n n), indexed by ``_pair + _side``."""
         return np.concatenate([of_a.reshape(self.num_arenas, -1), of_b.reshape(self.num_arenas, -1)], axis=1)
 
-    def _distances(self, distance: np.ndarray) -> np.ndarray:
+    def _distances(self, distance: npt.NDArray[np.floating]) -> npt.NDArray[np.floating]:
         """(arenas, 2n, n): each agent's distance to each opponent, from the pair array; inf to those out of play."""
         ranked = distance.reshape(self.num_arenas, -1)[:, self._pair]
         return np.where(self.alive[:, self._opponents], ranked, np.inf)
 
-    def view(self, sight: tuple) -> TeamView:
+    def view(self, sight: ArraySight) -> TeamView:
         """§5.2 and §5.4 from :meth:`sight`: each agent toward its nearest opponent in play, and its target,
         the nearest opponent it can fire at (ties to the lower index)."""
         cos_a, cos_b, distance, _, can_a, can_b = sight
@@ -208,7 +212,8 @@ class TeamWorld(World):
         entries in index order, the opponents' (in play nearest first, then the others in index order), e."""
         arenas, agents = self.num_arenas, 2 * self.team_size
         entries = self.entries()
-        ranked = np.argsort(self._distances(aim(*self._pairs(), NUMPY)[2]), axis=2, kind="stable")
+        distance = cast("npt.NDArray[np.floating]", aim(*self._pairs(), NUMPY)[2])  # a World's: an array
+        ranked = np.argsort(self._distances(distance), axis=2, kind="stable")
         others = np.concatenate([self._mates, self._opponents[self._agent_index[:, None], ranked]], axis=2)
         seen = entries[self._arena_index[..., None], others]  # (arenas, 2n, 2n - 1, ENTRY_DIM)
         signs = self.team_signs[:, None]  # a team b agent sees every vector negated

@@ -16,14 +16,27 @@ arena's episodes depend on its own seed alone, never on the arenas beside it, an
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, TypedDict, TypeVar, cast
 
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
+from duel2d.backend import BoolArray, FloatArray
 from duel2d.layout import ACT_DIM
 from duel2d.physics import DuelConfig, observation_bounds
 from duel2d.world import World, draw_spawns
+
+
+class StepInfos(TypedDict):
+    """``DuelVectorEnv.step``'s infos (the class docstring says what each holds)."""
+
+    reward_terminal: npt.NDArray[np.floating]
+    reward_shaping: npt.NDArray[np.floating]
+    final_observation: npt.NDArray[np.float32]
+    outcome: npt.NDArray[np.int8]
+    episode_length: npt.NDArray[np.int64]
 
 
 class DuelVectorEnv:
@@ -59,22 +72,22 @@ class DuelVectorEnv:
         self._seed = seed
 
     @property
-    def positions(self) -> np.ndarray:
+    def positions(self) -> FloatArray:
         return self.world.positions
 
     @property
-    def velocities(self) -> np.ndarray:
+    def velocities(self) -> FloatArray:
         return self.world.velocities
 
     @property
-    def headings(self) -> np.ndarray:
+    def headings(self) -> FloatArray:
         return self.world.headings
 
     @property
-    def steps(self) -> np.ndarray:
+    def steps(self) -> npt.NDArray[np.int64]:
         return self.world.steps
 
-    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[np.ndarray, dict]:
+    def reset(self, seed: int | Sequence[int] | None = None) -> tuple[npt.NDArray[np.float32], dict[str, object]]:
         """Start a new episode in every arena; ``seed`` (or the constructor's) seeds arena i with
         seed + i, or with seed[i] where it lists one seed per arena."""
         if seed is not None or not self._rngs:
@@ -84,7 +97,7 @@ class DuelVectorEnv:
             self.world.start(i, draw_spawns(self._rngs[i], self.config))
         return self.world.observations(), {}
 
-    def arena_state(self, arenas: slice) -> dict:
+    def arena_state(self, arenas: slice) -> dict[str, Any]:
         """The state of arenas ``arenas`` (positions, velocities, headings, step counts and spawn
         RNGs), enough for :meth:`set_arena_state` to go on exactly: pymunk keeps nothing across
         steps (every step writes the agents into it anew and keeps no contact past its step)."""
@@ -94,7 +107,7 @@ class DuelVectorEnv:
                 "headings": self.headings[arenas].copy(), "steps": self.steps[arenas].copy(),
                 "rngs": [rng.bit_generator.state for rng in self._rngs[arenas]]}
 
-    def set_arena_state(self, arenas: slice, state: dict) -> None:
+    def set_arena_state(self, arenas: slice, state: dict[str, Any]) -> None:
         """Put arenas ``arenas`` back where :meth:`arena_state` found them (after a reset of this env)."""
         if not self._rngs:
             raise ValueError("set_arena_state() called before reset()")
@@ -106,7 +119,8 @@ class DuelVectorEnv:
         for rng, rng_state in zip(self._rngs[arenas], state["rngs"]):
             rng.bit_generator.state = rng_state
 
-    def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    def step(self, actions: npt.ArrayLike) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.floating], BoolArray,
+                                                    BoolArray, StepInfos]:
         if not self._rngs:
             raise ValueError("step() called before reset()")
         u = np.asarray(actions, dtype=np.float64)
@@ -117,16 +131,20 @@ class DuelVectorEnv:
             arena, seat = np.argwhere(~finite)[0]
             raise ValueError(f"action of arena {arena}, seat {'ab'[seat]!r} is not finite: {u[arena, seat]}")
         step = self.world.step(u)
+        # A World's numbers and flags are arrays, one entry per arena (the casts return them unchanged).
+        terminated, truncated = cast("BoolArray", step.terminated), cast("BoolArray", step.truncated)
         observations = self.world.observations()
-        infos = {"reward_terminal": _both_seats(step.terminal), "reward_shaping": _both_seats(step.shaping),
-                 "final_observation": observations.copy(), "outcome": _both_seats(step.result),
-                 "episode_length": self.steps.copy()}
-        done = step.terminated | step.truncated
+        infos: StepInfos = {
+            "reward_terminal": _both_seats(cast("FloatArray", step.terminal)),
+            "reward_shaping": _both_seats(cast("FloatArray", step.shaping)),
+            "final_observation": observations.copy(), "outcome": _both_seats(cast("npt.NDArray[np.int8]", step.result)),
+            "episode_length": self.steps.copy()}
+        done = terminated | truncated
         if done.any():
             for i in np.flatnonzero(done).tolist():
                 self.world.start(i, draw_spawns(self._rngs[i], self.config))
             observations[done] = self.world.observations()[done]
-        return observations, _both_seats(step.reward), step.terminated, step.truncated, infos
+        return observations, _both_seats(cast("FloatArray", step.reward)), terminated, truncated, infos
 
 
 def checked_num_envs(num_envs: int) -> int:
@@ -145,7 +163,10 @@ def arena_seeds(seed: int | Sequence[int] | None, num_envs: int) -> list[int | N
     return [int(s) for s in seed]
 
 
-def _both_seats(seat_a: np.ndarray) -> np.ndarray:
+_Number = TypeVar("_Number", bound=np.number)
+
+
+def _both_seats(seat_a: npt.NDArray[_Number]) -> npt.NDArray[_Number]:
     """Seat a's numbers and seat b's, their negations, as ``(num_envs, 2)``."""
     both = np.empty(seat_a.shape + (2,), dtype=seat_a.dtype)
     both[:, 0], both[:, 1] = seat_a, -seat_a

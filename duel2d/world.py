@@ -5,7 +5,7 @@ arena), as MPE2's ``core.World`` sits under its envs; the envs add only their AP
 auto-reset; agents, dicts, infos and rendering).
 
 Every formula of a step (motion §1.1-1.2, heading §1.3, aim and firing §1.4, reward §1.5,
-observation §1.6) is written once, on x and y components, with ``xp`` for the functions that
+observation §1.6) is written once, on x and y components, with ``xp`` (duel2d.backend) for the functions that
 depend on how the numbers are held. A ``World`` holds numpy arrays and its ``xp`` is numpy: a
 per-agent formula takes every agent of every arena at once, one between the seats every arena
 at once. A ``SingleWorld`` holds Python floats and its ``xp`` is the math module: the formulas
@@ -21,60 +21,44 @@ seat b's is its negation), read on the steps that end an episode. duel_v0's info
 from __future__ import annotations
 
 import math
-import operator
-from types import SimpleNamespace
-from typing import Any, NamedTuple
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Generic, NamedTuple, TypeVar, cast, overload
 
 import numpy as np
+import numpy.typing as npt
 import pymunk
 import pymunk.batch
 
+from duel2d.backend import NUMPY, SCALAR, Backend, BoolArray, Flag, FloatArray, Number, Pair, Sight, Signed, Vectors
 from duel2d.layout import ENCODING, KINEMATICS, NUM_OBSTACLES, OBS_DIM
 from duel2d.physics import Contacts, DuelConfig, body_order, build_space, line_of_sight
 
-# A number of the world: a float in a SingleWorld, an array with one entry per arena in a World.
-Number = Any
-Pair = tuple[Number, Number]
+_NumberT = TypeVar("_NumberT", covariant=True)
+_FlagT = TypeVar("_FlagT", covariant=True)
+_SignedT = TypeVar("_SignedT", covariant=True)
 
 
-def _clip(x: float, low: float, high: float) -> float:
-    return low if x < low else (high if x > high else x)
-
-
-def _where(condition: bool, x: Any, y: Any) -> Any:
-    return x if condition else y
-
-
-def _clip_array(x: np.ndarray, low: float, high: float) -> np.ndarray:
-    return np.minimum(np.maximum(x, low), high)  # np.clip's values, without its Python-level dispatch
-
-
-def _signed_array(flag: np.ndarray) -> np.ndarray:
-    return flag.astype(np.int8)
-
-
-NUMPY = SimpleNamespace(hypot=np.hypot, exp=np.exp, cos=np.cos, radians=np.radians, clip=_clip_array, where=np.where,
-                        maximum=np.maximum, logical_not=np.logical_not, signed=_signed_array)
-SCALAR = SimpleNamespace(hypot=math.hypot, exp=math.exp, cos=math.cos, radians=math.radians, clip=_clip,
-                         where=_where, maximum=max, logical_not=operator.not_, signed=int)
-
-
-class Step(NamedTuple):
+class Step(NamedTuple, Generic[_NumberT, _FlagT, _SignedT]):
     """One step of every arena, from seat a's view (seat b's reward, shaping, terminal and result are
-    the negations)."""
+    the negations): a World's ``Step[Number, Flag, Signed]`` holds arrays, a SingleWorld's floats, bools
+    and an int."""
 
-    reward: Number        # shaping + terminal (docs/model.md §1.5)
-    shaping: Number
-    terminal: Number      # +win_reward, -win_reward or 0
-    result: Number        # +1 a won, -1 a lost, 0 a draw (or the episode goes on)
-    terminated: Number    # someone can fire
-    truncated: Number     # max_cycles reached with no shot
-    sight: tuple          # World.sight() after the move
+    reward: _NumberT      # shaping + terminal (docs/model.md §1.5)
+    shaping: _NumberT
+    terminal: _NumberT    # +win_reward, -win_reward or 0
+    result: _SignedT      # +1 a won, -1 a lost, 0 a draw (or the episode goes on)
+    terminated: _FlagT    # someone can fire
+    truncated: _FlagT     # max_cycles reached with no shot
+    sight: tuple[_NumberT, _NumberT, _NumberT, _FlagT, _FlagT, _FlagT]  # World.sight() after the move
 
 
 # --- the formulas: plain floats or arrays over arenas, with xp ---------------------------
 
-def accelerate(vx: Number, vy: Number, ux: Number, uy: Number, config: DuelConfig, xp) -> Pair:
+@overload
+def accelerate(vx: float, vy: float, ux: float, uy: float, config: DuelConfig, xp: Backend) -> tuple[float, float]: ...
+@overload
+def accelerate(vx: Number, vy: Number, ux: Number, uy: Number, config: DuelConfig, xp: Backend) -> Pair: ...
+def accelerate(vx: Number, vy: Number, ux: Number, uy: Number, config: DuelConfig, xp: Backend) -> Pair:
     """§1.1: ``v' = v + clip(u, -a_max, a_max) dt``, then the speed clamp ``|v'| <= v_max``."""
     a_max, v_max = config.a_max, config.v_max
     vx = vx + xp.clip(ux, -a_max, a_max) * config.dt
@@ -83,7 +67,11 @@ def accelerate(vx: Number, vy: Number, ux: Number, uy: Number, config: DuelConfi
     return vx * scale, vy * scale
 
 
-def turn(hx: Number, hy: Number, vx: Number, vy: Number, eps: float, xp) -> Pair:
+@overload
+def turn(hx: float, hy: float, vx: float, vy: float, eps: float, xp: Backend) -> tuple[float, float]: ...
+@overload
+def turn(hx: Number, hy: Number, vx: Number, vy: Number, eps: float, xp: Backend) -> Pair | FloatArray: ...
+def turn(hx: Number, hy: Number, vx: Number, vy: Number, eps: float, xp: Backend) -> Pair | FloatArray:
     """§1.3: the heading is the unit velocity while the speed exceeds ``heading_eps``, else the last heading."""
     speed = xp.hypot(vx, vy)
     moving = speed > eps
@@ -91,7 +79,8 @@ def turn(hx: Number, hy: Number, vx: Number, vy: Number, eps: float, xp) -> Pair
     return xp.where(moving, (vx / speed, vy / speed), (hx, hy))
 
 
-def shaping_reward(cos_self: Number, cos_opp: Number, distance: Number, config: DuelConfig, exp=math.exp) -> Number:
+def shaping_reward(cos_self: Number, cos_opp: Number, distance: Number, config: DuelConfig,
+                   exp: Callable[[Number], Number] = math.exp) -> Number:
     """§1.5: the per-step shaping ``k_ang r_ang + k_dist w(d) r_ang``, with
     ``r_ang = (cos theta_self - cos theta_opp) / 2`` and ``w(d) = exp(-(d - d_safe)^2 / (2 sigma^2))``."""
     r_ang = (cos_self - cos_opp) * 0.5
@@ -99,7 +88,7 @@ def shaping_reward(cos_self: Number, cos_opp: Number, distance: Number, config: 
     return config.k_ang * r_ang + config.k_dist * window * r_ang
 
 
-def aim(pa: Pair, pb: Pair, ha: Pair, hb: Pair, xp) -> tuple[Number, Number, Number, Number]:
+def aim(pa: Pair, pb: Pair, ha: Pair, hb: Pair, xp: Backend) -> tuple[Number, Number, Number, Flag]:
     """§1.3: (cos theta_a, cos theta_b, d, apart) of agents a and b at ``pa``, ``pb`` heading ``ha``, ``hb``.
 
     ``cos theta_a = h_a . (p_b - p_a) / d`` with ``d = |p_b - p_a|`` (theta_b likewise toward a), 1 where
@@ -162,11 +151,11 @@ class World:
 
     xp = NUMPY
     team_size = 1  # agents per seat: one in a duel, n in the team duels of §5 (duel2d.teams_world)
-    # The state: arrays here, lists of floats and an int in a SingleWorld.
-    positions: Any
-    velocities: Any
-    headings: Any
-    steps: Any
+    # The state: arrays here, lists of floats and an int in a SingleWorld (which redeclares them).
+    positions: FloatArray
+    velocities: FloatArray
+    headings: FloatArray
+    steps: npt.NDArray[np.int64]
 
     def __init__(self, config: DuelConfig, num_arenas: int):
         self.config, self.num_arenas = config, num_arenas
@@ -183,7 +172,7 @@ class World:
         self.steps = np.zeros(n, dtype=np.int64)
         self._index_bodies()
 
-    def _encoded_frames(self) -> np.ndarray:
+    def _encoded_frames(self) -> npt.NDArray[np.float32]:
         """Each seat's observation with e filled in (§1.6) and 0 elsewhere, ``(num_arenas, 2, OBS_DIM)``."""
         frames = np.zeros((self.num_arenas, 2, OBS_DIM), dtype=np.float32)
         frames[:, 0, ENCODING] = encoding(self.config, 1.0)
@@ -195,18 +184,18 @@ class World:
         count, self._record_rows, self._record_agents = body_order(self.space, self.contacts.bodies)
         self._records = np.zeros((count, _LAYOUT.float_stride))
 
-    def __setstate__(self, state: dict) -> None:
+    def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
         self._index_bodies()  # pymunk gives bodies new ids (and maybe a new order) when unpickled
 
     # --- how the numbers are held: the formulas applied to all agents, pymunk read and written ---
 
     @staticmethod
-    def seats(array: Any) -> tuple[Pair, Pair]:
+    def seats(array: FloatArray) -> tuple[Pair, Pair]:
         """((a's x, a's y), (b's x, b's y)) of an array laid out as ``positions``: views, one entry per arena."""
         return (array[:, 0, 0], array[:, 0, 1]), (array[:, 1, 0], array[:, 1, 1])
 
-    def _accelerate(self, actions: Any) -> None:
+    def _accelerate(self, actions: Vectors) -> None:
         """:func:`accelerate` for every agent of every arena in one go; seat b's frame is rotated by 180 degrees."""
         v, u = self.velocities, actions * self.frame_signs
         v[..., 0], v[..., 1] = accelerate(v[..., 0], v[..., 1], u[..., 0], u[..., 1], self.config, NUMPY)
@@ -217,7 +206,7 @@ class World:
         h[..., 0], h[..., 1] = turn(h[..., 0], h[..., 1], v[..., 0], v[..., 1], self.config.heading_eps, NUMPY)
 
     @staticmethod
-    def _both_rows(row_a: tuple, row_b: tuple) -> Any:
+    def _both_rows(row_a: tuple[Number, ...], row_b: tuple[Number, ...]) -> FloatArray:
         """Seat a's and seat b's rows, ``(num_arenas, 2, len)``, from each seat's tuple of entries."""
         return np.array((row_a, row_b)).transpose(2, 0, 1)
 
@@ -237,9 +226,9 @@ class World:
         if self.contacts.has_contacts():
             self.contacts.resolve(self.positions.reshape(-1, 2), self.velocities.reshape(-1, 2))
 
-    def _line_of_sight(self, pa: Pair, pb: Pair, apart: Number, in_range: Number) -> Number:
+    def _line_of_sight(self, pa: Pair, pb: Pair, apart: Flag, in_range: Flag) -> Flag:
         """Whether no obstacle blocks the segment a-b, asked only where a shot is otherwise possible."""
-        asked = apart & in_range
+        asked = cast("BoolArray", apart & in_range)  # a World's flags are arrays
         clear = np.ones(asked.shape, dtype=bool)
         if asked.any():
             ax, ay, bx, by = (np.broadcast_to(c, asked.shape)[asked].tolist() for c in (*pa, *pb))
@@ -249,7 +238,8 @@ class World:
 
     # --- episodes and steps ----------------------------------------------------------------
 
-    def start(self, arena: int, positions, velocities=((0.0, 0.0), (0.0, 0.0)), headings=(None, None)) -> None:
+    def start(self, arena: int, positions: Vectors, velocities: Vectors = ((0.0, 0.0), (0.0, 0.0)),
+              headings: Sequence[Sequence[float] | None] = (None, None)) -> None:
         """Begin an episode in ``arena``: both seats' world-frame positions, velocities (at rest unless
         given) and headings (toward the centre where not given, §1.3)."""
         self.positions[arena] = positions
@@ -257,7 +247,7 @@ class World:
         self.headings[arena] = [h if h is not None else initial_heading(*p) for p, h in zip(positions, headings)]
         self.steps[arena] = 0
 
-    def step(self, actions) -> Step:
+    def step(self, actions: Vectors) -> Step[Number, Flag, Signed]:
         """One step of every arena with own-frame actions, laid out as ``positions``, finite: the front-ends
         (duel_v0, DuelVectorEnv) refuse any other."""
         cfg, xp = self.config, self.xp
@@ -275,13 +265,13 @@ class World:
         truncated = xp.logical_not(terminated) & (self.steps >= cfg.max_cycles)
         return Step(shaping + terminal, shaping, terminal, result, terminated, truncated, sight)
 
-    def sight(self) -> tuple:
+    def sight(self) -> Sight:
         """§1.3-1.4 per arena: (cos theta_a, cos theta_b, distance, line of sight, can_fire_a, can_fire_b)."""
         pa, pb = self.seats(self.positions)
         ha, hb = self.seats(self.headings)
         return self.sight_between(pa, pb, ha, hb)
 
-    def sight_between(self, pa: Pair, pb: Pair, ha: Pair, hb: Pair, able: Any = True) -> tuple:
+    def sight_between(self, pa: Pair, pb: Pair, ha: Pair, hb: Pair, able: Flag = True) -> Sight:
         """§1.4 between agents a and b (:func:`aim`'s arguments): (cos theta_a, cos theta_b, distance, line of
         sight, can_fire_a, can_fire_b).
 
@@ -294,7 +284,7 @@ class World:
         in_range = in_range & clear
         return cos_a, cos_b, distance, clear, in_range & aimed_a, in_range & aimed_b
 
-    def observations(self) -> np.ndarray:
+    def observations(self) -> npt.NDArray[np.float32]:
         """§1.6: each seat's own-frame observation, ``(num_arenas, 2, OBS_DIM)`` (``(2, OBS_DIM)`` in a
         SingleWorld): own position / 10, velocity / v_max and heading, the other's, then e."""
         w = 1.0 / self.config.v_max
@@ -330,26 +320,36 @@ class SingleWorld(World):
     between steps, and only what changed is written to them."""
 
     xp = SCALAR
+    # A SingleWorld's state, in place of World's arrays: it is not a World's in type, only in use.
+    positions: list[list[float]]  # type: ignore[assignment]
+    velocities: list[list[float]]  # type: ignore[assignment]
+    headings: list[list[float]]  # type: ignore[assignment]
+    steps: int  # type: ignore[assignment]
 
     def __init__(self, config: DuelConfig):
         super().__init__(config, 1)
+
+    if TYPE_CHECKING:  # World's, on one arena's floats and bools
+        def step(self, actions: Vectors) -> Step[float, bool, int]: ...
+        def sight(self) -> tuple[float, float, float, bool, bool, bool]: ...
 
     def _init_state(self) -> None:
         self.positions, self.velocities = [[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.0, 0.0]]
         self.headings = [[1.0, 0.0], [-1.0, 0.0]]
         self.steps = 0
 
-    def _encoded_frames(self) -> np.ndarray:
-        return super()._encoded_frames()[0]  # (2, OBS_DIM): the one arena
+    def _encoded_frames(self) -> npt.NDArray[np.float32]:
+        frames: npt.NDArray[np.float32] = super()._encoded_frames()[0]  # (2, OBS_DIM): the one arena
+        return frames
 
     def _index_bodies(self) -> None:
         pass  # the two bodies are read and written one by one
 
     @staticmethod
-    def seats(array: Any) -> tuple[Pair, Pair]:
+    def seats(array: list[list[float]]) -> tuple[Pair, Pair]:  # type: ignore[override]  # its state's lists
         return array[0], array[1]  # the [x, y] lists themselves
 
-    def _accelerate(self, actions: Any) -> None:
+    def _accelerate(self, actions: Vectors) -> None:
         (uax, uay), (ubx, uby) = actions
         va, vb = self.velocities
         va[0], va[1] = accelerate(va[0], va[1], uax, uay, self.config, SCALAR)
@@ -361,7 +361,8 @@ class SingleWorld(World):
         hb[0], hb[1] = turn(hb[0], hb[1], vb[0], vb[1], eps, SCALAR)
 
     @staticmethod
-    def _both_rows(row_a: tuple, row_b: tuple) -> Any:
+    def _both_rows(  # type: ignore[override]  # the two rows themselves: numpy takes them as its array
+            row_a: tuple[Number, ...], row_b: tuple[Number, ...]) -> tuple[tuple[Number, ...], tuple[Number, ...]]:
         return row_a, row_b
 
     def _move(self) -> None:
@@ -374,14 +375,17 @@ class SingleWorld(World):
         pb[0], pb[1] = body_b.position
         if self.contacts.has_contacts():
             for i in self.contacts.resolve(self.positions, self.velocities):
-                self.contacts.bodies[i].position = self.positions[i]
-                self.contacts.bodies[i].velocity = self.velocities[i]
+                # pymunk takes any (x, y) sequence, though its annotations say tuple.
+                self.contacts.bodies[i].position = self.positions[i]  # type: ignore[assignment]
+                self.contacts.bodies[i].velocity = self.velocities[i]  # type: ignore[assignment]
 
-    def _line_of_sight(self, pa: Pair, pb: Pair, apart: Number, in_range: Number) -> Number:
+    def _line_of_sight(  # type: ignore[override]  # a SingleWorld's pairs are its state's [x, y] lists
+            self, pa: list[float], pb: list[float], apart: Flag, in_range: Flag) -> Flag:
         """Asked wherever the seats are apart: duel_v0's infos report it on every step."""
         return line_of_sight(self.space, self.config.obstacles, pa, pb) if apart else True
 
-    def start(self, arena: int, positions, velocities=((0.0, 0.0), (0.0, 0.0)), headings=(None, None)) -> None:
+    def start(self, arena: int, positions: Vectors, velocities: Vectors = ((0.0, 0.0), (0.0, 0.0)),
+              headings: Sequence[Sequence[float] | None] = (None, None)) -> None:
         """Begin the episode (``arena`` is 0), as :meth:`World.start`."""
         self.positions = [[float(x), float(y)] for x, y in positions]
         self.velocities = [[float(x), float(y)] for x, y in velocities]
@@ -389,4 +393,4 @@ class SingleWorld(World):
                          for p, h in zip(self.positions, headings)]
         self.steps = 0
         for body, p, v in zip(self.contacts.bodies, self.positions, self.velocities):
-            body.position, body.velocity = p, v
+            body.position, body.velocity = p, v  # type: ignore[assignment]  # (x, y) lists, as in _move
