@@ -8,10 +8,12 @@ This module knows no method.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from duel2d import OBS_DIM
+from duel2d.teams_layout import MAX_TEAM_SIZE, TeamLayout
 from tomlconfig import ConfigError, TomlConfig, param
 
 ACTORS = ("ppo", "a2c")
@@ -53,7 +55,7 @@ class TrainConfig(TomlConfig):
     @property
     def input_dim(self) -> int:
         """What the actor and every critic read: the duel's own-frame observation (docs/model.md §1.6). A team
-        run's config (agents/teams.py) reads more."""
+        run's config (:class:`TeamTrainConfig`) reads more."""
         return OBS_DIM
 
     def check(self) -> None:
@@ -62,6 +64,27 @@ class TrainConfig(TomlConfig):
         if self.minibatch > self.num_envs * self.num_steps:
             raise ConfigError(f"minibatch: {self.minibatch} exceeds the rollout of "
                               f"num_envs * num_steps = {self.num_envs * self.num_steps} steps")
+
+
+@dataclass(frozen=True)
+class TeamTrainConfig(TrainConfig):
+    """The shared keys of a team run (docs/model.md §2.6, trained by agents/teams.py) and its team size."""
+
+    team_size: int = param(2, "agents per team (docs/model.md §5)", low=1, high=MAX_TEAM_SIZE)
+
+    @property
+    def input_dim(self) -> int:
+        """An observation of §5.5 and the one-hot index: 15 n + 15."""
+        return team_input_dim(self.team_size)
+
+
+def team_input_dim(team_size: int) -> int:
+    return TeamLayout(team_size).obs_dim + team_size
+
+
+def shared_keys_of(values: Mapping[str, Any]) -> type[TrainConfig]:
+    """The config of a run's (or a study's) shared keys: a team run's, which hold ``team_size``, or a duel's."""
+    return TeamTrainConfig if "team_size" in values else TrainConfig
 
 
 def differing_keys(stored: dict[str, Any], requested: dict[str, Any], prefix: str = "") -> list[str]:

@@ -95,7 +95,7 @@ class EgoConfig:
     def from_dict(cls, values: dict[str, Any], origin: str = "config",
                   shared_keys: type[TrainConfig] = TrainConfig) -> EgoConfig:
         """``shared_keys`` reads the keys outside the tables: TrainConfig, or a subclass with more of them (a team
-        run's, agents.teams.TeamTrainConfig)."""
+        run's, agents.config.TeamTrainConfig)."""
         shared = {k: v for k, v in values.items() if not isinstance(v, dict)}
         # A run's resolved config.toml also holds [run] and maybe [env]; as --config they are ignored.
         tables = {k: v for k, v in values.items() if isinstance(v, dict) and k not in ("run", "env")}

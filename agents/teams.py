@@ -7,7 +7,7 @@ members held in an absorbing state until their arena's episode ends (black death
 team b is a 1v1 policy lifted onto each member, playing its nearest opponent, or a team run's
 actor (:class:`TeamOpponent`, :func:`team_opponent_factory`). :class:`TeamCohort` is the cohort of
 agents/cohort.py over :class:`duel2d.TeamVectorEnv`, so that cohorts, checkpoints, resume and
-``actor.pt`` are those of a 1v1 run; a run's config is a :class:`TeamTrainConfig` (``team_size``
+``actor.pt`` are those of a 1v1 run; a run's config is a :class:`agents.config.TeamTrainConfig` (``team_size``
 among the shared keys of its ``config.toml``).
 """
 
@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from agents.cohort import Cohort, Row
-from agents.config import TrainConfig
+from agents.config import TeamTrainConfig, TrainConfig, team_input_dim
 from agents.learner import Learner
 from agents.methods import RunSpec, TrainError
 from agents.networks import Actor, ActorPolicy
@@ -37,26 +37,10 @@ from duel2d import ACT_DIM, OBS_DIM, TeamVectorEnv
 from duel2d.match import MatchResult, reset_policy
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
-from duel2d.teams_layout import MAX_TEAM_SIZE, TeamLayout
-from tomlconfig import TomlConfig, param
+from duel2d.teams_layout import TeamLayout
+from tomlconfig import TomlConfig
 
 View = Callable[[np.ndarray], np.ndarray]  # a team's observations (m, n, obs_dim) -> its policy's rows (m, n, d)
-
-
-@dataclass(frozen=True)
-class TeamTrainConfig(TrainConfig):
-    """The shared keys of a team run (docs/model.md §2.6) and its team size."""
-
-    team_size: int = param(2, "agents per team (docs/model.md §5)", low=1, high=MAX_TEAM_SIZE)
-
-    @property
-    def input_dim(self) -> int:
-        """An observation of §5.5 and the one-hot index: 15 n + 15."""
-        return team_input_dim(self.team_size)
-
-
-def team_input_dim(team_size: int) -> int:
-    return TeamLayout(team_size).obs_dim + team_size
 
 
 def with_index(obs: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ so that a cohort steps together. Runs use ``torch.set_num_threads(torch_threads)
 default): for 128-unit layers one thread is faster than several on this machine, and results
 are then reproducible.
 
-Runs of a :class:`agents.teams.TeamTrainConfig` train team a of the team duels (docs/model.md §5.8) in a
+Runs of a :class:`agents.config.TeamTrainConfig` train team a of the team duels (docs/model.md §5.8) in a
 :class:`agents.teams.TeamCohort`, with the same files, checkpoints and resume.
 
 The command line and the league import the trainer's names from here.
@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from agents.cohort import Cohort
-from agents.config import TrainConfig
+from agents.config import TeamTrainConfig, TrainConfig
 from agents.learner import LearnerState
 from agents.methods import RunSpec, TrainError
 from agents.opponents import opponent_identity
@@ -40,7 +40,7 @@ from agents.run.progress import Progress
 from agents.run.provenance import append_segment, segment
 from agents.run.runfiles import RunFiles, TrainedRun, tensorboard_writer, write_scalars
 from agents.run.storage import RunDirError, writable_dir
-from agents.teams import TeamCohort, TeamTrainConfig
+from agents.teams import TeamCohort
 from duel2d.physics import DuelConfig
 from tomlconfig import TomlConfig
 

@@ -23,12 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.config import TrainConfig
+from agents.config import shared_keys_of
 from agents.methods import METHODS, EgoConfig
 from agents.run.provenance import read_segments
 from agents.run.rundir import CONFIG_FILE, EVAL_FILE, RunDir
 from agents.run.storage import DamagedFileError
-from agents.teams import TeamTrainConfig
 from agents.vbrs import VBRSConfig
 from duel2d.scripted import SCRIPTED
 from league.policy import OpponentFileError, opponent_sha256
@@ -217,8 +216,7 @@ def misnamed(group: str, seed: int, config: dict[str, Any], meta: dict[str, Any]
     if method is None or not isinstance(hyperparameters, dict):
         return None
     try:
-        shared_keys = TeamTrainConfig if "team_size" in hyperparameters else TrainConfig
-        table = method_table(group, EgoConfig.from_dict(hyperparameters, STUDY_FILE, shared_keys))
+        table = method_table(group, EgoConfig.from_dict(hyperparameters, STUDY_FILE, shared_keys_of(hyperparameters)))
     except (ConfigError, SweepError):
         return None   # a study.toml of another version: it cannot say what the group's table is
     name = METHODS[method].table

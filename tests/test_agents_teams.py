@@ -8,17 +8,11 @@ import pytest
 import torch
 from test_agents_train import Killed, kill_after, rows
 
+from agents.config import TeamTrainConfig, team_input_dim
 from agents.methods import EgoConfig, RunSpec
 from agents.networks import Actor
-from agents.run.rundir import save_actor
-from agents.teams import (
-    TeamPolicy,
-    TeamTrainConfig,
-    play_team_episodes,
-    team_input_dim,
-    team_opponent_factory,
-    with_index,
-)
+from agents.run.rundir import RunDir, save_actor
+from agents.teams import TeamPolicy, play_team_episodes, team_opponent_factory, with_index
 from agents.train import train_cohort, train_ego
 from agents.vbrs import VBRSConfig
 from duel2d import TeamLayout, TeamVectorEnv
@@ -135,6 +129,16 @@ def test_a_killed_and_resumed_team_cohort_gives_each_run_its_files_alone(tmp_pat
         assert rows(outs[0] / name) == rows(tmp_path / "alone" / name)
     assert len(rows(outs[0] / "eval.csv")) == 5
     assert (outs[1] / "actor.pt").is_file()
+
+
+def test_a_team_run_in_training_plays_its_checkpoints_actor(tmp_path):
+    """RunDir.read_actor of a team run that has no actor.pt yet builds its team actor from its config.toml."""
+    arena = DuelConfig(max_cycles=64)
+    run, out = RunSpec(method="ppo", opponent="stationary", seed=0, episodes=8), tmp_path / "run"
+    with pytest.raises(Killed):
+        train_ego(run, TINY, None, out, quiet=True, duel_config=arena, on_iteration=kill_after(1))
+    assert not (out / "actor.pt").exists()
+    assert RunDir(out).read_actor().actor.obs_dim == team_input_dim(2)
 
 
 @pytest.mark.parametrize("args, says", [

@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.config import TrainConfig, differing_keys
+from agents.config import differing_keys, shared_keys_of
 from agents.networks import Actor
 from agents.run.checkpoint import VERSION as CHECKPOINT_VERSION
 from agents.run.checkpoint import Checkpoint
@@ -317,8 +317,9 @@ class RunDir:
             path, run = self.checkpoint_path, self.read_checkpoint().point.run
             if run is None:
                 raise DamagedFileError(f"{path}: holds no trained actor yet")
+            shared = {k: v for k, v in config.items() if not isinstance(v, dict)}
             try:
-                hp = TrainConfig.from_dict({k: v for k, v in config.items() if not isinstance(v, dict)})
+                hp = shared_keys_of(shared).from_dict(shared)  # a team run's actor reads its team's inputs
             except ValueError as err:
                 raise DamagedFileError(f"{self.config_path}: {err}") from None
             layout, weights, episodes = Actor.from_config(hp).layout(), run.learner.actor, run.counters.episodes

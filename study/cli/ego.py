@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 
-from agents.config import TrainConfig
+from agents.config import TeamTrainConfig, TrainConfig
 from agents.methods import METHODS, EgoConfig, RunSpec
 from agents.opponents import OpponentLoader, opponent_factory
 from agents.rollout import Policy
 from agents.run.rundir import RunDir
-from agents.teams import TeamTrainConfig, team_method, team_opponent_factory
+from agents.teams import team_method, team_opponent_factory
 from agents.train import train_ego
 from duel2d.scripted import SCRIPTED
 from study.cli.options import config_option, seed_option
