@@ -730,3 +730,25 @@ def test_the_bf16_paths_verdicts_are_their_runs():
     for count, *interval in (claimed, (pairs, mean_claim, low, high)):
         assert int(count) == len(differences)
         assert_all_read(interval, pooled, "the bf16 paths, pooled")
+
+
+def test_the_teams_pilot_table_and_verdict_are_its_runs():
+    """The README's pilot table (each method's seeds, mean final win rate and 95% t interval) and the
+    seed-paired difference that the README and docs/teams.md quote, with its Wilcoxon p."""
+    pilot = finals(RESULTS / "teams-pilot")
+    readme = page_section("## Team duels", README)
+    rows = by_method(table(readme, "method"))
+    assert sorted(rows) == sorted(pilot)
+    for method, by_seed in pilot.items():
+        row = rows[method]
+        assert int(row["seeds"]) == len(by_seed)
+        assert_reads(row["final win rate"], mean(by_seed), (method, "mean"))
+        assert_all_read(matched(rf"\[({NUMBER}), ({NUMBER})\]", row["95% t-interval"]),
+                        stats.t_interval(list(by_seed.values())), (method, "interval"))
+    seeds = sorted(pilot["ppo"])
+    p = stats.paired_test([pilot["vbrs"][s] for s in seeds], [pilot["ppo"][s] for s in seeds]).p_value
+    for text in (flat(readme), flat(page_section("## Training a team", ROOT / "docs" / "teams.md"))):
+        [(*difference, claimed_p)] = claims(rf"`vbrs` - `ppo`, seed-paired: {INTERVAL} \(Wilcoxon p = ({NUMBER})",
+                                            text)
+        assert_all_read(difference, paired(pilot["vbrs"], pilot["ppo"]), "the pilot's vbrs - ppo")
+        assert_reads(claimed_p, p, "the pilot's p")
