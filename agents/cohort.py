@@ -68,8 +68,8 @@ class RunSnapshot:
 class Cohort:
     """R runs of one method and config in one seat, trained as one computation (see the module docstring)."""
 
-    def __init__(self, runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None,
-                 make_opponent: Callable[[int], Policy] | None = None, duel_config: DuelConfig | None = None):
+    def __init__(self, runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None, duel_config: DuelConfig,
+                 make_opponent: Callable[[int], Policy] | None = None):
         if len({(run.method, run.seat) for run in runs}) != 1:
             raise ValueError("a cohort trains runs of one method in one seat")
         self.runs, self.hp, self.duel_config = runs, hp, duel_config
@@ -83,7 +83,7 @@ class Cohort:
     # --- what a cohort of another game (agents/teams.py) builds in its own way ----------------
 
     @staticmethod
-    def opponent_factory(spec: str, hp: TrainConfig, duel_config: DuelConfig | None) -> Callable[[int], Policy]:
+    def opponent_factory(spec: str, hp: TrainConfig, duel_config: DuelConfig) -> Callable[[int], Policy]:
         """``seed -> opponent`` for a scripted name (an opponent file's loader is passed to the cohort instead)."""
         return opponent_factory(spec, duel_config)
 

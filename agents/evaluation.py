@@ -23,13 +23,13 @@ from duel2d.physics import DuelConfig
 
 
 def evaluate(actor: Actor, make_opponent: Callable[[int], Policy], index: int, hp: TrainConfig,
-             duel_config: DuelConfig | None = None, seat: str = "a") -> dict[str, float]:
+             duel_config: DuelConfig, seat: str = "a") -> dict[str, float]:
     """Evaluation ``index`` of ``actor``: see :func:`evaluate_together`."""
     return evaluate_together([(actor, index)], make_opponent, hp, duel_config, seat)[0]
 
 
 def evaluate_together(requests: list[tuple[Actor, int]], make_opponent: Callable[[int], Policy],
-                      hp: TrainConfig, duel_config: DuelConfig | None = None, seat: str = "a"
+                      hp: TrainConfig, duel_config: DuelConfig, seat: str = "a"
                       ) -> list[dict[str, float]]:
     """Evaluations ``(actor, index)``, played in one batch, each exactly as alone (the module docstring).
 

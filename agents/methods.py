@@ -8,8 +8,8 @@ and a one-line description. Adding a method is one new file and one line here.
 ``configs/ego.toml`` holds the shared keys (:class:`agents.config.TrainConfig`) and one
 table per method config; a file that names an unknown key or table, or a value of the
 wrong type or out of range, is refused with a :class:`ConfigError` that names it. The
-resolved config a run writes (``<out>/config.toml``) holds the shared keys, a ``[run]``
-table (:class:`RunSpec`) and the table of its own method.
+resolved config a run writes (``<out>/config.toml``, agents/run/record.py) holds the shared keys, a
+``[run]`` table (:class:`RunSpec`) and the table of its own method.
 """
 
 from __future__ import annotations
@@ -53,12 +53,12 @@ TABLES: dict[str, type[TomlConfig]] = {m.table: m.config for m in METHODS.values
 
 
 def make_learner(method: str, hp: TrainConfig, cfg: TomlConfig | None, axis: RunAxis,
-                 duel_config: DuelConfig | None = None) -> Learner[Any]:
+                 duel_config: DuelConfig) -> Learner[Any]:
     """A fresh learner of the cohort of runs ``axis``; run r's networks are initialised as a run seeded
     ``axis.seeds[r]`` alone initialises them."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}: choose from {', '.join(METHODS)}")
-    return METHODS[method].learner(hp, cfg, axis, duel_config or DuelConfig())
+    return METHODS[method].learner(hp, cfg, axis, duel_config)
 
 
 def fresh_learner_state(method: str, hp: TrainConfig, cfg: TomlConfig | None, seed: int,
@@ -126,14 +126,3 @@ class EgoConfig:
         table = METHODS[method].table
         return None if table is None else self.methods[table]
 
-
-def resolved_toml(run: RunSpec, train: TrainConfig, method_cfg: TomlConfig | None,
-                  duel_config: DuelConfig | None = None) -> str:
-    """The text of ``<out>/config.toml``: shared keys, then ``[run]``, then the method's table, then
-    ``[env]``, the arena's config, where it is not the default one (configs/duel2d.toml)."""
-    parts = ["# Resolved config of one train-ego run (agents/methods.py).", train.to_toml(), "[run]", run.to_toml()]
-    if method_cfg is not None:
-        parts += [f"[{METHODS[run.method].table}]", method_cfg.to_toml()]
-    if duel_config is not None and duel_config != DuelConfig():
-        parts += ["[env]", duel_config.to_toml()]
-    return "\n".join(parts)

@@ -21,10 +21,10 @@ from duel2d import OBS_DIM
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 
-OpponentLoader = Callable[[Path, int], Policy]  # (opponent file, sampling seed) -> policy
+OpponentLoader = Callable[[Path, int, DuelConfig], Policy]  # (opponent file, sampling seed, the run's arena) -> policy
 
 
-def opponent_factory(spec: str, duel_config: DuelConfig | None = None, load_file: OpponentLoader | None = None,
+def opponent_factory(spec: str, duel_config: DuelConfig, load_file: OpponentLoader | None = None,
                      inputs: Mapping[int, str] | None = None) -> Callable[[int], Policy]:
     """``seed -> policy`` for a scripted name (duel2d.scripted) or, with ``load_file``, an opponent file.
 
@@ -42,7 +42,7 @@ def opponent_factory(spec: str, duel_config: DuelConfig | None = None, load_file
 
     def load(seed: int) -> Policy:
         try:
-            return load_file(path, seed)
+            return load_file(path, seed, duel_config)
         except ValueError as err:  # the loader's refusal names the file and the reason
             raise TrainError(str(err)) from None
 

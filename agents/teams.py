@@ -52,10 +52,12 @@ def with_index(obs: np.ndarray) -> np.ndarray:
 
 # --- the frozen opponent team -------------------------------------------------------------------
 
-def is_team_run(path: str | Path) -> bool:
-    """Whether ``path`` is a team run's directory (its config.toml has ``team_size``)."""
+def team_size_of_run(path: str | Path) -> int | None:
+    """The team size of a team run's directory ``path`` (its record's shared keys are a team's); None for
+    anything else."""
     run = RunDir(path)
-    return run.config_path.is_file() and "team_size" in run.read_config()
+    train = run.read_record().train if run.config_path.is_file() else None
+    return train.team_size if isinstance(train, TeamTrainConfig) else None
 
 
 @dataclass(frozen=True)
@@ -72,14 +74,14 @@ class TeamOpponent:
         return self.make(seed)
 
 
-def team_opponent_factory(spec: str, team_size: int, duel_config: DuelConfig | None = None,
+def team_opponent_factory(spec: str, team_size: int, duel_config: DuelConfig,
                           load_file: OpponentLoader | None = None) -> TeamOpponent:
     """Team b for ``spec``: a scripted name, an opponent file or a 1v1 run directory (lifted), or a team run
     directory of the same team size (its ``actor.pt``); TrainError for any other, before anything trains."""
     layout = TeamLayout(team_size)
     if spec in SCRIPTED:
         return TeamOpponent(opponent_factory(spec, duel_config), layout.duel_observation)
-    if is_team_run(spec) and not RunDir(spec).actor_path.is_file():
+    if team_size_of_run(spec) is not None and not RunDir(spec).actor_path.is_file():
         raise TrainError(f"opponent {spec!r}: a team run that has not finished (no {ACTOR_FILE})")
     team_dim = team_input_dim(team_size)
     make = opponent_factory(spec, duel_config, load_file, inputs={
@@ -174,7 +176,7 @@ class TeamPolicy:
 
 
 def play_team_episodes(team_a: TeamPolicy, team_b: TeamPolicy, episodes: int, seed: list[int], team_size: int,
-                       config: DuelConfig | None = None, gamma: float = 1.0) -> MatchResult:
+                       config: DuelConfig, gamma: float = 1.0) -> MatchResult:
     """One episode in each of ``episodes`` team arenas, arena i seeded ``seed[i]``, team a against team b, as
     :func:`duel2d.match.play_episodes` plays duels; ``outcome`` is team a's and ``discounted_return`` the mean
     over its members of ``sum_t gamma^t r_t`` (docs/model.md §5.8)."""
@@ -204,7 +206,7 @@ def play_team_episodes(team_a: TeamPolicy, team_b: TeamPolicy, episodes: int, se
 
 
 def evaluate_team_together(requests: list[tuple[Actor, int]], make_opponent: TeamOpponent, hp: TrainConfig,
-                           team_size: int, duel_config: DuelConfig | None = None) -> list[dict[str, float]]:
+                           team_size: int, duel_config: DuelConfig) -> list[dict[str, float]]:
     """Team evaluations ``(actor, index)`` in one batch, each exactly as alone (docs/model.md §5.8; the duel's are
     agents/evaluation.py's)."""
     m, n = hp.eval_episodes, team_size
@@ -231,8 +233,8 @@ class TeamCohort(Cohort):
     hp: TeamTrainConfig
     make_opponent: TeamOpponent
 
-    def __init__(self, runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None,
-                 make_opponent: Callable[[int], Policy] | None = None, duel_config: DuelConfig | None = None):
+    def __init__(self, runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None, duel_config: DuelConfig,
+                 make_opponent: Callable[[int], Policy] | None = None):
         if not isinstance(hp, TeamTrainConfig):
             raise TypeError("a team cohort trains under a TeamTrainConfig")
         if make_opponent is not None and not isinstance(make_opponent, TeamOpponent):
@@ -240,15 +242,15 @@ class TeamCohort(Cohort):
         if any(run.seat != "a" for run in runs):
             raise TrainError("a team run trains team a")
         team_method(runs[0].method)
-        super().__init__(runs, hp, method_cfg, make_opponent, duel_config)
+        super().__init__(runs, hp, method_cfg, duel_config, make_opponent)
 
     @staticmethod
-    def opponent_factory(spec: str, hp: TrainConfig, duel_config: DuelConfig | None) -> TeamOpponent:
+    def opponent_factory(spec: str, hp: TrainConfig, duel_config: DuelConfig) -> TeamOpponent:
         assert isinstance(hp, TeamTrainConfig)
         return team_opponent_factory(spec, hp.team_size, duel_config)
 
     def new_learner(self, method: str, method_cfg: TomlConfig | None) -> Learner[Any]:
-        return team_method(method)(self.hp, method_cfg, self.axis, self.duel_config or DuelConfig())
+        return team_method(method)(self.hp, method_cfg, self.axis, self.duel_config)
 
     def new_collector(self) -> TeamRolloutCollector:
         hp = self.hp

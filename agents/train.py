@@ -33,25 +33,23 @@ import torch
 from agents.cohort import Cohort
 from agents.config import TeamTrainConfig, TrainConfig
 from agents.learner import LearnerState
-from agents.methods import RunSpec, TrainError
+from agents.methods import TrainError
 from agents.opponents import opponent_identity
 from agents.rollout import Policy
 from agents.run.progress import Progress
 from agents.run.provenance import append_segment, segment
+from agents.run.record import RunRecord
 from agents.run.runfiles import RunFiles, TrainedRun, tensorboard_writer, write_scalars
 from agents.run.storage import RunDirError, writable_dir
 from agents.teams import TeamCohort
-from duel2d.physics import DuelConfig
-from tomlconfig import TomlConfig
 
 
-def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | None, outs: Sequence[str | Path], *,
-                 quiet: bool = False, make_opponent: Callable[[int], Policy] | None = None,
-                 on_iteration: Callable[[Cohort], None] | None = None, duel_config: DuelConfig | None = None,
-                 init_learner: LearnerState | None = None, label: str | None = None,
-                 tensorboard: str | None = None, strict: bool = False) -> list[TrainedRun]:
-    """Train (or resume) runs of one method and config together, run i into ``outs[i]`` (the files
-    of agents/run/rundir.py, exactly as each would get them alone).
+def train_cohort(records: Sequence[RunRecord], outs: Sequence[str | Path], *, quiet: bool = False,
+                 make_opponent: Callable[[int], Policy] | None = None,
+                 on_iteration: Callable[[Cohort], None] | None = None, init_learner: LearnerState | None = None,
+                 label: str | None = None, tensorboard: str | None = None, strict: bool = False) -> list[TrainedRun]:
+    """Train (or resume) runs of one method, config and arena together, run ``records[i]`` into ``outs[i]`` (the
+    files of agents/run/rundir.py, exactly as each would get them alone).
 
     A run that fails (a non-finite loss) stops alone: its ``error.txt`` says why and the
     others go on. A run that cannot start (its directory busy, damaged or holding another
@@ -62,20 +60,24 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
     stop part-way, as a kill would); ``init_learner`` (one run's learner state) warm-starts
     fresh runs, as the league's stages do.
     """
+    first = records[0]
+    if any((r.train, r.method_config, r.duel) != (first.train, first.method_config, first.duel) for r in records):
+        raise TrainError("a cohort trains runs of one config and arena")
     writer = tensorboard_writer(tensorboard)
     try:
         dirs = [writable_dir(out) for out in outs]
     except RunDirError as err:
         raise TrainError(str(err)) from None
+    hp = first.train
     torch.set_num_threads(hp.torch_threads)
-    make_opponent = make_opponent or cohort_type(hp).opponent_factory(runs[0].opponent, hp, duel_config)
+    make_opponent = make_opponent or cohort_type(hp).opponent_factory(first.spec.opponent, hp, first.duel)
     identity = opponent_identity(make_opponent)
-    for run in runs:
+    for record in records:
+        run = record.spec
         if run.opponent_sha256 not in ("", identity):
             raise TrainError(f"opponent {run.opponent!r}: its weights (sha256 {identity[:12]}) are not those the run "
                              f"was planned against ({run.opponent_sha256[:12]})")
-    runs = [run.replace(opponent_sha256=identity) for run in runs]
-    files = [RunFiles(run, hp, method_cfg, out, duel_config) for run, out in zip(runs, dirs)]
+    files = [RunFiles(record.with_spec(opponent_sha256=identity), out) for record, out in zip(records, dirs)]
     errors: dict[int, str] = {}   # why a run stopped: refused at the start, or failed while training
     reports: dict[int, str] = {}  # error.txt of a refused run: the refusal's traceback
     with ExitStack() as locks:
@@ -91,9 +93,9 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
         opened = [f for i, f in enumerate(files) if i not in errors and not f.done]
         for f in opened:
             append_segment(f.dir.path, segment(f.counters.iteration, f.counters.episodes, len(opened), hp.precision))
-        progress = Progress(sum(run.episodes for run in runs),
-                            label or f"{runs[0].method} vs {runs[0].opponent} "
-                                     + ",".join(f"s{run.seed}" for run in runs), quiet,
+        progress = Progress(sum(f.run.episodes for f in files),
+                            label or f"{first.method} vs {first.spec.opponent} "
+                                     + ",".join(f"s{f.run.seed}" for f in files), quiet,
                             done=sum(f.counters.episodes for f in files))
         try:
             while True:
@@ -102,9 +104,8 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
                     break
                 behind = min(files[i].counters.iteration for i in pending)
                 group = [i for i in pending if files[i].counters.iteration == behind]
-                errors.update(_train_group([files[i] for i in group], group, hp, method_cfg, make_opponent,
-                                           duel_config, init_learner, progress, writer, on_iteration,
-                                           one_iteration=len(group) < len(pending)))
+                errors.update(_train_group([files[i] for i in group], group, make_opponent, init_learner, progress,
+                                           writer, on_iteration, one_iteration=len(group) < len(pending)))
         finally:
             progress.close()
             if writer is not None:
@@ -114,12 +115,13 @@ def train_cohort(runs: list[RunSpec], hp: TrainConfig, method_cfg: TomlConfig | 
     return [f.result(errors.get(i)) for i, f in enumerate(files)]
 
 
-def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, method_cfg: TomlConfig | None,
-                 make_opponent: Callable[[int], Policy], duel_config: DuelConfig | None,
+def _train_group(files: list[RunFiles], indices: list[int], make_opponent: Callable[[int], Policy],
                  init_learner: LearnerState | None, progress: Progress, writer: Any,
                  on_iteration: Callable[[Cohort], None] | None, one_iteration: bool) -> dict[int, str]:
     """Train runs standing at one iteration as one cohort, to their ends (or one iteration); errors by index."""
-    cohort = cohort_type(hp)([f.run for f in files], hp, method_cfg, make_opponent, duel_config)
+    record = files[0].record
+    cohort = cohort_type(record.train)([f.run for f in files], record.train, record.method_config, record.duel,
+                                       make_opponent)
     for r, f in enumerate(files):
         if f.state is not None:
             try:
@@ -141,7 +143,7 @@ def _train_group(files: list[RunFiles], indices: list[int], hp: TrainConfig, met
                 continue
             if not training[r]:
                 continue
-            f.record(train_row, eval_rows, wall, cohort.run_state(r), cohort.finished(r))
+            f.save_iteration(train_row, eval_rows, wall, cohort.run_state(r), cohort.finished(r))
             if writer is not None:
                 write_scalars(writer, train_row, eval_rows, cohort.counters[r].env_steps)
         wins = [f.last_win for f in files if math.isfinite(f.last_win)]
@@ -161,15 +163,13 @@ def cohort_type(hp: TrainConfig) -> type[Cohort]:
     return TeamCohort if isinstance(hp, TeamTrainConfig) else Cohort
 
 
-def train_ego(run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path, *,
-              quiet: bool = False, tensorboard: str | None = None,
+def train_ego(record: RunRecord, out: str | Path, *, quiet: bool = False, tensorboard: str | None = None,
               make_opponent: Callable[[int], Policy] | None = None,
-              on_iteration: Callable[[Cohort], None] | None = None, duel_config: DuelConfig | None = None,
-              init_learner: LearnerState | None = None, label: str | None = None) -> TrainedRun:
+              on_iteration: Callable[[Cohort], None] | None = None, init_learner: LearnerState | None = None,
+              label: str | None = None) -> TrainedRun:
     """Train (or resume) one run into ``out``: a cohort of one; see :func:`train_cohort`."""
-    trained = train_cohort([run], hp, method_cfg, [out], quiet=quiet, make_opponent=make_opponent,
-                           on_iteration=on_iteration, duel_config=duel_config, init_learner=init_learner,
-                           label=label, tensorboard=tensorboard, strict=True)[0]
+    trained = train_cohort([record], [out], quiet=quiet, make_opponent=make_opponent, on_iteration=on_iteration,
+                           init_learner=init_learner, label=label, tensorboard=tensorboard, strict=True)[0]
     if trained.error:
         raise TrainError(f"{out}: {trained.error}")
     return trained

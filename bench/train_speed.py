@@ -44,11 +44,15 @@ from agents.config import TrainConfig
 from agents.evaluation import evaluate_together
 from agents.methods import EgoConfig, RunSpec
 from agents.opponents import opponent_factory
+from agents.run.record import RunRecord
 from agents.train import train_cohort
 from duel2d import ACT_DIM, OBS_DIM
+from duel2d.physics import DuelConfig
 from league.policy import load_opponent
 
 PAPER_RUNS, PAPER_EPISODES, COHORT, CORES = 80, 20_000, 10, 2
+
+ARENA = DuelConfig()  # the arena every figure is timed in: configs/duel2d.toml's
 
 
 def net_flops(hp: TrainConfig, rows: int, out_dim: int, backward: bool) -> int:
@@ -79,7 +83,7 @@ def update_flops(method: str, hp: TrainConfig) -> int:
 def make_cohort(method: str, hp: TrainConfig, runs: int, opponent: str) -> Cohort:
     config = EgoConfig.from_toml(None)
     cohort = Cohort([RunSpec(method=method, opponent=opponent, seed=s, episodes=10 ** 9) for s in range(runs)],
-                    hp, config.method_config(method), opponent_factory(opponent, load_file=load_opponent))
+                    hp, config.method_config(method), ARENA, opponent_factory(opponent, ARENA, load_file=load_opponent))
     cohort.iterate()  # warm-up (it also runs the episode-0 evaluations)
     return cohort
 
@@ -105,7 +109,8 @@ def make_sb3(hp: TrainConfig, opponent: str):
 
     from duel2d import EgoEnv
 
-    env = DummyVecEnv([lambda i=i: EgoEnv(opponent=load_opponent(Path(opponent), i)) for i in range(hp.num_envs)])
+    env = DummyVecEnv([lambda i=i: EgoEnv(opponent=load_opponent(Path(opponent), i, ARENA))
+                       for i in range(hp.num_envs)])
     model = PPO("MlpPolicy", env, n_steps=hp.num_steps, batch_size=hp.minibatch, n_epochs=hp.epochs,
                 learning_rate=hp.actor_lr, gamma=hp.gamma, gae_lambda=hp.gae_lambda, clip_range=hp.clip,
                 ent_coef=hp.ent_coef, max_grad_norm=hp.max_grad_norm, seed=0, device="cpu", verbose=0,
@@ -128,8 +133,9 @@ def episode_length(opponent: str, episodes: int) -> float:
     hp = EgoConfig.from_toml(None).train.replace(eval_every=10 ** 9)
     with tempfile.TemporaryDirectory() as tmp:
         outs = [Path(tmp) / "s0", Path(tmp) / "s1"]
-        train_cohort([RunSpec(method="ppo", opponent=opponent, seed=s, episodes=episodes) for s in (0, 1)], hp,
-                     None, outs, quiet=True, make_opponent=opponent_factory(opponent, load_file=load_opponent))
+        runs = [RunSpec(method="ppo", opponent=opponent, seed=s, episodes=episodes) for s in (0, 1)]
+        train_cohort([RunRecord(run, hp, None, ARENA) for run in runs], outs, quiet=True,
+                     make_opponent=opponent_factory(opponent, ARENA, load_file=load_opponent))
         lengths = []
         for out in outs:
             with open(out / "train.csv") as fh:
@@ -140,11 +146,11 @@ def episode_length(opponent: str, episodes: int) -> float:
 def evaluation_seconds(hp: TrainConfig, opponent: str, together: int, repeats: int = 3) -> float:
     """Seconds per evaluation when ``together`` runs' evaluations play in one batch."""
     cohort = Cohort([RunSpec(method="ppo", opponent=opponent, seed=s, episodes=10 ** 9) for s in range(together)],
-                    hp, None, opponent_factory(opponent, load_file=load_opponent))
+                    hp, None, ARENA, opponent_factory(opponent, ARENA, load_file=load_opponent))
     actors, times = [cohort.actor(r) for r in range(together)], []
     for i in range(repeats):
         start = time.perf_counter()
-        evaluate_together([(actor, i) for actor in actors], cohort.make_opponent, hp)
+        evaluate_together([(actor, i) for actor in actors], cohort.make_opponent, hp, ARENA)
         times.append((time.perf_counter() - start) / together)
     return statistics.median(times)
 

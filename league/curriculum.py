@@ -49,6 +49,7 @@ from typing import Any
 from agents.config import differing_keys
 from agents.methods import RunSpec, TrainError
 from agents.networks import Actor
+from agents.run.record import RunRecord
 from agents.run.rundir import RunDir
 from agents.run.runfiles import TrainedRun
 from agents.run.storage import DamagedFileError, DirLock, RunDirError, atomic_write, writable_dir, write_csv
@@ -101,8 +102,7 @@ STAGE_COLUMNS = ("stage", "iteration", "partner", "episode", "total_episode", "e
                  "loss_rate", "draw_rate", "j_hat", "wall_s")
 
 
-def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: bool = False,
-                 duel_config: DuelConfig | None = None,
+def train_league(config: LeagueConfig, seed: int, out: str | Path, *, duel_config: DuelConfig, quiet: bool = False,
                  on_stage: Callable[[Stage, TrainedRun], None] | None = None) -> Path:
     """Run (or resume) the whole curriculum into ``out``; returns the path of the final opponent:
     ``opponent.pt`` (stage 3), or ``hardening/opponent.pt`` after hardening rounds.
@@ -115,7 +115,7 @@ def train_league(config: LeagueConfig, seed: int, out: str | Path, *, quiet: boo
         raise TrainError(str(err)) from None
     with DirLock(out / ".league.lock", f"league directory {out}"):
         check_league(out, config.curriculum, seed)
-        return _train_league(config, seed, out, quiet, duel_config or DuelConfig(), on_stage)
+        return _train_league(config, seed, out, quiet, duel_config, on_stage)
 
 
 def stage_seed(seed: int, index: int) -> int:
@@ -143,13 +143,13 @@ def _stage_differences(out: Path, cfg: CurriculumConfig, seed: int) -> list[str]
         run_dir = RunDir(out / stage.name)
         if not run_dir.config_path.is_file():
             continue
-        run = run_dir.read_config().get("run", {})
+        run = run_dir.read_record().spec
         key = ("stage1_episodes", "stage2_episodes", "selfplay_episodes")[stage.stage - 1]
-        if run.get("seed") != stage_seed(seed, index):
+        if run.seed != stage_seed(seed, index):
             differences.append(f"--seed (seed: {stage.name} was trained with another seed than {seed})")
-        if run.get("episodes") != stage.episodes:
+        if run.episodes != stage.episodes:
             differences.append(f"{RECORDED_KEYS[key]} (curriculum.{key}: {stage.name} was trained "
-                               f"{run.get('episodes')!r} episodes, requested {stage.episodes})")
+                               f"{run.episodes} episodes, requested {stage.episodes})")
     return list(dict.fromkeys(differences))
 
 
@@ -185,8 +185,8 @@ def _train_league(config: LeagueConfig, seed: int, out: Path, quiet: bool, duel_
         make_partner = partner_factory(stage, frozen, share, config.train.num_envs, duel_config)
         run = RunSpec(method="ppo", opponent=stage.partner, seed=stage_seed(seed, index),
                       episodes=stage.episodes, seat="b")
-        trainer = train_ego(run, config.train, None, out / stage.name, quiet=quiet, make_opponent=make_partner,
-                            duel_config=duel_config,
+        trainer = train_ego(RunRecord(run, config.train, None, duel_config), out / stage.name, quiet=quiet,
+                            make_opponent=make_partner,
                             init_learner=None if previous is None else previous.learner_state,
                             label=f"stage {stage.stage}" + (f" iteration {stage.iteration}" if stage.iteration
                                                            else f" vs {stage.partner}"))

@@ -29,6 +29,7 @@ from agents.learner import LearnerState
 from agents.methods import RunSpec, TrainError, fresh_learner_state
 from agents.networks import Actor, ActorPolicy, weights_digest
 from agents.run.progress import progress_enabled
+from agents.run.record import RunRecord
 from agents.run.rundir import RunDir
 from agents.run.runfiles import TrainedRun
 from agents.run.storage import DirLock, RunDirError, atomic_write, writable_dir
@@ -50,6 +51,19 @@ MANIFEST = "hardening.toml"
 RESUMABLE_KEYS = ("rounds", "stop_exploiter_win_rate", "measure_final")
 
 OnIteration = Callable[[Any], None] | None  # called with the cohort after each of its iterations
+
+
+@dataclass(frozen=True)
+class Rounds:
+    """What every round of one hardening trains with: the config, the league seed, the directory, the arena,
+    and how it reports (``quiet``, ``on_iteration``)."""
+
+    config: LeagueConfig
+    seed: int
+    out: Path
+    duel_config: DuelConfig
+    quiet: bool
+    on_iteration: OnIteration
 
 
 @dataclass
@@ -104,10 +118,10 @@ def given_exploiters(runs: Sequence[str | Path], b0: Actor, duel_config: DuelCon
     exploiters = []
     for run in runs:
         try:
-            spec = RunDir(run).read_config().get("run", {})
+            spec = RunDir(run).read_record().spec
         except (OSError, RunDirError) as err:
             raise TrainError(f"{run}: not a train-ego run directory ({err})") from None
-        seat, opponent = spec.get("seat"), spec.get("opponent_sha256", "")
+        seat, opponent = spec.seat, spec.opponent_sha256
         if seat != "a" or opponent != digest:
             raise TrainError(f"{run}: not an exploiter of the start: it trained in seat {seat} against weights "
                              f"{opponent[:12] or '(a scripted opponent)'}, not in seat a against the start's "
@@ -156,7 +170,7 @@ def check_manifest(out: Path, text: str) -> None:
 
 
 def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str | Path, *, quiet: bool = False,
-                    duel_config: DuelConfig | None = None, on_iteration: OnIteration = None,
+                    duel_config: DuelConfig, on_iteration: OnIteration = None,
                     exploiters_from: Sequence[str | Path] = ()) -> Path:
     """Run (or resume) the hardening rounds of ``config.hardening`` from the opponent file ``start`` into
     ``out``; returns the path of ``out/opponent.pt``, the final B.
@@ -167,7 +181,6 @@ def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str
     """
     if config.hardening.rounds < 1:
         raise TrainError("hardening needs at least one round: set [hardening] rounds (or --rounds) to 1 or more")
-    duel_config = duel_config or DuelConfig()
     start = Path(start)
     b0, start_episodes = start_actor(start, config.train, duel_config)
     given = given_exploiters(exploiters_from, b0, duel_config)
@@ -181,13 +194,13 @@ def train_hardening(config: LeagueConfig, seed: int, out: str | Path, start: str
         raise TrainError(f"{out} is a curriculum directory: without --start-from, train-opponent hardens its "
                          f"opponent into {out / 'hardening'}")
     with DirLock(out / ".league.lock", f"hardening directory {out}"):
-        return _train_hardening(config, seed, out, start, b0, start_episodes, quiet, duel_config, on_iteration,
-                                exploiters_from, given)
+        return _train_hardening(Rounds(config, seed, out, duel_config, quiet, on_iteration), start, b0,
+                                start_episodes, exploiters_from, given)
 
 
-def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0: Actor, start_episodes: int,
-                     quiet: bool, duel_config: DuelConfig, on_iteration: OnIteration,
+def _train_hardening(rounds: Rounds, start: Path, b0: Actor, start_episodes: int,
                      exploiters_from: Sequence[str | Path], given: list[Exploiter]) -> Path:
+    config, seed, out, duel_config = rounds.config, rounds.seed, rounds.out, rounds.duel_config
     cfg = config.hardening
     torch.set_num_threads(config.train.torch_threads)  # rounds.csv's evaluations run before any sub-run sets it
     check_manifest(out, manifest_text(config, seed, start, weights_digest(b0), exploiters_from,
@@ -200,7 +213,7 @@ def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0
     last = cfg.rounds + 1 if cfg.measure_final else cfg.rounds
     for k in range(1, last + 1):
         exploiters = (given if k == 1 and given
-                      else _train_exploiters(config, seed, out, k, bs[-1], quiet, duel_config, on_iteration))
+                      else _train_exploiters(rounds, k, bs[-1]))
         row = exploiter_row(k, [e.rates for e in exploiters])
         rows.append(row)
         if k <= cfg.rounds and row["exploiter_win_rate"] > cfg.stop_exploiter_win_rate:
@@ -208,14 +221,14 @@ def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0
             run = b_run(seed, k, cfg.b_episodes)
             if state is None:
                 state = fresh_b_state(config.train, run, b0, duel_config)
-            b = _train_b(config, run, out, k, state, pool, bs, quiet, duel_config, on_iteration)
+            b = _train_b(rounds, run, k, state, pool, bs)
             state = b.learner_state
             bs.append(trained_actor(b))
             episodes = start_episodes + k * cfg.b_episodes
             save_policy(out / f"b_{k:02d}.pt", bs[-1], duel_config, kind="snapshot", stage=STAGE, iteration=k,
                         episodes=episodes)
             row.update(b_row(k, bs[-1], episodes, b0, config.train, cfg, duel_config))
-        if progress_enabled(quiet):
+        if progress_enabled(rounds.quiet):
             print(summary_line(row), file=sys.stderr, flush=True)
         if "b" not in row:  # stopped, or the final B measured
             break
@@ -227,13 +240,14 @@ def _train_hardening(config: LeagueConfig, seed: int, out: Path, start: Path, b0
     return opponent
 
 
-def _train_exploiters(config: LeagueConfig, seed: int, out: Path, k: int, b: Actor, quiet: bool,
-                      duel_config: DuelConfig, on_iteration: OnIteration) -> list[Exploiter]:
-    runs = exploiter_runs(seed, k, config.hardening)
+def _train_exploiters(rounds: Rounds, k: int, b: Actor) -> list[Exploiter]:
+    config, out = rounds.config, rounds.out
+    runs = exploiter_runs(rounds.seed, k, config.hardening)
     outs: list[str | Path] = [out / f"harden_{k:02d}" / "exploiters" / f"seed{e:02d}" for e in range(len(runs))]
-    trained = train_cohort(runs, config.exploiter, None, outs, quiet=quiet, strict=True,
+    trained = train_cohort([RunRecord(run, config.exploiter, None, rounds.duel_config) for run in runs], outs,
+                           quiet=rounds.quiet, strict=True,
                            make_opponent=lambda s: ActorPolicy(copy.deepcopy(b), seed=s),
-                           on_iteration=on_iteration, duel_config=duel_config,
+                           on_iteration=rounds.on_iteration,
                            label=f"hardening round {k}: {len(runs)} exploiters vs B_{k - 1:02d}")
     # A run whose loss went non-finite (its error.txt says so) is left out; the round needs one that finished.
     done = [t for t in trained if t.status == "done"]
@@ -242,14 +256,14 @@ def _train_exploiters(config: LeagueConfig, seed: int, out: Path, k: int, b: Act
     return [Exploiter(trained_actor(t), final_rates(t.out)) for t in done]
 
 
-def _train_b(config: LeagueConfig, run: RunSpec, out: Path, k: int, state: LearnerState, pool: list[Exploiter],
-             bs: list[Actor], quiet: bool, duel_config: DuelConfig, on_iteration: OnIteration) -> TrainedRun:
-    cfg = config.hardening
+def _train_b(rounds: Rounds, run: RunSpec, k: int, state: LearnerState, pool: list[Exploiter],
+             bs: list[Actor]) -> TrainedRun:
+    cfg, duel_config = rounds.config.hardening, rounds.duel_config
     pools = [Pool(cfg.exploiter_share, [e.actor for e in pool],
                   exploiter_weights([e.rates["win_rate"] for e in pool], cfg.weighting, cfg.pfsp_exponent)),
              Pool(cfg.past_share, list(bs), np.ones(len(bs))),
              Pool(cfg.scripted_share, list(SCRIPTED_PARTNERS), np.ones(len(SCRIPTED_PARTNERS)))]
-    return train_ego(run, config.train, None, out / f"harden_{k:02d}" / "b", quiet=quiet,
-                     make_opponent=lambda s: LeagueMix(pools, s, duel_config), on_iteration=on_iteration,
-                     duel_config=duel_config, init_learner=state,
+    return train_ego(RunRecord(run, rounds.config.train, None, duel_config), rounds.out / f"harden_{k:02d}" / "b",
+                     quiet=rounds.quiet, make_opponent=lambda s: LeagueMix(pools, s, duel_config),
+                     on_iteration=rounds.on_iteration, init_learner=state,
                      label=f"hardening round {k}: B vs the mixture")

@@ -140,7 +140,7 @@ class LeagueMix:
     weight's share of its pool's (:func:`apportion`), ties drawn with ``seed``. A member keeps its arenas; the
     actors of one layout play as one :class:`ActorGroup`."""
 
-    def __init__(self, pools: list[Pool], seed: int, duel_config: DuelConfig | None = None):
+    def __init__(self, pools: list[Pool], seed: int, duel_config: DuelConfig):
         self.pools = pools
         self.seed, self.duel_config = seed, duel_config
         self.mix: PartnerMix | None = None

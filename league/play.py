@@ -15,12 +15,12 @@ import torch
 
 from agents.methods import SEED_MAX, TrainError
 from agents.rollout import Policy
-from agents.run.rundir import RunDir
 from agents.run.storage import RunDirError, writable_file
-from agents.teams import TeamPolicy, is_team_run, team_opponent_factory
+from agents.teams import TeamPolicy, team_opponent_factory, team_size_of_run
 from duel2d import duel_v0, save_gif, teams_v0
 from duel2d.duel_v0 import DuelEnv
 from duel2d.match import reset_policy
+from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 from league.policy import OpponentFileError, load_opponent, load_opponent_policy
 
@@ -58,46 +58,45 @@ def torch_threads(count: int) -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-def seat_policy(name: str, seed: int):
-    """A scripted policy by name, an opponent file (a mixture too) or a run directory (league.policy)."""
+def seat_policy(name: str, seed: int, arena: DuelConfig):
+    """A scripted policy by name, an opponent file (a mixture too) or a run directory (league.policy), in ``arena``."""
     if name in SCRIPTED:
-        return make_policy(name, seed)
+        return make_policy(name, seed, arena)
     if not Path(name).exists():
         raise PlayError(f"unknown policy {name!r}: neither one of {', '.join(SCRIPTED)} nor a file or run directory")
     try:
-        return load_opponent_policy(name, seed=seed)
+        return load_opponent_policy(name, seed=seed, env_config=arena)
     except OpponentFileError as err:
         raise PlayError(str(err)) from None
 
 
 def team_size_of(policy_a: str, policy_b: str) -> int | None:
     """The team size of the team runs among the two policies (None: a duel); PlayError for two sizes."""
-    sizes = {int(RunDir(name).read_config()["team_size"]) for name in (policy_a, policy_b)
-             if Path(name).is_dir() and is_team_run(name)}
+    sizes = {size for name in (policy_a, policy_b) if Path(name).is_dir() and (size := team_size_of_run(name))}
     if len(sizes) > 1:
         raise PlayError(f"{policy_a} and {policy_b}: team runs of different team sizes "
                         f"({', '.join(map(str, sorted(sizes)))})")
     return sizes.pop() if sizes else None
 
 
-def team_seat_policy(name: str, seed: int, team_size: int) -> TeamPolicy:
+def team_seat_policy(name: str, seed: int, team_size: int, arena: DuelConfig) -> TeamPolicy:
     """A whole team's policy: a team run's actor, or any policy of :func:`seat_policy` lifted onto each member
     (agents.teams.team_opponent_factory, as training lifts its opponent)."""
     if name not in SCRIPTED and not Path(name).exists():
-        seat_policy(name, seed)  # the duel's refusal of an unknown name
+        seat_policy(name, seed, arena)  # the duel's refusal of an unknown name
     try:
-        team = team_opponent_factory(name, team_size, load_file=load_opponent)
+        team = team_opponent_factory(name, team_size, arena, load_file=load_opponent)
         return TeamPolicy(team(seed), team.view, team_size)
     except TrainError as err:
         raise PlayError(str(err)) from None
 
 
-def play(policy_a: str, policy_b: str, *, episodes: int, seed: int, gif: Path | None = None,
+def play(policy_a: str, policy_b: str, *, arena: DuelConfig, episodes: int, seed: int, gif: Path | None = None,
          on_episode: Callable[[int, str, int], None] | None = None) -> PlayResult:
     """Play ``episodes`` episodes of ``policy_a`` in seat a against ``policy_b`` in seat b (each a name of
-    :func:`seat_policy`), episode i from env seed ``seed + i``, the policies seeded ``seed`` and ``seed + 1``;
-    ``on_episode(i, outcome, steps)`` after each, with seat a's outcome. With ``gif``, also write the episodes
-    there. PlayError, before any episode, for input it cannot use."""
+    :func:`seat_policy`) in ``arena``, episode i from env seed ``seed + i``, the policies seeded ``seed`` and
+    ``seed + 1``; ``on_episode(i, outcome, steps)`` after each, with seat a's outcome. With ``gif``, also write the
+    episodes there. PlayError, before any episode, for input it cannot use."""
     if episodes < 1:
         raise PlayError(f"episodes: must be at least 1, got {episodes}")
     if not 0 <= seed <= SEED_MAX:
@@ -107,15 +106,16 @@ def play(policy_a: str, policy_b: str, *, episodes: int, seed: int, gif: Path | 
     render_mode = "rgb_array" if gif else None
     team_size = team_size_of(policy_a, policy_b)
     if team_size is None:
-        policies = {"a": seat_policy(policy_a, seed), "b": seat_policy(policy_b, seed + 1)}
-        env = duel_v0.parallel_env(render_mode=render_mode)
+        policies = {"a": seat_policy(policy_a, seed, arena), "b": seat_policy(policy_b, seed + 1, arena)}
+        env = duel_v0.parallel_env(render_mode=render_mode, config=arena)
 
         def act(observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
             return {agent: policies[agent](observations[agent][None])[0] for agent in env.agents}
         return tally_episodes(env, list(policies.values()), act, "a", episodes=episodes, seed=seed, gif=gif,
                              on_episode=on_episode)
-    teams = {"a": team_seat_policy(policy_a, seed, team_size), "b": team_seat_policy(policy_b, seed + 1, team_size)}
-    env = teams_v0.parallel_env(team_size=team_size, render_mode=render_mode)
+    teams = {side: team_seat_policy(name, seed + k, team_size, arena)
+             for k, (side, name) in enumerate((("a", policy_a), ("b", policy_b)))}
+    env = teams_v0.parallel_env(team_size=team_size, render_mode=render_mode, config=arena)
     members = {side: [f"{side}_{k}" for k in range(team_size)] for side in teams}
     blank = np.zeros(env.observation_space("a_0").shape, dtype=np.float32)
 

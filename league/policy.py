@@ -229,8 +229,8 @@ def record_actor(path: str | Path, record: dict) -> Actor:
     return actor.eval()
 
 
-def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | None = 0,
-                env_config: DuelConfig | None = None) -> ActorPolicy:
+def load_policy(path: str | Path, *, env_config: DuelConfig, deterministic: bool = False,
+                seed: int | None = 0) -> ActorPolicy:
     """Load an opponent file, or a train-ego run directory's actor, as a policy; refuse foreign
     files, files from another arena and mixtures (:func:`load_opponent_policy` plays those)."""
     policy = load_opponent_policy(path, deterministic=deterministic, seed=seed, env_config=env_config)
@@ -241,11 +241,11 @@ def load_policy(path: str | Path, *, deterministic: bool = False, seed: int | No
     return policy
 
 
-def load_opponent_policy(path: str | Path, *, deterministic: bool = False, seed: int | None = 0,
-                         env_config: DuelConfig | None = None, duel: bool = True) -> ActorPolicy | MixturePolicy:
+def load_opponent_policy(path: str | Path, *, env_config: DuelConfig, deterministic: bool = False,
+                         seed: int | None = 0, duel: bool = True) -> ActorPolicy | MixturePolicy:
     """An opponent file (one network or a mixture), or a train-ego run directory's actor, as a policy; with
     ``duel``, refused unless its networks read a duel's observation (a team run's actor reads more)."""
-    policy = _load_opponent_policy(path, deterministic, seed, env_config if env_config is not None else DuelConfig())
+    policy = _load_opponent_policy(path, deterministic, seed, env_config)
     inputs = network_inputs(policy)
     if duel and inputs != {OBS_DIM}:
         raise OpponentFileError(f"{path}: its network reads {', '.join(map(str, sorted(inputs)))} numbers, not a "
@@ -288,7 +288,8 @@ def opponent_sha256(path: str | Path) -> str:
     return opponent_identity(lambda seed: policy)
 
 
-def load_opponent(path: Path, seed: int) -> ActorPolicy | MixturePolicy:
-    """The opponent loader the trainer takes (agents.opponents.OpponentLoader): sampling with ``seed``; the
-    trainer checks what its networks read itself (a team's opponent may be a team run's actor)."""
-    return load_opponent_policy(path, seed=seed, duel=False)
+def load_opponent(path: Path, seed: int, arena: DuelConfig) -> ActorPolicy | MixturePolicy:
+    """The opponent loader the trainer takes (agents.opponents.OpponentLoader): sampling with ``seed``, refused
+    outside ``arena``, the run's; the trainer checks what its networks read itself (a team's opponent may be a
+    team run's actor)."""
+    return load_opponent_policy(path, seed=seed, env_config=arena, duel=False)

@@ -84,7 +84,7 @@ def fit_elo(wins: np.ndarray, games: np.ndarray, prior_sd: float = 800.0) -> np.
 Players = Mapping[str, Callable[[int], BatchPolicy]]  # a player's name -> ``seed -> policy``
 
 
-def round_robin(players: Players, episodes: int, seed: int, config: DuelConfig | None = None,
+def round_robin(players: Players, episodes: int, seed: int, config: DuelConfig,
                 progress: Callable[[int, int], None] | None = None) -> TournamentResult:
     """Play every pair in both seatings, ``episodes`` each (at least 1), torch on one thread."""
     if episodes < 1:
@@ -198,16 +198,17 @@ def player_name(path: Path, taken: set[str]) -> str:
     return str(path)
 
 
-def distinct_networks(paths: list[Path], taken: set[str]) -> tuple[list[tuple[str, Path, Actor, str]],
-                                                                  list[tuple[Path, str]]]:
+def distinct_networks(paths: list[Path], taken: set[str], arena: DuelConfig
+                      ) -> tuple[list[tuple[str, Path, Actor, str]], list[tuple[Path, str]]]:
     """Each file's network once, in order, as ``(name, path, actor, weights digest)`` with a name
     unique among ``taken`` and the others (:func:`player_name`); and ``(path, name)`` for each file
-    whose network is already in, under that name. Loading refuses a corrupt or foreign file."""
+    whose network is already in, under that name. Loading refuses a corrupt or foreign file, and one from
+    another arena than ``arena``."""
     players: list[tuple[str, Path, Actor, str]] = []
     repeats: list[tuple[Path, str]] = []
     by_digest: dict[str, str] = {}
     for path in paths:
-        actor = load_policy(path).actor
+        actor = load_policy(path, env_config=arena).actor
         digest = weights_digest(actor)
         if digest in by_digest:
             repeats.append((path, by_digest[digest]))
@@ -217,7 +218,8 @@ def distinct_networks(paths: list[Path], taken: set[str]) -> tuple[list[tuple[st
     return players, repeats
 
 
-def league_players(league_dir: str | Path, also: Sequence[str | Path] = ()) -> tuple[Players, list[tuple[Path, str]]]:
+def league_players(league_dir: str | Path, arena: DuelConfig, also: Sequence[str | Path] = ()
+                   ) -> tuple[Players, list[tuple[Path, str]]]:
     """The players of a league directory's tournament: its networks (:func:`league_paths`), those of the
     further files ``also``, each once (:func:`distinct_networks`), then the scripted partners; and
     ``(path, name)`` of each file whose network plays under another name. Refuses a missing directory
@@ -226,15 +228,15 @@ def league_players(league_dir: str | Path, also: Sequence[str | Path] = ()) -> t
     for path in paths:
         if not path.exists():
             raise FileNotFoundError(f"opponent file not found: {path}")
-    networks, repeats = distinct_networks(paths, set(SCRIPTED_PARTNERS))
-    players = {name: _file_player(path) for name, path, _, _ in networks}
-    players.update({name: _scripted_player(name) for name in SCRIPTED_PARTNERS})
+    networks, repeats = distinct_networks(paths, set(SCRIPTED_PARTNERS), arena)
+    players = {name: _file_player(path, arena) for name, path, _, _ in networks}
+    players.update({name: _scripted_player(name, arena) for name in SCRIPTED_PARTNERS})
     return players, repeats
 
 
-def _file_player(path: Path) -> Callable[[int], BatchPolicy]:
-    return lambda seed: load_policy(path, seed=seed)
+def _file_player(path: Path, arena: DuelConfig) -> Callable[[int], BatchPolicy]:
+    return lambda seed: load_policy(path, env_config=arena, seed=seed)
 
 
-def _scripted_player(name: str) -> Callable[[int], BatchPolicy]:
-    return lambda seed: make_policy(name, seed)
+def _scripted_player(name: str, arena: DuelConfig) -> Callable[[int], BatchPolicy]:
+    return lambda seed: make_policy(name, seed, arena)

@@ -58,6 +58,7 @@ from agents.run.progress import StatusLine, hms
 from agents.run.rundir import ACTOR_FILE, RunDir
 from agents.run.storage import atomic_write, writable_dir
 from duel2d.match import BatchPolicy, play_episodes
+from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED, make_policy
 from league.harden import HARDENING_DIR
 from league.play import torch_threads
@@ -70,6 +71,7 @@ CROSSPLAY_DIR = "crossplay"
 CSV_FILE = "crossplay.csv"
 CSV_COLUMNS = ("group", "seed", "opponent", "games", "wins", "losses", "draws",
                "field_index", "field_seed", "actor_sha256", "opponent_sha256")
+ARENA = DuelConfig()         # cross-play's games are played in configs/duel2d.toml's arena
 OPPONENT_STRIDE = 100_003   # the tournament's: the arenas of two field members never overlap below that many games
 
 
@@ -139,7 +141,8 @@ def field_files(path: Path) -> list[Path]:
 def collect_field(paths: list[str], scripted: bool) -> tuple[list[Member], list[str]]:
     """The field in order and a line for each file left out as a network already in it."""
     try:
-        networks, repeats = distinct_networks([p for arg in paths for p in field_files(Path(arg))], set(SCRIPTED))
+        networks, repeats = distinct_networks([p for arg in paths for p in field_files(Path(arg))], set(SCRIPTED),
+                                              ARENA)
     except OpponentFileError as err:
         raise CrossplayError(f"field: {err}") from None
     members = [Member(name, _network(actor), digest, path) for name, path, actor, digest in networks]
@@ -156,7 +159,7 @@ def _network(actor: Actor) -> Callable[[int], BatchPolicy]:
 
 
 def _scripted(name: str) -> Callable[[int], BatchPolicy]:
-    return lambda seed: make_policy(name, seed)
+    return lambda seed: make_policy(name, seed, ARENA)
 
 
 def mixture_members(opponent: str, sha: str | None) -> frozenset[str]:
@@ -166,7 +169,7 @@ def mixture_members(opponent: str, sha: str | None) -> frozenset[str]:
     if not sha or not path.is_file():
         return frozenset()
     try:
-        policy = load_opponent_policy(path)
+        policy = load_opponent_policy(path, env_config=ARENA)
     except OpponentFileError:
         return frozenset()
     if not isinstance(policy, MixturePolicy) or policy.weights_sha256 != sha:
@@ -189,7 +192,7 @@ def collect_runs(study: Study) -> tuple[list[Run], list[tuple[str, str]]]:
                 skipped.append((name, f"no {ACTOR_FILE}"))
                 continue
             try:
-                actor = load_policy(data.path).actor  # refused where the run trained in another arena
+                actor = load_policy(data.path, env_config=ARENA).actor  # refused where it trained in another arena
             except OpponentFileError as err:
                 skipped.append((name, str(err)))
                 continue
@@ -276,7 +279,8 @@ def play_field(runs: list[Run], field: list[Member], episodes: int, seed: int,
             theirs = PolicyBlocks([member.make(s) for _, s in seeds], episodes)
             base = seed + OPPONENT_STRIDE * j
             arenas = [base + i for i in range(episodes)] * len(todo)
-            outcome = play_episodes(ours, theirs, len(arenas), arenas).outcome.reshape(len(todo), episodes)
+            played_games = play_episodes(ours, theirs, len(arenas), arenas, config=ARENA)
+            outcome = played_games.outcome.reshape(len(todo), episodes)
             for run, games in zip(todo, outcome):
                 wins, losses = int(np.sum(games == 1)), int(np.sum(games == -1))
                 results[run.name] = (wins, losses, episodes - wins - losses)

@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from tqdm import tqdm
 
-from agents.methods import resolved_toml
 from agents.opponents import opponent_factory
 from agents.run.progress import StatusLine, hms
 from agents.run.rundir import RunDir, RunStatus
@@ -89,10 +88,9 @@ def run_cohort(tasks: list[RunTask]) -> list[RunResult]:
         except RuntimeError:  # already set in this process
             pass
         first = tasks[0]
-        trained = train_cohort([t.run for t in tasks], first.hp, first.method_cfg, [t.out for t in tasks], quiet=True,
-                               make_opponent=opponent_factory(first.opponent, first.duel_config,
-                                                              load_file=load_opponent),
-                               duel_config=first.duel_config)
+        trained = train_cohort([t.record for t in tasks], [t.out for t in tasks], quiet=True,
+                               make_opponent=opponent_factory(first.opponent, first.record.duel,
+                                                              load_file=load_opponent))
     except (Exception, SystemExit) as err:
         text = traceback.format_exc()
         for task in tasks:
@@ -132,7 +130,7 @@ def _write_error(out: Path, text: str) -> None:
 
 def run_state(task: RunTask) -> RunStatus:
     """What the run directory holds before the sweep starts it (agents/run/rundir.py decides)."""
-    return RunDir(task.out).status(resolved_toml(task.run, task.hp, task.method_cfg, task.duel_config))
+    return RunDir(task.out).status(task.record.to_toml())
 
 
 # --- backends --------------------------------------------------------------------------

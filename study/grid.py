@@ -23,9 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.config import TrainConfig, differing_keys
+from agents.config import differing_keys
 from agents.methods import METHODS, EgoConfig, RunSpec, TrainError
 from agents.opponents import opponent_factory, opponent_identity
+from agents.run.record import RunRecord
 from agents.vbrs import VBRSConfig
 from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
@@ -189,12 +190,13 @@ class RunTask:
     """Everything a worker needs for one run; plain picklable values."""
 
     group: str
-    run: RunSpec
-    hp: TrainConfig
-    method_cfg: TomlConfig | None
+    record: RunRecord
     out: str             # absolute run directory
     opponent: str        # what the worker loads: a scripted name or an absolute path
-    duel_config: DuelConfig | None = None   # the arena, where it is not the default one
+
+    @property
+    def run(self) -> RunSpec:
+        return self.record.spec
 
     @property
     def name(self) -> str:
@@ -214,7 +216,7 @@ class Grid:
     config: EgoConfig
     beta_max: dict[str, float] = field(default_factory=dict)   # dynamic-VBRS group -> beta_max
     env_config_path: str | None = None      # --env-config: an arena other than configs/duel2d.toml's
-    duel_config: DuelConfig | None = None
+    duel_config: DuelConfig = field(default_factory=DuelConfig)
     opponent_sha256: str = ""               # the opponent's identity (agents.opponents.opponent_identity)
 
     def tasks(self, out: Path) -> list[RunTask]:
@@ -226,8 +228,8 @@ class Grid:
             for seed in self.seeds:
                 run = RunSpec(method=method, opponent=self.opponent, seed=seed, episodes=self.episodes,
                               opponent_sha256=self.opponent_sha256)
-                tasks.append(RunTask(group, run, self.config.train, method_cfg,
-                                     str((out / group / seed_dir(seed)).resolve()), opponent, self.duel_config))
+                tasks.append(RunTask(group, RunRecord(run, self.config.train, method_cfg, self.duel_config),
+                                     str((out / group / seed_dir(seed)).resolve()), opponent))
         return tasks
 
 
@@ -244,7 +246,7 @@ def make_grid(preset: str, *, methods: list[str] | None = None, seeds: list[int]
             precision = spec.precision
         if precision is not None:
             config = EgoConfig(config.train.replace(precision=precision), config.methods)
-        duel_config = None if env_config_path is None else DuelConfig.from_toml(env_config_path)
+        duel_config = DuelConfig.from_toml(env_config_path)
     except ConfigError as err:
         raise SweepError(str(err)) from None
     vbrs_beta = beta_max_of(config.methods["vbrs"])
@@ -291,10 +293,8 @@ def study_document(grid: Grid) -> dict[str, Any]:
             "hyperparameters": _hyperparameters(grid.config), "env": env_changes(grid.duel_config)}
 
 
-def env_changes(duel_config: DuelConfig | None) -> dict[str, Any]:
+def env_changes(duel_config: DuelConfig) -> dict[str, Any]:
     """The arena's keys that differ from configs/duel2d.toml's, as TOML reads them back."""
-    if duel_config is None:
-        return {}
     default = DuelConfig()
     return tomllib.loads("\n".join(f"{k} = {toml_value(v)}" for k, v in duel_config.to_dict().items()
                                    if v != getattr(default, k)))

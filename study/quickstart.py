@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from duel2d.physics import DuelConfig
 from league.config import LeagueConfig
 from league.curriculum import train_league
 from study.grid import make_grid
@@ -30,7 +31,7 @@ def quickstart(out: Path, seed: int, *, quiet: bool = False) -> int:
     defaults = LeagueConfig.from_toml(None)
     league = LeagueConfig(defaults.curriculum.replace(**QUICK_LEAGUE), defaults.train)
     print(f"quickstart: the opponent league -> {out / 'league'}", flush=True)
-    opponent = train_league(league, seed, out / "league", quiet=quiet)
+    opponent = train_league(league, seed, out / "league", duel_config=DuelConfig(), quiet=quiet)
     print(f"quickstart: the study of {', '.join(QUICK_METHODS)} against {opponent} -> {out / 'study'}", flush=True)
     grid = make_grid("quick", opponent=str(opponent), methods=QUICK_METHODS, seeds=QUICK_SEEDS,
                      episodes=QUICK_EPISODES)

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from agents.run.rundir import ACTOR_FILE
+from agents.run.rundir import ACTOR_FILE, RunDir
 from league.play import PlayResult, play
 from study.studydir import GIF_DIR, Study, StudyError, check_comparable, load_study, opponents
 
@@ -35,7 +35,9 @@ def write_gifs(root: str | Path, *, seed: int = 0, episodes: int = 2, env_seed: 
         raise StudyError(f"{study.root}: no finished run of seed {seed} with its final actor ({ACTOR_FILE})")
     written = []
     for group, run in runs.items():
-        result = play(str(run.path), opponent, episodes=episodes, seed=env_seed, gif=gif_path(study.root, group))
+        arena = RunDir(run.path).read_record().duel   # the arena the run trained in
+        result = play(str(run.path), opponent, arena=arena, episodes=episodes, seed=env_seed,
+                      gif=gif_path(study.root, group))
         assert result.gif is not None, "play writes the GIF it is given"
         written.append(result.gif)
         if on_gif is not None:

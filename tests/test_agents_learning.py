@@ -16,14 +16,16 @@ import csv
 import pytest
 
 from agents.methods import EgoConfig, RunSpec
+from agents.run.record import RunRecord
 from agents.train import train_ego
+from duel2d.physics import DuelConfig
 
 
 @pytest.mark.parametrize("method", ["ppo", "vbrs"])
 def test_learns_to_beat_the_stationary_opponent(tmp_path, method):
     config = EgoConfig.from_toml("configs/ego.toml")
-    train_ego(RunSpec(method=method, opponent="stationary", seed=0, episodes=150), config.train,
-              config.method_config(method), tmp_path, quiet=True)
+    train_ego(RunRecord(RunSpec(method=method, opponent="stationary", seed=0, episodes=150), config.train,
+                        config.method_config(method), DuelConfig()), tmp_path, quiet=True)
     with open(tmp_path / "eval.csv") as fh:
         evals = {int(r["episode"]): float(r["win_rate"]) for r in csv.DictReader(fh)}
     assert list(evals) == [0, 50, 100, 150]

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_agents_cohort import Killed, config, spec  # noqa: F401 (config: the tiny-run fixture)
+from test_agents_cohort import Killed, config, records, spec  # noqa: F401 (config: the tiny-run fixture)
 
 from agents.cohort import Cohort
 from agents.run import provenance
@@ -23,8 +23,8 @@ def test_a_cohort_records_its_machine_path_and_size(config, tmp_path, monkeypatc
     monkeypatch.setenv(BF16_PATH_ENV, "fp32")
     hp, cfg = config.train, config.method_config("ppo")
     outs = [tmp_path / f"run{s}" for s in (0, 1)]
-    train_cohort([spec("ppo", s) for s in (0, 1)], hp, cfg, outs, quiet=True)
-    train_cohort([spec("ppo", 2)], hp.replace(precision="bf16"), cfg, [tmp_path / "bf16"], quiet=True)
+    train_cohort(records([spec("ppo", s) for s in (0, 1)], hp, cfg), outs, quiet=True)
+    train_cohort(records([spec("ppo", 2)], hp.replace(precision="bf16"), cfg), [tmp_path / "bf16"], quiet=True)
     for out in outs:
         (entry,) = tomllib.loads((out / PROVENANCE_FILE).read_text())["segment"]
         assert entry["from_iteration"] == entry["from_episode"] == 0 and entry["cohort_size"] == 2
@@ -44,16 +44,17 @@ def test_a_resumed_run_adds_a_segment_and_a_fresh_start_clears_them(config, tmp_
             raise Killed
 
     with pytest.raises(Killed):
-        train_cohort([spec("ppo", 0, episodes=40)], hp, cfg, [out], quiet=True, on_iteration=kill)
-    train_cohort([spec("ppo", 0, episodes=40), spec("ppo", 1, episodes=40)], hp, cfg, [out, tmp_path / "other"],
-                 quiet=True)
+        train_cohort(records([spec("ppo", 0, episodes=40)], hp, cfg), [out], quiet=True, on_iteration=kill)
+    train_cohort(records([spec("ppo", 0, episodes=40), spec("ppo", 1, episodes=40)], hp, cfg),
+                 [out, tmp_path / "other"], quiet=True)
     first, second = read_segments(out)
     assert first["from_iteration"] == 0 and first["cohort_size"] == 1
     assert second["from_iteration"] == 2 and second["cohort_size"] == 2
-    train_cohort([spec("ppo", 0, episodes=40)], hp, cfg, [out], quiet=True)   # done: nothing trains, nothing added
+    done = records([spec("ppo", 0, episodes=40)], hp, cfg)
+    train_cohort(done, [out], quiet=True)   # done: nothing trains, nothing added
     assert len(read_segments(out)) == 2
     (out / "checkpoint.pt").unlink()   # no checkpoint: the run starts anew
-    train_cohort([spec("ppo", 0, episodes=40)], hp, cfg, [out], quiet=True)
+    train_cohort(records([spec("ppo", 0, episodes=40)], hp, cfg), [out], quiet=True)
     (fresh,) = read_segments(out)
     assert fresh["from_iteration"] == 0 and fresh["cohort_size"] == 1
 

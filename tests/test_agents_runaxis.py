@@ -11,6 +11,7 @@ from agents.networks import Actor, Critic
 from agents.rnd import RunningMeanStd
 from agents.runaxis import RunAxis
 from agents.vbrs import BetaSchedule
+from duel2d.physics import DuelConfig
 
 TINY = TrainConfig(num_envs=2, num_steps=8, minibatch=8, hidden_units=16, hidden_layers=2)
 
@@ -57,12 +58,12 @@ def test_a_learners_run_state_holds_every_network_optimiser_and_method_state():
     expected = {"vbrs": ({"main", "main_opt"}, {"schedule"}),
                 "rnd": ({"target", "predictor", "predictor_opt"}, {"obs_rms", "int_returns"})}
     for method in METHODS:
-        learner = make_learner(method, TINY, config.method_config(method), RunAxis([0, 1]))
+        learner = make_learner(method, TINY, config.method_config(method), RunAxis([0, 1]), DuelConfig())
         state = learner.run_state(1)
         parts, extra = expected.get(method.removesuffix("-fixed"), (set(), set()))
         assert set(state.components) == {"actor", "critic", "actor_opt", "critic_opt"} | parts
         assert set(state.extra) == extra
-        other = make_learner(method, TINY, config.method_config(method), RunAxis([5]))
+        other = make_learner(method, TINY, config.method_config(method), RunAxis([5]), DuelConfig())
         other.load_run_state(0, state)
         assert other.run_state(0).actor.keys() == state.actor.keys()
         assert all(torch.equal(a, b) for a, b in zip(other.actor.export(0).state_dict().values(),

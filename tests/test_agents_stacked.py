@@ -173,7 +173,7 @@ def test_seeded_networks_are_those_of_a_single_run():
     """A run seeded s always built, under torch.manual_seed(s), VBRS's actor, V_x, V_m in that order;
     a cohort's learner starts each run there."""
     seeds = [0, 5]
-    learner = make_learner("vbrs", TrainConfig(), VBRSConfig(), RunAxis(seeds))
+    learner = make_learner("vbrs", TrainConfig(), VBRSConfig(), RunAxis(seeds), DuelConfig())
     for r, seed in enumerate(seeds):
         torch.manual_seed(seed)
         single = (Actor(OBS, ACT), Critic(OBS), Critic(OBS))
@@ -194,7 +194,7 @@ def test_exported_run_is_an_actor_and_an_opponent_file(tmp_path):
         assert close(critic(obs)[1], critic.export(1)(obs[1]))
     path = save_policy(tmp_path / "opponent.pt", exported, DuelConfig(), kind="opponent", stage=1, iteration=0,
                        episodes=0)
-    policy = load_policy(path, deterministic=True)
+    policy = load_policy(path, env_config=DuelConfig(), deterministic=True)
     assert torch.equal(torch.as_tensor(policy(obs[1].numpy())), exported(obs[1])[0])
     back = StackedMLP(2, OBS, 2 * ACT)
     back.load_run(1, exported.net.state_dict())

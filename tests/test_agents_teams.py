@@ -11,6 +11,7 @@ from test_agents_train import Killed, kill_after, rows
 from agents.config import TeamTrainConfig, team_input_dim
 from agents.methods import EgoConfig, RunSpec
 from agents.networks import Actor
+from agents.run.record import RunRecord
 from agents.run.rundir import RunDir, save_actor
 from agents.teams import TeamPolicy, play_team_episodes, team_opponent_factory, with_index
 from agents.train import train_cohort, train_ego
@@ -59,7 +60,7 @@ def test_a_lifted_opponent_plays_each_member_against_its_nearest_opponent():
     # a_0, a_1, b_0, b_1: b_0's nearest is a_0 (4 m below it), b_1's is a_1 (4 m to its right)
     env.world.start(0, [(-7.0, 4.0), (6.0, 8.0), (-7.0, 8.0), (2.0, 8.0)])
     team_b = env.world.observations()[:, 2:]
-    chase = team_opponent_factory("chase", 2)
+    chase = team_opponent_factory("chase", 2, DuelConfig())
     own_frame = TeamPolicy(chase(0), chase.view, 2)(team_b)[0]
     world_frame = -own_frame  # team b plays in the frame rotated by 180 degrees
     a_max = DuelConfig().a_max
@@ -67,16 +68,16 @@ def test_a_lifted_opponent_plays_each_member_against_its_nearest_opponent():
 
 
 def test_a_league_file_is_lifted_and_a_team_run_plays_with_its_index(tmp_path):
-    league = team_opponent_factory(str(opponent_file(tmp_path / "b.pt")), 2, load_file=load_opponent)
+    league = team_opponent_factory(str(opponent_file(tmp_path / "b.pt")), 2, DuelConfig(), load_file=load_opponent)
     obs = np.zeros((3, 2, TeamLayout(2).obs_dim), dtype=np.float32)
     assert league.view(obs).shape == (3, 2, 28)
-    team = team_opponent_factory(str(team_run(tmp_path / "team", 2)), 2, load_file=load_opponent)
+    team = team_opponent_factory(str(team_run(tmp_path / "team", 2)), 2, DuelConfig(), load_file=load_opponent)
     assert team.view(obs).shape == (3, 2, 45)
     assert TeamPolicy(team(0), team.view, 2)(obs).shape == (3, 2, 2)
 
 
 def test_an_arena_state_goes_on_exactly_with_agents_eliminated():
-    chase = team_opponent_factory("chase", 2)
+    chase = team_opponent_factory("chase", 2, DuelConfig())
     play = TeamPolicy(chase(0), chase.view, 2)
     env, other = TeamVectorEnv(3, 2, seed=0), TeamVectorEnv(3, 2, seed=5)
     obs, _ = env.reset()
@@ -96,8 +97,8 @@ def test_an_arena_state_goes_on_exactly_with_agents_eliminated():
 def test_a_short_ppo_team_run_learns_to_face_its_opponents_in_small_steps(tmp_path):
     hp = TINY.replace(actor_lr=3e-3, critic_lr=3e-3, eval_every=1000)
     # 64-step episodes, two rollouts each: the odd iterations see their first halves, the even ones their ends
-    train_ego(RunSpec(method="ppo", opponent="stationary", seed=0, episodes=24), hp, None, tmp_path / "run",
-              quiet=True, duel_config=DuelConfig(max_cycles=64))
+    train_ego(RunRecord(RunSpec(method="ppo", opponent="stationary", seed=0, episodes=24), hp, None,
+                        DuelConfig(max_cycles=64)), tmp_path / "run", quiet=True)
     train = {k: np.array([float(row[k]) for row in rows(tmp_path / "run" / "train.csv")]) for k in
              ("reward_mean", "critic_loss", "entropy", "approx_kl", "clip_frac", "pg_loss")}
     assert len(train["reward_mean"]) == 11
@@ -115,16 +116,16 @@ def test_a_short_ppo_team_run_learns_to_face_its_opponents_in_small_steps(tmp_pa
 def test_a_killed_and_resumed_team_cohort_gives_each_run_its_files_alone(tmp_path):
     arena = DuelConfig(max_cycles=64)
     path = str(opponent_file(tmp_path / "b.pt", arena=arena))
-    make = team_opponent_factory(path, 2, arena, lambda file, seed: load_opponent_policy(file, seed=seed,
-                                                                                         env_config=arena))
+    make = team_opponent_factory(path, 2, arena, lambda file, seed, _: load_opponent_policy(file, seed=seed,
+                                                                                            env_config=arena))
     runs = [RunSpec(method="vbrs", opponent=path, seed=seed, episodes=8) for seed in (0, 1)]
     vbrs, outs = VBRSConfig(), [tmp_path / "s0", tmp_path / "s1"]
-    train_ego(runs[0], TINY, vbrs, tmp_path / "alone", quiet=True, make_opponent=make, duel_config=arena)
+    records = [RunRecord(run, TINY, vbrs, arena) for run in runs]
+    train_ego(RunRecord(runs[0], TINY, vbrs, arena), tmp_path / "alone", quiet=True, make_opponent=make)
     with pytest.raises(Killed):
-        train_cohort(runs, TINY, vbrs, outs, quiet=True, make_opponent=make, duel_config=arena,
-                     on_iteration=kill_after(2))
+        train_cohort(records, outs, quiet=True, make_opponent=make, on_iteration=kill_after(2))
     assert len(rows(outs[0] / "train.csv")) == 2
-    train_cohort(runs, TINY, vbrs, outs, quiet=True, make_opponent=make, duel_config=arena)
+    train_cohort(records, outs, quiet=True, make_opponent=make)
     for name in ("train.csv", "eval.csv"):
         assert rows(outs[0] / name) == rows(tmp_path / "alone" / name)
     assert len(rows(outs[0] / "eval.csv")) == 5
@@ -136,7 +137,7 @@ def test_a_team_run_in_training_plays_its_checkpoints_actor(tmp_path):
     arena = DuelConfig(max_cycles=64)
     run, out = RunSpec(method="ppo", opponent="stationary", seed=0, episodes=8), tmp_path / "run"
     with pytest.raises(Killed):
-        train_ego(run, TINY, None, out, quiet=True, duel_config=arena, on_iteration=kill_after(1))
+        train_ego(RunRecord(run, TINY, None, arena), out, quiet=True, on_iteration=kill_after(1))
     assert not (out / "actor.pt").exists()
     assert RunDir(out).read_actor().actor.obs_dim == team_input_dim(2)
 
@@ -182,13 +183,13 @@ def test_play_plays_a_team_run_in_the_team_duels_as_its_evaluation_does(tmp_path
     the outcomes and lengths that the vector env gives the same policies from the same seeds."""
     run = str(team_run(tmp_path / "team", 2))
     seen = []
-    result = play(run, "chase", episodes=4, seed=3, gif=tmp_path / "teams.gif",
+    result = play(run, "chase", arena=DuelConfig(), episodes=4, seed=3, gif=tmp_path / "teams.gif",
                   on_episode=lambda _, outcome, steps: seen.append((outcome, steps)))
-    team_a, team_b = team_seat_policy(run, 3, 2), team_seat_policy("chase", 4, 2)
+    team_a, team_b = team_seat_policy(run, 3, 2, DuelConfig()), team_seat_policy("chase", 4, 2, DuelConfig())
     label = {1: "win", -1: "lose", 0: "draw"}
     expected = []
     for episode in range(4):
-        played = play_team_episodes(team_a, team_b, 1, [3 + episode], 2)
+        played = play_team_episodes(team_a, team_b, 1, [3 + episode], 2, DuelConfig())
         expected.append((label[int(played.outcome[0])], int(played.length[0])))
     assert seen == expected and sum(result.tally.values()) == 4
     assert result.gif is not None and result.gif.stat().st_size > 0
@@ -206,5 +207,6 @@ def test_a_duels_consumer_refuses_a_team_runs_actor(tmp_path):
     a team run's actor, which reads 15 n + 15, is refused naming that, not played until its first step fails."""
     run = team_run(tmp_path / "team", 2)
     with pytest.raises(OpponentFileError, match=r"reads 45 numbers, not a duel's observation \(28\)"):
-        load_opponent_policy(run)
-    assert team_opponent_factory(str(run), 2, load_file=load_opponent)(0) is not None  # a team still plays it
+        load_opponent_policy(run, env_config=DuelConfig())
+    team = team_opponent_factory(str(run), 2, DuelConfig(), load_file=load_opponent)
+    assert team(0) is not None  # a team still plays it

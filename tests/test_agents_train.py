@@ -21,7 +21,9 @@ from agents.methods import EgoConfig, RunSpec
 from agents.opponents import opponent_factory
 from agents.run import progress
 from agents.run.progress import Progress
+from agents.run.record import RunRecord
 from agents.train import train_ego
+from duel2d.physics import DuelConfig
 from study.cli import run_command
 from study.cli.ego import add_train_ego_parser
 from tomlconfig import ConfigError
@@ -114,8 +116,8 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(tiny, tmp_path, method,
     config = EgoConfig.from_toml(tiny)
     run = RunSpec(method=method, opponent=opponent, seed=3, episodes=12)
     with pytest.raises(Killed):
-        train_ego(run, config.train, config.method_config(method), tmp_path / "cut", quiet=True,
-                  on_iteration=kill_after(6))
+        train_ego(RunRecord(run, config.train, config.method_config(method), DuelConfig()), tmp_path / "cut",
+                  quiet=True, on_iteration=kill_after(6))
     killed_evals = rows(tmp_path / "cut" / "eval.csv")
     assert 0 < len(killed_evals) < 4
     # A kill between writing a row and the checkpoint leaves a row the checkpoint does not know.
@@ -139,13 +141,14 @@ def test_same_seed_same_results_other_seed_other_results(tiny, tmp_path):
 def test_evaluation_is_fixed_per_index_and_never_feeds_learning(tiny, tmp_path):
     hp = EgoConfig.from_toml(tiny).train
     torch.manual_seed(0)
-    cohort = Cohort([RunSpec(method="ppo", opponent="random", seed=0, episodes=100)], hp, None)
-    actor, factory = cohort.actor(0), opponent_factory("random")
-    assert evaluate(actor, factory, 2, hp) == evaluate(actor, factory, 2, hp)
+    arena = DuelConfig()
+    cohort = Cohort([RunSpec(method="ppo", opponent="random", seed=0, episodes=100)], hp, None, arena)
+    actor, factory = cohort.actor(0), opponent_factory("random", arena)
+    assert evaluate(actor, factory, 2, hp, arena) == evaluate(actor, factory, 2, hp, arena)
     greedy = hp.replace(eval_deterministic=True)
-    assert evaluate(actor, factory, 5, greedy) == evaluate(actor, factory, 5, greedy)
+    assert evaluate(actor, factory, 5, greedy, arena) == evaluate(actor, factory, 5, greedy, arena)
     assert not hp.eval_deterministic  # docs/model.md §4: the policy is evaluated as it is, sampling its actions
-    assert evaluate(actor, factory, 5, hp)["j_hat"] != evaluate(actor, factory, 5, greedy)["j_hat"]
+    assert evaluate(actor, factory, 5, hp, arena)["j_hat"] != evaluate(actor, factory, 5, greedy, arena)["j_hat"]
     # Training is the same whether evaluations run every 4 episodes or never.
     rare = tmp_path / "rare.toml"
     rare.write_text(TINY.replace("eval_every = 4", "eval_every = 1000"))
@@ -202,7 +205,7 @@ def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys, args, code, me
 def test_missing_and_wrong_opponent_files(tmp_path, capsys):
     out = tmp_path / "run"
 
-    def refuse(path, seed):
+    def refuse(path, seed, arena):
         raise ValueError(f"{path}: not an opponent file")
     assert cli("--method", "ppo", "--opponent", str(tmp_path / "nope.pt"), "--out", str(out), loader=refuse) == 2
     assert "no such file" in capsys.readouterr().err
@@ -223,10 +226,10 @@ def test_opponent_file_is_loaded_through_the_callers_loader(tmp_path):
     path.write_bytes(b"x")
     seeds = []
 
-    def load(p, seed):
+    def load(p, seed, arena):
         seeds.append((p, seed))
         return Still()
-    factory = opponent_factory(str(path), load_file=load)
+    factory = opponent_factory(str(path), DuelConfig(), load_file=load)
     assert callable(factory(7)) and seeds == [(path, 0), (path, 7)]  # checked once up front, then per seed
 
 

@@ -108,8 +108,8 @@ def test_save_gif_refuses_a_frame_rate_that_is_not_positive(tmp_path, fps):
 def test_play_runs_its_policies_on_one_torch_thread(monkeypatch, capsys):
     seen = []
 
-    def counting(name, seed):
-        policy = make_policy(name, seed)
+    def counting(name, seed, arena):
+        policy = make_policy(name, seed, arena)
 
         def act(observations):
             seen.append(torch.get_num_threads())
@@ -133,6 +133,6 @@ def test_a_tournament_plays_on_one_torch_thread(monkeypatch):
     monkeypatch.setattr(league.tournament, "play_episodes", counting)
     players = {name: (lambda seed, name=name: make_policy(name, seed)) for name in ("chase", "stationary")}
     with torch_threads(2):
-        league.tournament.round_robin(players, 1, seed=0)
+        league.tournament.round_robin(players, 1, seed=0, config=DuelConfig())
         assert torch.get_num_threads() == 2
     assert seen == [1, 1]  # both seatings

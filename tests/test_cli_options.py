@@ -10,6 +10,7 @@ import pytest
 
 from agents.config import TrainConfig
 from agents.methods import SEED_MAX, RunSpec
+from duel2d.physics import DuelConfig
 from league.config import CurriculumConfig
 from league.harden import HardeningConfig
 from league.play import PlayError, play
@@ -72,18 +73,19 @@ def test_a_config_option_checks_the_fields_range(capsys):
 
 def test_the_library_functions_refuse_bad_counts_themselves():
     with pytest.raises(PlayError, match="at least 1"):
-        play("chase", "random", episodes=0, seed=0)
+        play("chase", "random", arena=DuelConfig(), episodes=0, seed=0)
     with pytest.raises(PlayError, match="32 bits"):
-        play("chase", "random", episodes=1, seed=SEED_MAX + 1)
+        play("chase", "random", arena=DuelConfig(), episodes=1, seed=SEED_MAX + 1)
     with pytest.raises(PlayError, match="unknown policy"):
-        play("chase", "no-such-policy", episodes=1, seed=0)
+        play("chase", "no-such-policy", arena=DuelConfig(), episodes=1, seed=0)
     with pytest.raises(ValueError, match="at least 1"):
-        round_robin({}, 0, 0)
+        round_robin({}, 0, 0, DuelConfig())
 
 
 def test_play_tallies_seat_a(capsys):
     seen = []
-    result = play("flank", "stationary", episodes=2, seed=1, on_episode=lambda *episode: seen.append(episode))
+    result = play("flank", "stationary", arena=DuelConfig(), episodes=2, seed=1,
+                  on_episode=lambda *episode: seen.append(episode))
     assert result.tally["win"] == 2 and result.gif is None
     assert [episode for episode, _, _ in seen] == [0, 1] and all(outcome == "win" for _, outcome, _ in seen)
 

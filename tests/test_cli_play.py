@@ -93,11 +93,13 @@ def test_play_seeds_follow_the_one_rule(capsys):
 def test_play_says_to_pass_a_run_directory_not_its_checkpoint(tmp_path, capsys):
     from agents.config import TrainConfig
     from agents.methods import RunSpec
+    from agents.run.record import RunRecord
     from agents.train import train_ego
+    from duel2d.physics import DuelConfig
     hp = TrainConfig(num_envs=2, num_steps=32, minibatch=64, epochs=1, hidden_units=16, hidden_layers=2,
                      eval_every=5, eval_episodes=2)
     run = tmp_path / "run"
-    train_ego(RunSpec(method="ppo", opponent="random", episodes=5), hp, None, run, quiet=True)
+    train_ego(RunRecord(RunSpec(method="ppo", opponent="random", episodes=5), hp, None, DuelConfig()), run, quiet=True)
     for inner in ("checkpoint.pt", "actor.pt"):
         assert main(["play", "--episodes", "1", "--a", str(run / inner)]) == 2
         err = capsys.readouterr().err

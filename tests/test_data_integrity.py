@@ -9,8 +9,9 @@ import torch
 from studyfiles import tiny_actor, write_run
 
 from agents.config import TrainConfig
-from agents.methods import RunSpec, TrainError, resolved_toml
+from agents.methods import RunSpec, TrainError
 from agents.networks import weights_digest
+from agents.run.record import RunRecord
 from agents.run.rundir import EVAL_COLUMNS, RunDir, resume_differences, save_actor
 from agents.run.storage import DamagedFileError
 from agents.runaxis import derive_seed
@@ -41,7 +42,7 @@ def files_of(root):
 @pytest.fixture(scope="module")
 def finished_league(tmp_path_factory):
     out = tmp_path_factory.mktemp("league")
-    train_league(tiny_league(), seed=1, out=out, quiet=True)
+    train_league(tiny_league(), seed=1, out=out, duel_config=DuelConfig(), quiet=True)
     return out
 
 
@@ -51,11 +52,11 @@ def test_a_league_rerun_with_other_stage_budgets_is_refused_before_anything_is_w
                                                                                        option):
     before = files_of(finished_league)
     with pytest.raises(TrainError, match=re.escape(option)) as refused:
-        train_league(tiny_league(*budgets), seed=1, out=finished_league, quiet=True)
+        train_league(tiny_league(*budgets), seed=1, out=finished_league, duel_config=DuelConfig(), quiet=True)
     assert "\n" not in str(refused.value)
     assert files_of(finished_league) == before
     # and the original command still finds its league intact: nothing trains, the same files come out
-    train_league(tiny_league(), seed=1, out=finished_league, quiet=True)
+    train_league(tiny_league(), seed=1, out=finished_league, duel_config=DuelConfig(), quiet=True)
     assert {p: data for p, (data, _) in files_of(finished_league).items()} == \
         {p: data for p, (data, _) in before.items()}
 
@@ -63,7 +64,7 @@ def test_a_league_rerun_with_other_stage_budgets_is_refused_before_anything_is_w
 def test_a_league_rerun_with_another_seed_names_the_users_seed_not_a_derived_one(finished_league):
     before = files_of(finished_league)
     with pytest.raises(TrainError, match=r"--seed \(seed: stored 1, requested 2\)") as refused:
-        train_league(tiny_league(), seed=2, out=finished_league, quiet=True)
+        train_league(tiny_league(), seed=2, out=finished_league, duel_config=DuelConfig(), quiet=True)
     derived = [str(derive_seed(s, 0) % 2**31) for s in (1, 2)]
     assert not any(d in str(refused.value) for d in derived)
     assert files_of(finished_league) == before
@@ -75,9 +76,9 @@ def test_a_league_from_before_its_manifest_is_checked_by_its_stages(finished_lea
     (copy / "league.toml").unlink()
     before = files_of(copy)
     with pytest.raises(TrainError, match=r"--stage-episodes S1 \(curriculum.stage1_episodes: stage1 was trained 2 "):
-        train_league(tiny_league(3, 2, 2), seed=1, out=copy, quiet=True)
+        train_league(tiny_league(3, 2, 2), seed=1, out=copy, duel_config=DuelConfig(), quiet=True)
     with pytest.raises(TrainError, match=r"--seed \(seed: stage1 was trained with another seed than 2\)"):
-        train_league(tiny_league(), seed=2, out=copy, quiet=True)
+        train_league(tiny_league(), seed=2, out=copy, duel_config=DuelConfig(), quiet=True)
     assert files_of(copy) == before
 
 
@@ -89,7 +90,8 @@ def test_more_iterations_are_no_other_settings(finished_league):
         raise Reached(stage.name)
 
     with pytest.raises(Reached, match="stage1"):  # past the check, at the first stage (read back, not trained)
-        train_league(tiny_league(iterations=2), seed=1, out=finished_league, quiet=True, on_stage=stop)
+        train_league(tiny_league(iterations=2), seed=1, out=finished_league, duel_config=DuelConfig(), quiet=True,
+                     on_stage=stop)
 
 
 # --- hand-made CSVs -------------------------------------------------------------------
@@ -123,11 +125,11 @@ def test_an_opponent_taken_from_a_run_directory_plays_in_the_runs_own_arena(tmp_
     arena = DuelConfig(eta=0.5)
     run = tmp_path / "run"
     run.mkdir()
-    (run / "config.toml").write_text(resolved_toml(RunSpec(method="ppo", episodes=50), TINY_PPO, None, arena))
+    (run / "config.toml").write_text(RunRecord(RunSpec(method="ppo", episodes=50), TINY_PPO, None, arena).to_toml())
     save_actor(run / "actor.pt", tiny_actor(0), episodes=50)
     assert load_policy(run, env_config=arena).info["episodes"] == 50
     with pytest.raises(OpponentFileError, match="differs in eta"):
-        load_policy(run)
+        load_policy(run, env_config=DuelConfig())
 
 
 # --- a report trusts the runs' configs, not their directory names ---------------------

@@ -734,10 +734,10 @@ def test_a_file_that_is_no_torch_file_given_as_an_opponent_is_called_so_not_dama
     picture = tmp_path / "picture.pt"
     picture.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(200))  # a PNG's signature, renamed .pt
     with pytest.raises(OpponentFileError, match="is not a torch file") as refused:
-        load_opponent_policy(picture)
+        load_opponent_policy(picture, env_config=DuelConfig())
     assert "damaged" not in str(refused.value)
     with pytest.raises(TrainError, match="is not a torch file"):
-        opponent_factory(str(picture), load_file=load_opponent)
+        opponent_factory(str(picture), DuelConfig(), load_file=load_opponent)
 
 
 def test_a_truncated_or_emptied_opponent_file_is_still_called_damaged(tmp_path):
@@ -747,7 +747,7 @@ def test_a_truncated_or_emptied_opponent_file_is_still_called_damaged(tmp_path):
     for damaged in (data[: len(data) // 2], data[:2], b""):
         path.write_bytes(damaged)
         with pytest.raises(OpponentFileError, match="damaged"):
-            load_opponent_policy(path)
+            load_opponent_policy(path, env_config=DuelConfig())
 
 
 def test_a_league_directory_given_as_an_opponent_suggests_its_opponent_file(tmp_path):
@@ -757,9 +757,9 @@ def test_a_league_directory_given_as_an_opponent_suggests_its_opponent_file(tmp_
                 stage=3, iteration=1, episodes=1)
     suggestion = re.escape(f"pass its opponent file, {league / 'opponent.pt'}")
     with pytest.raises(OpponentFileError, match=suggestion):
-        load_opponent_policy(league)
+        load_opponent_policy(league, env_config=DuelConfig())
     with pytest.raises(TrainError, match=suggestion):
-        opponent_factory(str(league), load_file=load_opponent)
+        opponent_factory(str(league), DuelConfig(), load_file=load_opponent)
 
 
 def test_importing_duel2d_leaves_matplotlib_unimported_until_something_is_drawn():

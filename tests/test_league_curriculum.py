@@ -74,12 +74,12 @@ def tiny_league(iterations=15):
 
 
 def test_a_tiny_curriculum_makes_fifteen_snapshots_and_a_playable_opponent(tmp_path):
-    opponent = train_league(tiny_league(), seed=0, out=tmp_path, quiet=True)
+    opponent = train_league(tiny_league(), seed=0, out=tmp_path, quiet=True, duel_config=CFG)
     snapshots = sorted(tmp_path.glob("snapshot_*.pt"))
     assert [p.name for p in snapshots] == [f"snapshot_{k:02d}.pt" for k in range(1, 16)]
     payload = read_policy_file(opponent)
     assert (payload["kind"], payload["stage"], payload["iteration"]) == ("opponent", 3, 15)
-    policy = load_policy(opponent, seed=0)
+    policy = load_policy(opponent, env_config=CFG, seed=0)
     env = duel_v0.parallel_env()
     obs, _ = env.reset(seed=0)
     while env.agents:
@@ -142,16 +142,16 @@ class Killed(Exception):
 def straight_and_resumed(config, seed, tmp_path, kill_after, unmade):
     """B's final weights from an uninterrupted run and from one killed after stage ``kill_after``
     (which must not have written ``unmade`` yet), then rerun."""
-    straight = train_league(config, seed=seed, out=tmp_path / "straight", quiet=True)
+    straight = train_league(config, seed=seed, out=tmp_path / "straight", quiet=True, duel_config=CFG)
 
     def kill(stage, trainer):
         if stage.name == kill_after:
             raise Killed
 
     with pytest.raises(Killed):
-        train_league(config, seed=seed, out=tmp_path / "killed", quiet=True, on_stage=kill)
+        train_league(config, seed=seed, out=tmp_path / "killed", quiet=True, duel_config=CFG, on_stage=kill)
     assert not (tmp_path / "killed" / unmade).exists()
-    resumed = train_league(config, seed=seed, out=tmp_path / "killed", quiet=True)
+    resumed = train_league(config, seed=seed, out=tmp_path / "killed", quiet=True, duel_config=CFG)
     return read_policy_file(straight)["state_dict"], read_policy_file(resumed)["state_dict"]
 
 
@@ -169,7 +169,8 @@ def test_a_tiny_curriculum_with_past_partners_resumes_and_differs_from_pure_self
     pooled = LeagueConfig(spec.curriculum.replace(selfplay_past_share=0.5), spec.train)
     a, b = straight_and_resumed(pooled, 2, tmp_path, kill_after="selfplay_02", unmade="snapshot_03.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
-    c = read_policy_file(train_league(spec, seed=2, out=tmp_path / "spec", quiet=True))["state_dict"]
+    c = read_policy_file(train_league(spec, seed=2, out=tmp_path / "spec", quiet=True,
+                                      duel_config=CFG))["state_dict"]
     assert any(not torch.equal(a[k], c[k]) for k in a)  # the pool changed what B trained against
 
 
@@ -197,7 +198,7 @@ def test_tournament_refuses_a_snapshot_from_another_env_config(tmp_path, capsys)
 
 
 def test_tiny_league_then_tournament_end_to_end(tmp_path, capsys):
-    train_league(tiny_league(iterations=2), seed=0, out=tmp_path, quiet=True)
+    train_league(tiny_league(iterations=2), seed=0, out=tmp_path, quiet=True, duel_config=CFG)
     assert main(["tournament", str(tmp_path), "--episodes", "4", "--quiet"]) == 0
     with (tmp_path / "tournament" / "ratings.csv").open() as fh:
         names = {row["player"] for row in csv.DictReader(fh)}

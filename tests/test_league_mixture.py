@@ -10,6 +10,7 @@ import torch
 from agents.config import TrainConfig
 from agents.methods import RunSpec
 from agents.networks import Actor, weights_digest
+from agents.run.record import RunRecord
 from agents.train import train_ego
 from duel2d import DuelConfig
 from league.policy import (
@@ -25,6 +26,7 @@ from study.cli import main
 
 TINY = TrainConfig(num_envs=4, num_steps=32, epochs=2, minibatch=64, hidden_layers=2, hidden_units=16,
                    eval_every=5, eval_episodes=4)
+ARENA = DuelConfig()
 
 
 def small_actor(seed: int) -> Actor:
@@ -36,7 +38,7 @@ def small_actor(seed: int) -> Actor:
 def members(tmp_path):
     paths = [save_policy(tmp_path / f"b{i}.pt", small_actor(i), DuelConfig(), kind="opponent", stage=4,
                          iteration=i, episodes=100) for i in (0, 1)]
-    return paths, [load_policy(p).actor for p in paths]
+    return paths, [load_policy(p, env_config=ARENA).actor for p in paths]
 
 
 def test_each_episode_is_played_by_one_member_drawn_with_its_weight(members):
@@ -73,18 +75,20 @@ def test_the_mixture_file_round_trips_and_its_identity_covers_members_and_weight
     paths, actors = members
     assert main(["mix", str(paths[0]), str(paths[1]), "--weights", "0.3", "0.7", "--out", str(tmp_path / "m.pt")]) == 0
     assert "2 members" in capsys.readouterr().out
-    mixture = load_opponent_policy(tmp_path / "m.pt", seed=0)
+    mixture = load_opponent_policy(tmp_path / "m.pt", env_config=ARENA, seed=0)
     assert isinstance(mixture, MixturePolicy)
     assert [weights_digest(m.actor) for m in mixture.members] == [weights_digest(a) for a in actors]
     np.testing.assert_array_equal(mixture.weights, [0.3, 0.7])
     assert mixture.info["members"] == [str(p) for p in paths]
     uniform = save_mixture(tmp_path / "u.pt", [("a", actors[0]), ("b", actors[1])], [0.5, 0.5], DuelConfig(),
                            stage=4, episodes=0)
-    identities = {mixture.weights_sha256, load_opponent_policy(uniform).weights_sha256,  # type: ignore[union-attr]
+    uniform_sha = load_opponent_policy(uniform, env_config=ARENA).weights_sha256  # type: ignore[union-attr]
+    identities = {mixture.weights_sha256, uniform_sha,
                   weights_digest(actors[0]), weights_digest(actors[1])}
     assert len(identities) == 4
     with pytest.raises(OpponentFileError, match="a mixture of 2 networks"):
-        load_policy(tmp_path / "m.pt")  # single-network users (tournament, cross-play) refuse it by name
+        # single-network users (tournament, cross-play) refuse it by name
+        load_policy(tmp_path / "m.pt", env_config=ARENA)
 
 
 @pytest.mark.parametrize("weights", [["0.5"], ["0.6", "0.6"], ["-0.5", "1.5"]])
@@ -108,21 +112,21 @@ def test_a_run_against_a_mixture_records_its_identity_and_resumes_exactly(member
     paths, actors = members
     mix = save_mixture(tmp_path / "m.pt", [("a", actors[0]), ("b", actors[1])], [0.5, 0.5], DuelConfig(), stage=4,
                        episodes=0)
-    run = RunSpec(method="ppo", opponent=str(mix), episodes=30)
+    run = RunRecord(RunSpec(method="ppo", opponent=str(mix), episodes=30), TINY, None, ARENA)
 
     def opponent(seed):
-        return load_opponent(mix, seed)
+        return load_opponent(mix, seed, ARENA)
 
-    whole = train_ego(run, TINY, None, tmp_path / "whole", quiet=True, make_opponent=opponent)
+    whole = train_ego(run, tmp_path / "whole", quiet=True, make_opponent=opponent)
 
     def kill(cohort):
         if cohort.counters[0].iteration == 2:
             raise Killed
 
     with pytest.raises(Killed):
-        train_ego(run, TINY, None, tmp_path / "killed", quiet=True, make_opponent=opponent, on_iteration=kill)
-    train_ego(run, TINY, None, tmp_path / "killed", quiet=True, make_opponent=opponent)
+        train_ego(run, tmp_path / "killed", quiet=True, make_opponent=opponent, on_iteration=kill)
+    train_ego(run, tmp_path / "killed", quiet=True, make_opponent=opponent)
     assert rows(tmp_path / "killed" / "eval.csv") == rows(whole.out / "eval.csv")
     assert len(rows(whole.out / "eval.csv")) == 7  # episodes 0, 5, ..., 30
     recorded = tomllib.loads((whole.out / "config.toml").read_text())["run"]["opponent_sha256"]
-    assert recorded == load_opponent_policy(mix).weights_sha256  # type: ignore[union-attr]
+    assert recorded == load_opponent_policy(mix, env_config=ARENA).weights_sha256  # type: ignore[union-attr]

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from duel2d.physics import DuelConfig
 from duel2d.scripted import make_policy
 from league.tournament import fit_elo, round_robin, snapshot_paths, write_results
 
@@ -39,7 +40,7 @@ def test_a_player_who_wins_everything_gets_a_finite_top_rating():
 @pytest.fixture(scope="module")
 def scripted_tournament():
     players = {name: (lambda seed, name=name: make_policy(name, seed)) for name in ("stationary", "random", "flank")}
-    return round_robin(players, episodes=30, seed=0)
+    return round_robin(players, episodes=30, seed=0, config=DuelConfig())
 
 
 def test_ratings_order_policies_of_known_strength(scripted_tournament):
@@ -77,7 +78,7 @@ def test_results_are_written_with_the_strongest_first(scripted_tournament, tmp_p
 
 def test_same_seed_same_tournament():
     players = {name: (lambda seed, name=name: make_policy(name, seed)) for name in ("random", "bouncing")}
-    first, second = round_robin(players, 8, seed=3), round_robin(players, 8, seed=3)
+    first, second = (round_robin(players, 8, seed=3, config=DuelConfig()) for _ in range(2))
     np.testing.assert_array_equal(first.wins, second.wins)
 
 

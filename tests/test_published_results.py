@@ -28,6 +28,7 @@ import pytest
 
 from agents.networks import weights_digest
 from agents.opponents import opponent_identity
+from duel2d.physics import DuelConfig
 from league.policy import load_opponent, load_policy
 from study import stats
 from study.crossplay import CSV_FILE, field_rates, read_played
@@ -45,6 +46,7 @@ OPPONENTS = HARD / "opponent"
 STUDIES = sorted(p.parent for p in RESULTS.glob("**/study.toml") if (p.parent / "REPORT.md").exists())
 NUMBER = r"[+-]?\d+(?:\.\d+)?"
 INTERVAL = rf"({NUMBER}) \[({NUMBER}), ({NUMBER})\]"   # a paired difference and its 95% t interval
+ARENA = DuelConfig()   # the published files' arena: configs/duel2d.toml's
 
 
 def sections(text: str) -> dict[str, str]:
@@ -272,7 +274,7 @@ def test_the_hardening_rounds_are_the_b_files_they_name(arm):
     assert trained == rows[:len(trained)] and len(rows) - len(trained) <= 1
     assert [row["b"] for row in trained] == [f"b_{int(row['round']):02d}" for row in trained]
     assert sorted(p.stem for p in arm.glob("b_*.pt")) == [row["b"] for row in trained]
-    files = {row["b"]: load_policy(arm / f"{row['b']}.pt") for row in trained}
+    files = {row["b"]: load_policy(arm / f"{row['b']}.pt", env_config=ARENA) for row in trained}
     assert weights_digest(files["b_00"].actor) == manifest["start_weights_sha256"]
     start_episodes = files["b_00"].info["episodes"]
     for row in trained:
@@ -292,7 +294,7 @@ def test_the_hardening_rounds_evaluations_are_whole_games_that_agree_across_arms
         manifest = hardening(arm)
         episodes = manifest["hardening"]["eval_episodes"]
         for row in (row for row in rounds(arm) if row["b"]):
-            b = weights_digest(load_policy(arm / f"{row['b']}.pt").actor)
+            b = weights_digest(load_policy(arm / f"{row['b']}.pt", env_config=ARENA).actor)
             for partner in PARTNERS:
                 rates = {rate: row[f"vs_{partner}_{rate}"] for rate in RATES}
                 counts = [float(rates[rate]) * episodes for rate in RATES]
@@ -344,10 +346,10 @@ def test_a_published_mixture_holds_the_files_it_names(path):
     """A mixture's members are the committed files it names (their weights), with uniform probabilities."""
     from league.policy import MixturePolicy, load_opponent_policy
 
-    mixture = load_opponent_policy(path)
+    mixture = load_opponent_policy(path, env_config=ARENA)
     assert isinstance(mixture, MixturePolicy)
     assert [weights_digest(m.actor) for m in mixture.members] == [
-        weights_digest(load_policy(ROOT / name).actor) for name in mixture.info["members"]]
+        weights_digest(load_policy(ROOT / name, env_config=ARENA).actor) for name in mixture.info["members"]]
     np.testing.assert_array_equal(mixture.weights, np.full(len(mixture.members), 1 / len(mixture.members)))
 
 
@@ -359,7 +361,7 @@ OPPONENT_STUDIES = sorted(p.parent for p in RESULTS.glob("**/study.toml")
 
 def identity(path: Path) -> str:
     """The opponent sha256 a sweep records for an opponent file (study.grid, loading it once)."""
-    return opponent_identity(functools.partial(load_opponent, path))
+    return opponent_identity(functools.partial(load_opponent, path, arena=ARENA))
 
 
 @functools.cache
@@ -599,7 +601,7 @@ def judges() -> dict[str, dict[str, dict[int, float]]]:
     seeds = sorted({seed for root in judging.values() for seed in metas[root]["seeds"]})
     files = {"B_0": OPPONENTS / "uniform" / "b_00.pt", "the M = 12,000 arm's B_1": OPPONENTS / "m12000" / "b_01.pt",
              **{f"B_{k}": OPPONENTS / "uniform" / f"b_0{k}.pt" for k in range(1, 5)}}
-    digests = {name: weights_digest(load_policy(path).actor) for name, path in files.items()}
+    digests = {name: weights_digest(load_policy(path, env_config=ARENA).actor) for name, path in files.items()}
     assert tomllib.loads((RESULTS / "paper" / "study.toml").read_text())["opponent_sha256"] == digests["B_0"]
     found = {name: judged(RESULTS / "paper" if name == "B_0" else judging[digest], seeds)
              for name, digest in digests.items()}

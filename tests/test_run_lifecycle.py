@@ -15,6 +15,7 @@ import torch
 from agents.critic import mean_over_minibatches
 from agents.methods import EgoConfig, RunSpec, TrainError
 from agents.networks import Actor, weights_digest
+from agents.run.record import RunRecord
 from agents.train import train_cohort, train_ego
 from duel2d.physics import DuelConfig
 from league.policy import load_opponent, load_policy, save_policy
@@ -59,6 +60,10 @@ def opponent_file(path, seed: int):
     return save_policy(path, Actor(28, 2, 16, 2), DuelConfig(), kind="opponent", stage=3, iteration=1, episodes=1)
 
 
+def record(run, hp, cfg=None):
+    return RunRecord(run, hp, cfg, DuelConfig())
+
+
 class Killed(Exception):
     pass
 
@@ -79,7 +84,7 @@ def test_a_run_records_the_weights_of_its_opponent(tiny, tmp_path):
     assert cli("--method", "ppo", "--opponent", "stationary", "--episodes", "5", "--config", str(tiny),
                "--out", str(tmp_path / "scripted")) == 0
     recorded = tomllib.loads((tmp_path / "file" / "config.toml").read_text())["run"]["opponent_sha256"]
-    assert recorded == weights_digest(load_policy(opp).actor) and len(recorded) == 64
+    assert recorded == weights_digest(load_policy(opp, env_config=DuelConfig()).actor) and len(recorded) == 64
     assert tomllib.loads((tmp_path / "scripted" / "config.toml").read_text())["run"]["opponent_sha256"] == ""
 
 
@@ -87,8 +92,8 @@ def test_a_resume_against_another_opponent_file_is_refused(tiny, tmp_path, capsy
     opp, out = opponent_file(tmp_path / "opp.pt", 0), tmp_path / "run"
     hp = EgoConfig.from_toml(tiny).train
     with pytest.raises(Killed):
-        train_ego(RunSpec(method="ppo", opponent=str(opp), episodes=40), hp, None, out, quiet=True,
-                  make_opponent=lambda seed: load_opponent(opp, seed), on_iteration=kill_after(1))
+        train_ego(record(RunSpec(method="ppo", opponent=str(opp), episodes=40), hp), out, quiet=True,
+                  make_opponent=lambda seed: load_opponent(opp, seed, DuelConfig()), on_iteration=kill_after(1))
     before = rows(out / "eval.csv")
     opponent_file(opp, 1)  # another valid opponent at the same path
     args = ("--method", "ppo", "--opponent", str(opp), "--episodes", "40", "--config", str(tiny), "--out", str(out))
@@ -104,14 +109,15 @@ def test_an_opponent_run_that_trains_on_is_another_opponent(tiny, tmp_path, caps
     hp = EgoConfig.from_toml(tiny).train
     partner = tmp_path / "partner"
     with pytest.raises(Killed):
-        train_ego(RunSpec(method="ppo", opponent="random", episodes=40), hp, None, partner, quiet=True,
+        train_ego(record(RunSpec(method="ppo", opponent="random", episodes=40), hp), partner, quiet=True,
                   on_iteration=kill_after(1))
     args = ("--method", "ppo", "--opponent", str(partner), "--episodes", "40", "--config", str(tiny),
             "--out", str(tmp_path / "ego"))
     with pytest.raises(Killed):  # the ego trains one iteration against the partner as it stands
-        train_ego(RunSpec(method="ppo", opponent=str(partner), episodes=40), hp, None, tmp_path / "ego",
-                  quiet=True, make_opponent=lambda seed: load_opponent(partner, seed), on_iteration=kill_after(1))
-    train_ego(RunSpec(method="ppo", opponent="random", episodes=40), hp, None, partner, quiet=True)
+        train_ego(record(RunSpec(method="ppo", opponent=str(partner), episodes=40), hp), tmp_path / "ego",
+                  quiet=True, make_opponent=lambda seed: load_opponent(partner, seed, DuelConfig()),
+                  on_iteration=kill_after(1))
+    train_ego(record(RunSpec(method="ppo", opponent="random", episodes=40), hp), partner, quiet=True)
     assert cli(*args) == 2
     assert "trained against another opponent" in capsys.readouterr().err
 
@@ -121,8 +127,8 @@ def test_a_cohort_refuses_weights_other_than_planned(tiny, tmp_path):
     hp = EgoConfig.from_toml(tiny).train
     planned = RunSpec(method="ppo", opponent=str(opp), episodes=5, opponent_sha256="0" * 64)
     with pytest.raises(TrainError, match="not those the run was planned against"):
-        train_cohort([planned], hp, None, [tmp_path / "run"], quiet=True,
-                     make_opponent=lambda seed: load_opponent(opp, seed))
+        train_cohort([record(planned, hp)], [tmp_path / "run"], quiet=True,
+                     make_opponent=lambda seed: load_opponent(opp, seed, DuelConfig()))
 
 
 # --- extending a run --------------------------------------------------------------------------
@@ -131,27 +137,30 @@ def test_a_cohort_refuses_weights_other_than_planned(tiny, tmp_path):
 def test_a_run_extended_equals_the_longer_run(method, tiny, tmp_path):
     config = EgoConfig.from_toml(tiny)
     hp, cfg = config.train, config.method_config(method)
-    train_ego(RunSpec(method=method, opponent="random", seed=3, episodes=60), hp, cfg, tmp_path / "long", quiet=True)
+    train_ego(record(RunSpec(method=method, opponent="random", seed=3, episodes=60), hp, cfg), tmp_path / "long",
+              quiet=True)
     short = tmp_path / "short"
-    train_ego(RunSpec(method=method, opponent="random", seed=3, episodes=40), hp, cfg, short, quiet=True)
+    train_ego(record(RunSpec(method=method, opponent="random", seed=3, episodes=40), hp, cfg), short, quiet=True)
     assert [r["episode"] for r in rows(short / "eval.csv")][-1] == "40"
     actor_before = (short / "actor.pt").read_bytes()
-    extended = train_ego(RunSpec(method=method, opponent="random", seed=3, episodes=60), hp, cfg, short, quiet=True)
+    extended = train_ego(record(RunSpec(method=method, opponent="random", seed=3, episodes=60), hp, cfg), short,
+                         quiet=True)
     assert rows(short / "eval.csv") == rows(tmp_path / "long" / "eval.csv")
     assert rows(short / "train.csv") == rows(tmp_path / "long" / "train.csv")
     assert tomllib.loads((short / "config.toml").read_text())["run"]["episodes"] == 60
     assert extended.episodes >= 60 and (short / "actor.pt").read_bytes() != actor_before
-    a, b = load_policy(short).actor, load_policy(tmp_path / "long").actor
+    a = load_policy(short, env_config=DuelConfig()).actor
+    b = load_policy(tmp_path / "long", env_config=DuelConfig()).actor
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
 
 
 def test_a_killed_run_can_be_extended_too(tiny, tmp_path):
     hp = EgoConfig.from_toml(tiny).train
-    train_ego(RunSpec(method="ppo", opponent="random", episodes=60), hp, None, tmp_path / "long", quiet=True)
+    train_ego(record(RunSpec(method="ppo", opponent="random", episodes=60), hp), tmp_path / "long", quiet=True)
     with pytest.raises(Killed):
-        train_ego(RunSpec(method="ppo", opponent="random", episodes=40), hp, None, tmp_path / "run", quiet=True,
+        train_ego(record(RunSpec(method="ppo", opponent="random", episodes=40), hp), tmp_path / "run", quiet=True,
                   on_iteration=kill_after(1))
-    train_ego(RunSpec(method="ppo", opponent="random", episodes=60), hp, None, tmp_path / "run", quiet=True)
+    train_ego(record(RunSpec(method="ppo", opponent="random", episodes=60), hp), tmp_path / "run", quiet=True)
     assert rows(tmp_path / "run" / "eval.csv") == rows(tmp_path / "long" / "eval.csv")
 
 
@@ -171,35 +180,35 @@ def test_a_shorter_run_or_another_change_is_still_refused(tiny, tmp_path, capsys
 def test_a_finished_run_keeps_its_final_actor_weights_only(tiny, tmp_path):
     hp = EgoConfig.from_toml(tiny).train
     out = tmp_path / "run"
-    trained = train_ego(RunSpec(method="ppo", opponent="random", episodes=10), hp, None, out, quiet=True)
+    trained = train_ego(record(RunSpec(method="ppo", opponent="random", episodes=10), hp), out, quiet=True)
     payload = torch.load(out / "actor.pt", weights_only=True)
     assert payload["format"] == "duel2d-league/run-actor" and payload["episodes"] == trained.episodes
     (out / "checkpoint.pt").unlink()  # a published run keeps no checkpoint
-    policy = load_policy(out, deterministic=True)
+    policy = load_policy(out, deterministic=True, env_config=DuelConfig())
     assert all(torch.equal(x, y) for x, y in zip(policy.actor.state_dict().values(),
                                                   trained.actor.state_dict().values()))
     obs = np.zeros((3, 28), dtype=np.float32)
-    assert np.array_equal(policy(obs), load_policy(out, deterministic=True)(obs))
+    assert np.array_equal(policy(obs), load_policy(out, deterministic=True, env_config=DuelConfig())(obs))
 
 
 def test_a_damaged_actor_file_is_refused(tiny, tmp_path):
     hp = EgoConfig.from_toml(tiny).train
     out = tmp_path / "run"
-    train_ego(RunSpec(method="ppo", opponent="random", episodes=5), hp, None, out, quiet=True)
+    train_ego(record(RunSpec(method="ppo", opponent="random", episodes=5), hp), out, quiet=True)
     data = bytearray((out / "actor.pt").read_bytes())
     data[len(data) // 2] ^= 0xFF
     (out / "actor.pt").write_bytes(bytes(data))
     with pytest.raises(ValueError, match="actor.pt"):
-        load_policy(out)
+        load_policy(out, env_config=DuelConfig())
 
 
 def test_an_unfinished_run_has_no_actor_file(tiny, tmp_path):
     hp = EgoConfig.from_toml(tiny).train
     with pytest.raises(Killed):
-        train_ego(RunSpec(method="ppo", opponent="random", episodes=40), hp, None, tmp_path / "run", quiet=True,
+        train_ego(record(RunSpec(method="ppo", opponent="random", episodes=40), hp), tmp_path / "run", quiet=True,
                   on_iteration=kill_after(1))
     assert not (tmp_path / "run" / "actor.pt").exists()
-    load_policy(tmp_path / "run")  # its checkpoint's actor, where training stands
+    load_policy(tmp_path / "run", env_config=DuelConfig())  # its checkpoint's actor, where training stands
 
 
 # --- a log that does not depend on the cohort ---------------------------------------------------
@@ -223,9 +232,9 @@ def test_a_run_logs_the_same_losses_alone_and_in_a_cohort_at_forty_minibatches(m
     config = EgoConfig.from_toml(path)
     hp, cfg = config.train, config.method_config(method)
     spec = lambda seed: RunSpec(method=method, opponent="random", seed=seed, episodes=25)  # noqa: E731
-    train_ego(spec(2), hp, cfg, tmp_path / "alone", quiet=True)
+    train_ego(record(spec(2), hp, cfg), tmp_path / "alone", quiet=True)
     seeds = (5, 2, 8, 9)
-    train_cohort([spec(s) for s in seeds], hp, cfg, [tmp_path / f"c{s}" for s in seeds], quiet=True)
+    train_cohort([record(spec(s), hp, cfg) for s in seeds], [tmp_path / f"c{s}" for s in seeds], quiet=True)
     alone, inside = rows(tmp_path / "alone" / "train.csv"), rows(tmp_path / "c2" / "train.csv")
     assert len(alone) >= 2 and alone == inside
     shutil.rmtree(tmp_path / "alone")
@@ -234,10 +243,10 @@ def test_a_run_logs_the_same_losses_alone_and_in_a_cohort_at_forty_minibatches(m
 def test_a_run_from_before_identities_resumes_against_a_scripted_opponent_only(tiny, tmp_path, capsys):
     hp = EgoConfig.from_toml(tiny).train
     opp = opponent_file(tmp_path / "opp.pt", 0)
-    loaders = {"random": None, str(opp): lambda seed: load_opponent(opp, seed)}
+    loaders = {"random": None, str(opp): lambda seed: load_opponent(opp, seed, DuelConfig())}
     for name, opponent in (("scripted", "random"), ("file", str(opp))):
         with pytest.raises(Killed):
-            train_ego(RunSpec(method="ppo", opponent=opponent, episodes=40), hp, None, tmp_path / name, quiet=True,
+            train_ego(record(RunSpec(method="ppo", opponent=opponent, episodes=40), hp), tmp_path / name, quiet=True,
                       make_opponent=loaders[opponent], on_iteration=kill_after(1))
         config = tmp_path / name / "config.toml"  # as a run written before [run] opponent_sha256 existed
         config.write_text("".join(line for line in config.read_text().splitlines(keepends=True)
@@ -252,7 +261,7 @@ def test_a_row_cut_short_after_its_checkpoint_is_refused_on_resume(tiny, tmp_pat
     hp = EgoConfig.from_toml(tiny).train
     out = tmp_path / "run"
     with pytest.raises(Killed):
-        train_ego(RunSpec(method="ppo", opponent="random", episodes=40), hp, None, out, quiet=True,
+        train_ego(record(RunSpec(method="ppo", opponent="random", episodes=40), hp), out, quiet=True,
                   on_iteration=kill_after(2))
     text = (out / "eval.csv").read_text()
     (out / "eval.csv").write_text(text[:-5])  # the last row the checkpoint knows, cut in its last cell

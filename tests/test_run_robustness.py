@@ -16,6 +16,7 @@ import torch
 from agents.config import TrainConfig
 from agents.methods import RunSpec
 from agents.networks import Actor
+from agents.run.record import RunRecord
 from agents.run.rundir import RunDir
 from agents.run.storage import RunBusy
 from agents.train import train_ego
@@ -138,10 +139,10 @@ def test_a_run_directory_plays_in_the_arena_it_trained_in_only(tmp_path):
     run = tmp_path / "run"
     hp = TrainConfig(num_envs=4, num_steps=32, epochs=1, minibatch=64, hidden_layers=1, hidden_units=16,
                      eval_every=10, eval_episodes=4)
-    train_ego(RunSpec(method="ppo", episodes=10), hp, None, run, quiet=True, duel_config=DuelConfig(eta=0.5))
+    train_ego(RunRecord(RunSpec(method="ppo", episodes=10), hp, None, DuelConfig(eta=0.5)), run, quiet=True)
     for source in ("actor.pt", "checkpoint.pt"):   # a finished run's final actor; else its checkpoint's
         with pytest.raises(OpponentFileError, match="eta"):
-            load_policy(run)
+            load_policy(run, env_config=DuelConfig())
         assert load_policy(run, env_config=DuelConfig(eta=0.5)).info["episodes"] >= 10
         (run / source).unlink()
 
@@ -149,10 +150,10 @@ def test_a_run_directory_plays_in_the_arena_it_trained_in_only(tmp_path):
 def test_a_damaged_opponent_file_is_refused(tmp_path):
     path = save_policy(tmp_path / "b.pt", Actor(OBS_DIM, ACT_DIM), DuelConfig(), kind="opponent", stage=3,
                        iteration=1, episodes=1)
-    load_policy(path)
+    load_policy(path, env_config=DuelConfig())
     flip_two_bytes(path)
     with pytest.raises(OpponentFileError, match="damaged"):
-        load_policy(path)
+        load_policy(path, env_config=DuelConfig())
 
 
 def test_an_opponent_file_stays_valid_when_only_the_reward_weights_differ(tmp_path):
@@ -166,7 +167,7 @@ def test_an_opponent_file_stays_valid_when_only_the_reward_weights_differ(tmp_pa
 def test_a_trained_run_directory_plays_as_an_opponent(tmp_path, tiny, capsys):
     run = tmp_path / "run"
     assert train(run, tiny, episodes="10") == 0
-    policy = load_policy(run, seed=3)
+    policy = load_policy(run, env_config=DuelConfig(), seed=3)
     assert policy(np.zeros((5, OBS_DIM), np.float32)).shape == (5, ACT_DIM)
     assert main(["play", "--episodes", "1", "--a", str(run), "--b", "stationary"]) == 0
     assert train(tmp_path / "against", tiny, "--seed", "1", episodes="10") == 0

@@ -251,9 +251,9 @@ def test_a_run_without_a_recorded_digest_is_spared_its_opponent_by_path(setup):
 
 def test_a_run_against_a_mixture_is_spared_its_members(setup, tmp_path):
     paths = setup["paths"]
-    members = [(name, load_policy(paths[name]).actor) for name in ("opp_a", "opp_b")]
+    members = [(name, load_policy(paths[name], env_config=DuelConfig()).actor) for name in ("opp_a", "opp_b")]
     mixture = save_mixture(tmp_path / "mix.pt", members, [0.5, 0.5], DuelConfig(), stage=4, episodes=0)
-    identity = load_opponent_policy(mixture).weights_sha256  # type: ignore[union-attr]
+    identity = load_opponent_policy(mixture, env_config=DuelConfig()).weights_sha256  # type: ignore[union-attr]
     field, _ = collect_field([str(paths["opp_a"]), str(paths["opp_b"]), str(paths["snapshot_01"])], scripted=False)
     run = Run("ppo", 0, setup["actors"]["ppo", 0], str(mixture), identity, mixture_members(str(mixture), identity))
     assert [m.name for m in field if run.spared(m)] == ["opp_a", "opp_b"]

@@ -99,8 +99,8 @@ def test_paper_preset_is_six_methods_and_the_beta_max_sweep_at_ten_seeds():
     assert len(tasks) == 80
     by_name = {t.name: t for t in tasks}
     assert by_name["vbrs-beta0.002/seed03"].run.method == "vbrs"
-    assert by_name["vbrs-beta0.002/seed03"].method_cfg.beta_max == 0.002
-    assert by_name["vbrs/seed09"].method_cfg.beta_max == 0.01
+    assert by_name["vbrs-beta0.002/seed03"].record.method_config.beta_max == 0.002
+    assert by_name["vbrs/seed09"].record.method_config.beta_max == 0.01
     assert by_name["vbrs-fixed/seed00"].run.method == "vbrs-fixed"
     assert by_name["ppo/seed07"].out == "/study/ppo/seed07" and by_name["ppo/seed07"].run.seed == 7
 
@@ -192,7 +192,7 @@ def test_dry_run_of_one_run_says_run_method_seed_and_names_the_opponent(tmp_path
     assert lines[-1] == f"sweep: 1 run (1 method x 1 seed) -> {tmp_path / 'x'}"
     assert main(["sweep", "--methods", "ppo", "--seeds", "1", "--episodes", "50", "--opponent", str(opponent),
                  "--out", str(tmp_path / "y"), "--dry-run"]) == 0
-    digest = weights_digest(load_policy(opponent).actor)
+    digest = weights_digest(load_policy(opponent, env_config=DuelConfig()).actor)
     assert capsys.readouterr().out.splitlines()[0] == f"sweep: opponent {opponent} (weights sha256 {digest})"
 
 
@@ -455,7 +455,7 @@ def test_an_ablation_group_sets_one_key_of_its_methods_table():
     assert grid.groups == ["ppo", "pbrs", "rnd", "vbrs-fixed", "vbrs", "vbrs-l0=0.1", "vbrs-l0=0.03",
                            "vbrs-beta0=beta_max", "ppo-rerun"]
     assert (grid.seeds, grid.episodes, grid.config.train.precision) == (list(range(10)), 20_000, "bf16")
-    tables = {t.group: t.method_cfg for t in grid.tasks(Path("/study"))}
+    tables = {t.group: t.record.method_config for t in grid.tasks(Path("/study"))}
     default = tables["vbrs"]
     assert tables["vbrs-l0=0.1"] == default.replace(l0=0.1)
     assert tables["vbrs-l0=0.03"] == default.replace(l0=0.03)
@@ -475,7 +475,8 @@ def test_a_rerun_group_trains_its_method_again_unchanged_into_its_own_directory(
         for seed in (0, 7):
             original, rerun = tasks[f"{method}/seed{seed:02d}"], tasks[f"{method}-rerun/seed{seed:02d}"]
             assert rerun.out == f"/study/{method}-rerun/seed{seed:02d}"
-            assert (rerun.run, rerun.method_cfg, rerun.hp) == (original.run, original.method_cfg, original.hp)
+            assert (rerun.run, rerun.record.method_config, rerun.record.train) == (
+                original.run, original.record.method_config, original.record.train)
     assert grid.beta_max == {"vbrs": 0.01, "vbrs-rerun": 0.01}
     with pytest.raises(SweepError, match="unknown"):
         make_grid("hard", methods=["nosuch-rerun"], opponent="stationary")

@@ -47,7 +47,7 @@ def test_each_method_with_a_final_actor_gets_a_gif_of_its_seed_0_run_against_the
     assert code == 0, err
     assert sorted(p.name for p in (study / "gifs").iterdir()) == ["ppo.gif", "vbrs.gif"]   # rnd has no actor
     for group in ("ppo", "vbrs"):
-        expected = play(str(study / group / "seed00"), "opp.pt", episodes=2, seed=0)
+        expected = play(str(study / group / "seed00"), "opp.pt", arena=DuelConfig(), episodes=2, seed=0)
         tally = f"{expected.tally['win']} won, {expected.tally['lose']} lost, {expected.tally['draw']} drawn"
         assert f"gifs: {group}: {tally} -> {study / 'gifs' / f'{group}.gif'}" in out
         with Image.open(study / "gifs" / f"{group}.gif") as gif:

@@ -2,7 +2,7 @@
 
 ``train-ego`` (agents/train.py, a run's files written by agents/run/runfiles.py) writes, into its ``--out``:
 
-- ``config.toml``: the resolved config (agents/methods.py, ``resolved_toml``): the shared keys,
+- ``config.toml``: the resolved config (agents/run/record.py, ``RunRecord.to_toml``): the shared keys,
   ``[run]`` (with ``opponent_sha256``, the sha256 of the opponent's weights, "" for a scripted
   one) and the method's table;
 - ``eval.csv``: one row per evaluation point (agents/evaluation.py), at episodes 0, e, 2e, ...
@@ -61,12 +61,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.config import differing_keys, shared_keys_of
+from agents.config import differing_keys
 from agents.networks import Actor
 from agents.run.checkpoint import VERSION as CHECKPOINT_VERSION
 from agents.run.checkpoint import Checkpoint
+from agents.run.record import RunRecord
 from agents.run.storage import DamagedFileError, DirLock, RefusedFileError, RunDirError, load_archive, save_archive
 from duel2d.physics import DuelConfig
+from tomlconfig import ConfigError
 
 CONFIG_FILE, EVAL_FILE, TRAIN_FILE = "config.toml", "eval.csv", "train.csv"
 CHECKPOINT_FILE, ERROR_FILE, LOCK_FILE = "checkpoint.pt", "error.txt", ".run.lock"
@@ -216,11 +218,22 @@ class RunDir:
         return DirLock(self.path / LOCK_FILE, f"run directory {self.path}")
 
     def read_config(self) -> dict[str, Any]:
+        """config.toml as parsed TOML, for a reader that must take any version of it (a study's report)."""
         try:
             with self.config_path.open("rb") as fh:
                 return tomllib.load(fh)
         except tomllib.TOMLDecodeError as err:
             raise DamagedFileError(f"{self.config_path}: not readable as TOML ({err})") from None
+
+    def read_record(self) -> RunRecord:
+        """The run's record, from its config.toml; RunDirError where there is none, DamagedFileError where it
+        is not a run's resolved config."""
+        if not self.config_path.is_file():
+            raise RunDirError(f"{self.path}: not a train-ego run directory (no {CONFIG_FILE})")
+        try:
+            return RunRecord.from_dict(self.read_config(), str(self.config_path))
+        except ConfigError as err:
+            raise DamagedFileError(str(err)) from None
 
     def run_length(self, episodes: int | None = None, eval_every: int | None = None
                    ) -> tuple[int | None, int | None]:
@@ -297,13 +310,7 @@ class RunDir:
         """The run's trained actor: a finished run's ``actor.pt``, else its checkpoint's (where training
         stands), with the arena of its ``config.toml``. RunDirError for a directory that has neither
         file or no config, DamagedFileError for a file that does not read."""
-        if not self.config_path.is_file():
-            raise RunDirError(f"{self.path}: not a train-ego run directory (no {CONFIG_FILE})")
-        config = self.read_config()
-        try:
-            arena = DuelConfig.from_dict(config.get("env", {}))
-        except ValueError as err:
-            raise DamagedFileError(f"{self.config_path}: its [env] is not an arena here ({err})") from None
+        record = self.read_record()
         layout: Any   # as read from the file: checked by building the network
         weights: Any
         episodes: Any
@@ -317,18 +324,14 @@ class RunDir:
             path, run = self.checkpoint_path, self.read_checkpoint().point.run
             if run is None:
                 raise DamagedFileError(f"{path}: holds no trained actor yet")
-            shared = {k: v for k, v in config.items() if not isinstance(v, dict)}
-            try:
-                hp = shared_keys_of(shared).from_dict(shared)  # a team run's actor reads its team's inputs
-            except ValueError as err:
-                raise DamagedFileError(f"{self.config_path}: {err}") from None
-            layout, weights, episodes = Actor.from_config(hp).layout(), run.learner.actor, run.counters.episodes
+            layout = Actor.from_config(record.train).layout()  # a team run's reads its team's inputs
+            weights, episodes = run.learner.actor, run.counters.episodes
         else:
             raise RunDirError(f"{self.path}: not a train-ego run directory (no {ACTOR_FILE} or {CHECKPOINT_FILE})")
         try:
             actor = Actor(**layout)
             actor.load_state_dict(weights)
-            return RunActor(actor.eval(), int(episodes), arena)
+            return RunActor(actor.eval(), int(episodes), record.duel)
         except (TypeError, ValueError, RuntimeError, KeyError) as err:
             raise DamagedFileError(f"{path}: its network does not load: {err}") from None
 

@@ -21,15 +21,13 @@ from pathlib import Path
 from typing import Any
 
 from agents.cohort import Counters, Row, RunSnapshot
-from agents.config import TrainConfig
 from agents.learner import LearnerState
-from agents.methods import RunSpec, TrainError, resolved_toml
+from agents.methods import RunSpec, TrainError
 from agents.networks import Actor
 from agents.run.checkpoint import Checkpoint, RunPoint
+from agents.run.record import RunRecord
 from agents.run.rundir import RunDir, resume_differences, save_actor
 from agents.run.storage import DamagedFileError, atomic_write, save_archive
-from duel2d.physics import DuelConfig
-from tomlconfig import TomlConfig
 
 
 def check_resumable(run_dir: RunDir, config_text: str) -> str:
@@ -118,10 +116,9 @@ class TrainedRun:
 class RunFiles:
     """One run's directory while a cohort trains it: its CSV logs, checkpoint, final actor and wall time."""
 
-    def __init__(self, run: RunSpec, hp: TrainConfig, method_cfg: TomlConfig | None, out: str | Path,
-                 duel_config: DuelConfig | None):
-        self.run, self.hp, self.dir = run, hp, RunDir(out)
-        self.config_text = resolved_toml(run, hp, method_cfg, duel_config)
+    def __init__(self, record: RunRecord, out: str | Path):
+        self.record, self.run, self.hp, self.dir = record, record.spec, record.train, RunDir(out)
+        self.config_text = record.to_toml()
         self.eval_log, self.train_log = CsvLog(self.dir.eval_path), CsvLog(self.dir.train_path)
         self.wall_before, self.last_win = 0.0, math.nan
         self.state: RunSnapshot | None = None   # where the run stands, once it has trained or resumed
@@ -163,7 +160,7 @@ class RunFiles:
             self.dir.actor_path.unlink(missing_ok=True)
             atomic_write(self.dir.config_path, self.config_text.encode())
 
-    def record(self, train_row: Row | None, eval_rows: list[Row], wall: float, state: RunSnapshot,
+    def save_iteration(self, train_row: Row | None, eval_rows: list[Row], wall: float, state: RunSnapshot,
                done: bool) -> None:
         """Append the iteration's rows, then checkpoint (rows first: a kill between the two redoes
         the iteration, which gives the same rows); a finished run also writes its final actor."""

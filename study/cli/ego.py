@@ -9,9 +9,11 @@ from agents.config import TeamTrainConfig, TrainConfig
 from agents.methods import METHODS, EgoConfig, RunSpec
 from agents.opponents import OpponentLoader, opponent_factory
 from agents.rollout import Policy
+from agents.run.record import RunRecord
 from agents.run.rundir import RunDir
 from agents.teams import team_method, team_opponent_factory
 from agents.train import train_ego
+from duel2d.physics import DuelConfig
 from duel2d.scripted import SCRIPTED
 from study.cli.options import config_option, seed_option
 from tomlconfig import ConfigError
@@ -62,18 +64,19 @@ def run_train_ego(args: argparse.Namespace, load_opponent_file: OpponentLoader |
     config = EgoConfig.from_toml(args.config, TeamTrainConfig if teams else TrainConfig)  # a team run's config too
     hp = config.train if args.actor is None else config.train.replace(actor=args.actor)
     run = RunSpec(method=args.method, opponent=args.opponent, seed=args.seed, episodes=args.episodes)
+    arena = DuelConfig()  # train-ego trains in configs/duel2d.toml's arena (a sweep takes --env-config)
     if teams:
         team_method(args.method)
         assert isinstance(hp, TeamTrainConfig), "read with the team's keys"
         if args.team_size is not None:
             hp = hp.replace(team_size=args.team_size)
-        make_opponent: Callable[[int], Policy] = team_opponent_factory(args.opponent, hp.team_size,
+        make_opponent: Callable[[int], Policy] = team_opponent_factory(args.opponent, hp.team_size, arena,
                                                                        load_file=load_opponent_file)
     elif args.team_size is not None:
         raise ConfigError("--team-size: only with --env teams")
     else:
-        make_opponent = opponent_factory(args.opponent, load_file=load_opponent_file)
-    trainer = train_ego(run, hp, config.method_config(args.method), args.out, quiet=args.quiet,
+        make_opponent = opponent_factory(args.opponent, arena, load_file=load_opponent_file)
+    trainer = train_ego(RunRecord(run, hp, config.method_config(args.method), arena), args.out, quiet=args.quiet,
                         tensorboard=args.tensorboard, make_opponent=make_opponent)
     last = RunDir(args.out).read_eval()
     print(f"train-ego: {args.method} vs {args.opponent}, seed {args.seed}: {trainer.episodes} episodes, "

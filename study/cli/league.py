@@ -17,6 +17,8 @@ from league import curriculum, harden, harden_train, play, policy, tournament
 from league.config import CurriculumConfig, LeagueConfig
 from study.cli.options import config_field, config_option, count, field_type, seed_option
 
+ARENA = DuelConfig()  # the league's commands train and play in configs/duel2d.toml's arena
+
 # --stage-episodes S1 S2 S3: the three budgets of the curriculum it sets, in that order
 STAGE_EPISODES = ("stage1_episodes", "stage2_episodes", "selfplay_episodes")
 # The [hardening] keys whose value in the source repository's configs/league.toml differs from the built-in one
@@ -68,9 +70,9 @@ def run_train_opponent(args: argparse.Namespace) -> int:
         raise TrainError("--exploiters needs --start-from: they are exploiters of that opponent file")
     if args.start_from is not None:
         opponent = harden_train.train_hardening(config, args.seed, args.out, args.start_from, quiet=args.quiet,
-                                                exploiters_from=args.exploiters)
+                                                duel_config=ARENA, exploiters_from=args.exploiters)
     else:
-        opponent = curriculum.train_league(config, args.seed, args.out, quiet=args.quiet)
+        opponent = curriculum.train_league(config, args.seed, args.out, duel_config=ARENA, quiet=args.quiet)
     print(f"opponent: {opponent}")
     return 0
 
@@ -90,12 +92,12 @@ def add_tournament_parser(subparsers) -> None:
 
 
 def run_tournament(args: argparse.Namespace) -> int:
-    players, repeats = tournament.league_players(args.league_dir, args.also)  # refuses a bad file before any game
+    players, repeats = tournament.league_players(args.league_dir, ARENA, args.also)  # refused before any game
     for path, name in repeats:
         print(f"{path}: the same network as {name}, which plays for both", file=sys.stderr)
     out = writable_dir(args.out or Path(args.league_dir) / "tournament")  # refused before the games, not after
     status = StatusLine(args.quiet)
-    result = tournament.round_robin(players, args.episodes, args.seed,
+    result = tournament.round_robin(players, args.episodes, args.seed, ARENA,
                          progress=lambda done, total: status.write(f"tournament: {done}/{total} pairings played"))
     status.close()
     paths = tournament.write_results(result, out)
@@ -119,10 +121,10 @@ def add_mix_parser(subparsers) -> None:
 def run_mix(args: argparse.Namespace) -> int:
     writable_file(args.out)  # refused before any member is read
     weights = args.weights if args.weights is not None else [1 / len(args.members)] * len(args.members)
-    members = [policy.load_policy(m) for m in args.members]
+    members = [policy.load_policy(m, env_config=ARENA) for m in args.members]
     episodes = sum(int(m.info.get("episodes", 0)) for m in members)
     path = policy.save_mixture(args.out, [(str(m), p.actor) for m, p in zip(args.members, members)], weights,
-                               DuelConfig(), stage=max(int(p.info.get("stage", 0)) for p in members),
+                               ARENA, stage=max(int(p.info.get("stage", 0)) for p in members),
                                episodes=episodes)
     identity = policy.MixturePolicy([p.actor for p in members], weights).weights_sha256
     print(f"wrote {path}: {len(members)} members, weights {', '.join(f'{w:g}' for w in weights)}; "
@@ -150,7 +152,7 @@ def run_play(args: argparse.Namespace) -> int:
     def show(episode: int, outcome: str, steps: int) -> None:
         print(f"episode {episode}: seat a ({args.policy_a}) {outcome} after {steps} steps")
 
-    result = play.play(args.policy_a, args.policy_b, episodes=args.episodes, seed=args.seed, gif=args.gif,
+    result = play.play(args.policy_a, args.policy_b, arena=ARENA, episodes=args.episodes, seed=args.seed, gif=args.gif,
                        on_episode=show)
     tally = result.tally
     print(f"seat a ({args.policy_a}) vs seat b ({args.policy_b}): "

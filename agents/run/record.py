@@ -1,0 +1,80 @@
+"""What one run is: its :class:`RunRecord`, the text of its ``config.toml`` and that text read back.
+
+A record holds everything a run's numbers follow from, given the machine: its spec (method, seed,
+episodes, seat, and the opponent, by name and by the sha256 of its weights: :class:`agents.methods.RunSpec`),
+its shared keys (:class:`agents.config.TrainConfig`, the precision among them; a team run's
+:class:`agents.config.TeamTrainConfig`), its method's table and its arena (:class:`duel2d.physics.DuelConfig`).
+Where and how it trained is beside it in ``provenance.toml`` (agents/run/provenance.py).
+
+:meth:`RunRecord.to_toml` is the resolved config a run writes (its format: agents/run/rundir.py). A resume
+compares it with the stored one, so its text is fixed: the shared keys, ``[run]``, the method's table, then
+``[env]`` where the arena is not the default one (configs/duel2d.toml). :meth:`RunRecord.from_dict` reads
+it back (:meth:`agents.run.rundir.RunDir.read_record`); a run of ``agents`` and ``league`` is known by it, so that no
+caller reads the file's keys.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+from agents.config import TrainConfig, shared_keys_of
+from agents.methods import METHODS, EgoConfig, RunSpec
+from duel2d.physics import DuelConfig
+from tomlconfig import ConfigError, TomlConfig
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One run: its spec, shared keys, method table and arena (see the module docstring)."""
+
+    spec: RunSpec
+    train: TrainConfig
+    method_config: TomlConfig | None   # the method's table of configs/ego.toml (None for a method without one)
+    duel: DuelConfig
+
+    def __post_init__(self) -> None:
+        wanted = METHODS[self.spec.method].config
+        if (self.method_config is None) != (wanted is None) or (wanted and not isinstance(self.method_config, wanted)):
+            raise ConfigError(f"method {self.spec.method!r} reads "
+                              f"{'no table' if wanted is None else wanted.__name__}, not "
+                              f"{type(self.method_config).__name__ if self.method_config else 'none'}")
+
+    @property
+    def method(self) -> str:
+        return self.spec.method
+
+    @property
+    def seed(self) -> int:
+        return self.spec.seed
+
+    @property
+    def precision(self) -> str:
+        return self.train.precision
+
+    def with_spec(self, **changes: Any) -> RunRecord:
+        """The record with its spec's ``changes`` (another seed, episodes, opponent sha256)."""
+        return replace(self, spec=self.spec.replace(**changes))
+
+    def to_toml(self) -> str:
+        """The text of ``<out>/config.toml``."""
+        parts = ["# Resolved config of one train-ego run (agents/run/record.py).", self.train.to_toml(), "[run]",
+                 self.spec.to_toml()]
+        if self.method_config is not None:
+            parts += [f"[{METHODS[self.method].table}]", self.method_config.to_toml()]
+        if self.duel != DuelConfig():
+            parts += ["[env]", self.duel.to_toml()]
+        return "\n".join(parts)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], origin: str = "config") -> RunRecord:
+        """A resolved config read back; ConfigError (naming ``origin`` and the key) for one that is not a run's."""
+        if not isinstance(values.get("run"), dict):
+            raise ConfigError(f"{origin}: no [run] table (not the resolved config of a run)")
+        try:
+            spec = RunSpec.from_dict(values["run"])
+            duel = DuelConfig.from_dict(values.get("env", {}))
+        except ConfigError as err:
+            raise ConfigError(f"{origin}: {err}") from None
+        config = EgoConfig.from_dict(values, origin, shared_keys_of(values))
+        return cls(spec, config.train, config.method_config(spec.method), duel)
