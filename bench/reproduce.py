@@ -36,7 +36,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from agents.run.provenance import cpu, read_segments  # noqa: E402
+from agents.run.provenance import cpu  # noqa: E402
+from agents.run.rundir import RunDir  # noqa: E402
 from agents.stacked import bf16_path  # noqa: E402
 
 CSVS = ("train.csv", "eval.csv")
@@ -85,21 +86,22 @@ def compare_csv(retrained: Path, reference: Path) -> Comparison:
 def cpu_kind_mismatch(run_dir: Path) -> str:
     """Why this machine is not the CPU kind (model, family, flags, bf16 path) that trained ``run_dir``; ''
     where it is. A run trained in several segments needs every one of them on this kind."""
-    segments = read_segments(run_dir)
+    segments = RunDir(run_dir).read_provenance()
     if not segments:
         return f"{run_dir} has no provenance.toml"
     here = cpu()
     for seg in segments:
-        if seg.get("cpu", "unknown") == "unknown":
+        if seg.cpu == "unknown":
             return f"{run_dir}: the CPU that trained it was not recorded"
-        recorded = (seg["cpu"], str(seg.get("cpu_family")), str(seg.get("cpu_model")), sorted(seg.get("cpu_flags", [])))
+        flags = seg.cpu_flags or ()
+        recorded = (seg.cpu, str(seg.cpu_family), str(seg.cpu_model), sorted(flags))
         if recorded != (here["model_name"], str(here["family"]), str(here["model"]), sorted(here["flags"])):
-            return (f"{run_dir} trained on {seg['cpu']} (family {seg.get('cpu_family')}, model "
-                    f"{seg.get('cpu_model')}, {', '.join(seg.get('cpu_flags', [])) or 'no listed flags'}); this is "
+            return (f"{run_dir} trained on {seg.cpu} (family {seg.cpu_family}, model {seg.cpu_model}, "
+                    f"{', '.join(flags) or 'no listed flags'}); this is "
                     f"{here['model_name']} (family {here['family']}, model {here['model']}, "
                     f"{', '.join(here['flags']) or 'no listed flags'})")
-        if seg.get("bf16_path", "none") not in ("none", bf16_path()):
-            return f"{run_dir} ran the {seg['bf16_path']} bf16 path; this machine runs {bf16_path()}"
+        if seg.bf16_path not in ("none", bf16_path()):
+            return f"{run_dir} ran the {seg.bf16_path} bf16 path; this machine runs {bf16_path()}"
     return ""
 
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from agents.config import shared_keys_of
 from agents.methods import METHODS, EgoConfig
-from agents.run.provenance import read_segments
+from agents.run.record import Segment
 from agents.run.rundir import CONFIG_FILE, EVAL_FILE, RunDir
 from agents.run.storage import DamagedFileError
 from agents.vbrs import VBRSConfig
@@ -55,7 +55,7 @@ class RunData:
     wall_s: float | None = None  # its training time so far, across resumes (train.csv), where known
     opponent: tuple[str, str | None] = ("unknown", None)   # see opponent_of
     config: dict[str, Any] = field(default_factory=dict)   # its config.toml, where it has one
-    provenance: list[dict[str, Any]] = field(default_factory=list)  # its provenance.toml's segments
+    provenance: tuple[Segment, ...] = ()   # its provenance.toml's segments
 
     @property
     def episodes(self) -> np.ndarray:
@@ -287,7 +287,7 @@ def load_study(root: str | Path) -> Study:
         extended = study_episodes is None or target is None or target >= study_episodes
         runs.setdefault(group, {})[seed] = RunData(group, seed, path, columns, study_episodes if not extended else
                                                    target, status.kind == "done" and extended, wall_s,
-                                                   opponent_of(config, meta), config, read_segments(path))
+                                                   opponent_of(config, meta), config, run_dir.read_provenance())
         vbrs = config.get("vbrs", {})
         if group not in beta_max and isinstance(vbrs.get("beta_max"), (int, float)):
             try:

@@ -13,8 +13,7 @@ from test_agents_cohort import Killed, config, records, spec  # noqa: F401 (conf
 
 from agents.cohort import Cohort
 from agents.run import provenance
-from agents.run.provenance import read_segments
-from agents.run.rundir import PROVENANCE_FILE
+from agents.run.rundir import PROVENANCE_FILE, RunDir
 from agents.stacked import BF16_PATH_ENV
 from agents.train import train_cohort
 
@@ -31,8 +30,8 @@ def test_a_cohort_records_its_machine_path_and_size(config, tmp_path, monkeypatc
         assert entry["bf16_path"] == "none"
         assert entry["torch"] == torch.__version__ and entry["numpy"] == np.__version__
         assert set(entry["cpu_flags"]) <= set(provenance.CPU_FLAGS)
-    (entry,) = read_segments(tmp_path / "bf16")
-    assert entry["bf16_path"] == "fp32" and entry["cohort_size"] == 1
+    (entry,) = RunDir(tmp_path / "bf16").read_provenance()
+    assert entry.bf16_path == "fp32" and entry.cohort_size == 1
 
 
 def test_a_resumed_run_adds_a_segment_and_a_fresh_start_clears_them(config, tmp_path):  # noqa: F811
@@ -47,16 +46,16 @@ def test_a_resumed_run_adds_a_segment_and_a_fresh_start_clears_them(config, tmp_
         train_cohort(records([spec("ppo", 0, episodes=40)], hp, cfg), [out], quiet=True, on_iteration=kill)
     train_cohort(records([spec("ppo", 0, episodes=40), spec("ppo", 1, episodes=40)], hp, cfg),
                  [out, tmp_path / "other"], quiet=True)
-    first, second = read_segments(out)
-    assert first["from_iteration"] == 0 and first["cohort_size"] == 1
-    assert second["from_iteration"] == 2 and second["cohort_size"] == 2
+    first, second = RunDir(out).read_record().provenance
+    assert first.from_iteration == 0 and first.cohort_size == 1
+    assert second.from_iteration == 2 and second.cohort_size == 2
     done = records([spec("ppo", 0, episodes=40)], hp, cfg)
     train_cohort(done, [out], quiet=True)   # done: nothing trains, nothing added
-    assert len(read_segments(out)) == 2
+    assert len(RunDir(out).read_provenance()) == 2
     (out / "checkpoint.pt").unlink()   # no checkpoint: the run starts anew
     train_cohort(records([spec("ppo", 0, episodes=40)], hp, cfg), [out], quiet=True)
-    (fresh,) = read_segments(out)
-    assert fresh["from_iteration"] == 0 and fresh["cohort_size"] == 1
+    (fresh,) = RunDir(out).read_provenance()
+    assert fresh.from_iteration == 0 and fresh.cohort_size == 1
 
 
 def test_the_commit_is_the_checkouts_and_the_cpu_is_proc_cpuinfos():

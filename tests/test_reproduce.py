@@ -4,6 +4,7 @@ clock; published ppo and vbrs seed-0 runs retrain bit for bit for 300 episodes o
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import shutil
 import subprocess
@@ -50,7 +51,7 @@ def test_cpu_kind_mismatch_follows_the_provenance(tmp_path):
     assert reproduce.cpu_kind_mismatch(tmp_path) == ""
     other = tmp_path / "other"
     other.mkdir()
-    append_segment(other, {**segment(0, 0, 1, "fp32"), "cpu_family": "no such family"})
+    append_segment(other, dataclasses.replace(segment(0, 0, 1, "fp32"), cpu_family="no such family"))
     assert "trained on" in reproduce.cpu_kind_mismatch(other)
     assert "not recorded" in reproduce.cpu_kind_mismatch(PUBLISHED / "ppo" / "seed00")
 

@@ -11,6 +11,7 @@ from agents.config import TeamTrainConfig, TrainConfig
 from agents.methods import METHODS, EgoConfig, RunSpec, TrainError
 from agents.networks import Actor
 from agents.opponents import opponent_factory
+from agents.run.provenance import append_segment
 from agents.run.record import RunRecord
 from agents.run.rundir import RunDir
 from agents.run.storage import DamagedFileError, RunDirError
@@ -88,3 +89,28 @@ def test_an_opponent_file_is_checked_against_the_runs_own_arena(tmp_path):
     opponent_factory(str(path), slippery, load_file=load_opponent)(0)
     with pytest.raises(TrainError, match="eta"):
         opponent_factory(str(path), DuelConfig(), load_file=load_opponent)
+
+
+def test_every_published_provenance_reads_as_segments_and_writes_back_the_same(tmp_path):
+    """Each committed provenance.toml reads as typed segments that append_segment writes back byte for byte."""
+    paths = sorted(ROOT.glob("results/**/provenance.toml"))
+    assert len(paths) > 100
+    for path in paths:
+        *earlier, last = RunDir(path.parent).read_provenance()
+        copy = tmp_path / "run"
+        copy.mkdir(exist_ok=True)
+        (copy / path.name).unlink(missing_ok=True)
+        for segment in earlier:
+            append_segment(copy, segment)
+        append_segment(copy, last)
+        assert (copy / path.name).read_text().split("\n", 1)[1] == path.read_text().split("\n", 1)[1], path
+
+
+def test_a_provenance_that_is_not_one_is_damage(tmp_path):
+    out = RunDir(tmp_path)
+    out.provenance_path.write_text("[[segment]]\nfrom_iteration = 0\nfrom_episode = 0\ncpu = 3\ngpu = 'x'\n")
+    with pytest.raises(DamagedFileError, match="unknown key gpu; cpu: wrong type"):
+        out.read_provenance()
+    out.provenance_path.write_text("[[segment]]\nfrom_episode = 0\n")
+    with pytest.raises(DamagedFileError, match="no from_iteration"):
+        out.read_provenance()

@@ -430,16 +430,17 @@ def test_wall_time_of_a_method_is_its_slowest_finished_run(tmp_path, capsys):
 
 def test_machines_name_where_each_groups_runs_trained(tmp_path, capsys):
     from agents.run.provenance import append_segment
+    from agents.run.record import Segment
     root = tmp_path / "machines"
     write_study_toml(root, ["ppo", "vbrs"], [0, 1, 2])
-    zen5 = {"commit": "a" * 40, "torch": "2.13.0+cpu", "numpy": "2.4.6", "cpu": "AMD EPYC", "cpu_family": "26",
-            "cpu_model": "2", "cpu_flags": ["avx512_bf16", "avx512f", "avx2"], "bf16_path": "native"}
-    zen3 = {**zen5, "cpu_family": "25", "cpu_model": "1", "cpu_flags": ["avx2"], "bf16_path": "fp32"}
+    zen5 = dict(commit="a" * 40, torch="2.13.0+cpu", numpy="2.4.6", cpu="AMD EPYC", cpu_family="26", cpu_model="2",
+                cpu_flags=("avx512_bf16", "avx512f", "avx2"), bf16_path="native")
+    zen3 = {**zen5, "cpu_family": "25", "cpu_model": "1", "cpu_flags": ("avx2",), "bf16_path": "fp32"}
     for seed in (0, 1, 2):
-        append_segment(write_run(root, "ppo", seed, 0.5), {**zen5, "from_iteration": 0, "cohort_size": 3})
+        append_segment(write_run(root, "ppo", seed, 0.5), Segment(0, 0, **zen5, cohort_size=3))
     for seed in (0, 1):
-        append_segment(write_run(root, "vbrs", seed, 0.6), {**zen5, "from_iteration": 0, "cohort_size": 2})
-    append_segment(root / "vbrs" / "seed01", {**zen3, "commit": "b" * 40, "from_iteration": 40, "cohort_size": 1})
+        append_segment(write_run(root, "vbrs", seed, 0.6), Segment(0, 0, **zen5, cohort_size=2))
+    append_segment(root / "vbrs" / "seed01", Segment(40, 0, **{**zen3, "commit": "b" * 40}, cohort_size=1))
     write_run(root, "vbrs", 2, 0.6)   # from before provenance.toml
     code, _, err = run_report(root, capsys)
     assert code == 0, err

@@ -16,7 +16,6 @@ from __future__ import annotations
 import datetime
 import platform
 import subprocess
-import tomllib
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -24,13 +23,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from agents.run.record import UNKNOWN, Segment
 from agents.run.rundir import RunDir
 from agents.run.storage import atomic_write
 from agents.stacked import bf16_path
-from tomlconfig import toml_value
 
 CPU_FLAGS = ("amx_tile", "avx512_bf16", "avx512f", "avx2")   # those that decide a bf16 run's kernels
-UNKNOWN = "unknown"
 CODE = Path(__file__).resolve().parents[2]   # the checkout the trainer runs from (agents/run/ is two below it)
 
 
@@ -67,29 +65,20 @@ def cpu() -> dict[str, Any]:
             "model": fields.get("model", UNKNOWN), "flags": [f for f in CPU_FLAGS if f in flags]}
 
 
-def segment(from_iteration: int, from_episode: int, cohort_size: int, precision: str) -> dict[str, Any]:
+def segment(from_iteration: int, from_episode: int, cohort_size: int, precision: str) -> Segment:
     """This process's entry for a run it starts (or resumes) after ``from_iteration`` updates and
     ``from_episode`` episodes."""
-    return {"from_iteration": from_iteration, "from_episode": from_episode,
-            "started": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "commit": code_commit(), "torch": torch.__version__, "numpy": np.__version__,
-            "cpu": cpu()["model_name"], "cpu_family": cpu()["family"], "cpu_model": cpu()["model"],
-            "cpu_flags": cpu()["flags"], "bf16_path": bf16_path() if precision == "bf16" else "none",
-            "cohort_size": cohort_size}
+    started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    return Segment(from_iteration, from_episode, started=started, commit=code_commit(), torch=torch.__version__,
+                   numpy=np.__version__, cpu=cpu()["model_name"], cpu_family=cpu()["family"],
+                   cpu_model=cpu()["model"], cpu_flags=tuple(cpu()["flags"]),
+                   bf16_path=bf16_path() if precision == "bf16" else "none", cohort_size=cohort_size)
 
 
-def read_segments(run_dir: str | Path) -> list[dict[str, Any]]:
-    """A run's segments, oldest first; none where it has no provenance.toml (a run from before it)."""
-    path = RunDir(run_dir).provenance_path
-    if not path.exists():
-        return []
-    return list(tomllib.loads(path.read_text()).get("segment", []))
-
-
-def append_segment(run_dir: str | Path, entry: dict[str, Any]) -> None:
-    """Add one segment to the run's provenance.toml, the file written whole (a kill leaves the old one)."""
-    segments = [*read_segments(run_dir), entry]
+def append_segment(run_dir: str | Path, entry: Segment) -> None:
+    """Add one segment to the run's provenance.toml (RunDir.read_provenance reads it), the file written whole
+    (a kill leaves the old one)."""
+    run = RunDir(run_dir)
     text = "# Where and how this run trained, a segment per start or resume (agents/run/provenance.py)\n"
-    for seg in segments:
-        text += "\n[[segment]]\n" + "".join(f"{key} = {toml_value(value)}\n" for key, value in seg.items())
-    atomic_write(RunDir(run_dir).provenance_path, text.encode())
+    text += "".join("\n[[segment]]\n" + seg.to_toml() for seg in (*run.read_provenance(), entry))
+    atomic_write(run.provenance_path, text.encode())

@@ -55,7 +55,7 @@ from __future__ import annotations
 import csv
 import io
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +65,7 @@ from agents.config import differing_keys
 from agents.networks import Actor
 from agents.run.checkpoint import VERSION as CHECKPOINT_VERSION
 from agents.run.checkpoint import Checkpoint
-from agents.run.record import RunRecord
+from agents.run.record import RunRecord, Segment
 from agents.run.storage import DamagedFileError, DirLock, RefusedFileError, RunDirError, load_archive, save_archive
 from duel2d.physics import DuelConfig
 from tomlconfig import ConfigError
@@ -226,14 +226,26 @@ class RunDir:
             raise DamagedFileError(f"{self.config_path}: not readable as TOML ({err})") from None
 
     def read_record(self) -> RunRecord:
-        """The run's record, from its config.toml; RunDirError where there is none, DamagedFileError where it
-        is not a run's resolved config."""
+        """The run's record, from its config.toml, with its provenance; RunDirError where there is no config,
+        DamagedFileError where it is not a run's resolved config or its provenance.toml does not read."""
         if not self.config_path.is_file():
             raise RunDirError(f"{self.path}: not a train-ego run directory (no {CONFIG_FILE})")
         try:
-            return RunRecord.from_dict(self.read_config(), str(self.config_path))
+            record = RunRecord.from_dict(self.read_config(), str(self.config_path))
         except ConfigError as err:
             raise DamagedFileError(str(err)) from None
+        return replace(record, provenance=self.read_provenance())
+
+    def read_provenance(self) -> tuple[Segment, ...]:
+        """Where and how the run trained, a segment per start or resume, oldest first; none where it has no
+        provenance.toml (a run from before it). DamagedFileError for one that does not read."""
+        if not self.provenance_path.is_file():
+            return ()
+        try:
+            segments = tomllib.loads(self.provenance_path.read_text()).get("segment", [])
+            return tuple(Segment.from_dict(entry, str(self.provenance_path)) for entry in segments)
+        except (tomllib.TOMLDecodeError, ConfigError, TypeError, AttributeError) as err:
+            raise DamagedFileError(f"{self.provenance_path}: not a run's provenance ({err})") from None
 
     def run_length(self, episodes: int | None = None, eval_every: int | None = None
                    ) -> tuple[int | None, int | None]:

@@ -15,6 +15,7 @@ import numpy as np
 
 from agents.methods import METHODS
 from agents.run.progress import hms
+from agents.run.record import UNKNOWN, Segment
 from study import stats
 from study.grid import parse_group
 from study.report.window import early_window
@@ -217,14 +218,13 @@ def render_wall_time(study: Study) -> list[str]:
     return out
 
 
-def machine(entry: dict[str, Any]) -> str:
+def machine(entry: Segment) -> str:
     """A provenance segment's machine in words: CPU (family, model; flags), bf16 path, torch, numpy."""
-    name = entry.get("cpu", "unknown")
-    if name != "unknown":
-        name += (f" (family {entry.get('cpu_family', '?')}, model {entry.get('cpu_model', '?')}; "
-                 f"{' '.join(entry.get('cpu_flags', [])) or 'none of amx_tile, avx512_bf16, avx2'})")
-    return (f"{name} | {entry.get('bf16_path', 'unknown')} | {entry.get('torch', 'unknown')} | "
-            f"{entry.get('numpy', 'unknown')}")
+    name = entry.cpu
+    if name != UNKNOWN:
+        name += (f" (family {entry.cpu_family or '?'}, model {entry.cpu_model or '?'}; "
+                 f"{' '.join(entry.cpu_flags or ()) or 'none of amx_tile, avx512_bf16, avx2'})")
+    return f"{name} | {entry.bf16_path} | {entry.torch} | {entry.numpy}"
 
 
 def render_machines(study: Study) -> list[str]:
@@ -234,14 +234,14 @@ def render_machines(study: Study) -> list[str]:
     for group in study.groups:
         seen: dict[str, tuple[set[int], set[str], set[str]]] = {}
         for seed, run in study.finished(group).items():
-            for entry in run.provenance or [{}]:
+            for entry in run.provenance or (Segment(0, 0),):   # a run without provenance.toml: all unknown
                 seeds, commits, sizes = seen.setdefault(machine(entry), (set(), set(), set()))
                 seeds.add(seed)
-                commit = str(entry.get("commit", "unknown"))[:12]
-                if commit == "unknown" and "published_in" in entry:   # a run backfilled from git
-                    commit = f"unknown (published in {str(entry['published_in'])[:12]})"
+                commit = entry.commit[:12]
+                if commit == UNKNOWN and entry.published_in is not None:   # a run backfilled from git
+                    commit = f"unknown (published in {entry.published_in[:12]})"
                 commits.add(commit)
-                sizes.add(str(entry.get("cohort_size", "unknown")))
+                sizes.add(str(entry.cohort_size))
         rows += [f"| `{group}` | {_seed_list(sorted(seeds))} | {where} | {', '.join(sorted(commits))} | "
                  f"{', '.join(sorted(sizes, key=lambda size: (len(size), size)))} |"
                  for where, (seeds, commits, sizes) in seen.items()]
