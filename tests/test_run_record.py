@@ -13,7 +13,7 @@ from agents.networks import Actor
 from agents.opponents import opponent_factory
 from agents.run.provenance import append_segment
 from agents.run.record import RunRecord
-from agents.run.rundir import RunDir
+from agents.run.rundir import RunDir, save_actor
 from agents.run.storage import DamagedFileError, RunDirError
 from agents.train import train_cohort
 from duel2d.physics import DuelConfig
@@ -114,3 +114,14 @@ def test_a_provenance_that_is_not_one_is_damage(tmp_path):
     out.provenance_path.write_text("[[segment]]\nfrom_episode = 0\n")
     with pytest.raises(DamagedFileError, match="no from_iteration"):
         out.read_provenance()
+
+
+def test_a_damaged_provenance_is_named_by_the_record_but_does_not_keep_the_actor_from_playing(tmp_path):
+    out = RunDir(tmp_path)
+    wanted = record("ppo")
+    out.config_path.write_text(wanted.to_toml())
+    save_actor(out.actor_path, Actor.from_config(DEFAULTS.train), episodes=120)
+    out.provenance_path.write_text("[[segment]]\nfrom_episode = 0\n")
+    assert out.read_actor().episodes == 120 and out.read_actor().arena == wanted.duel
+    with pytest.raises(DamagedFileError, match="no from_iteration"):
+        out.read_record()

@@ -97,14 +97,6 @@ class RunRecord:
     def method(self) -> str:
         return self.spec.method
 
-    @property
-    def seed(self) -> int:
-        return self.spec.seed
-
-    @property
-    def precision(self) -> str:
-        return self.train.precision
-
     def with_spec(self, **changes: Any) -> RunRecord:
         """The record with its spec's ``changes`` (another seed, episodes, opponent sha256)."""
         return replace(self, spec=self.spec.replace(**changes))

@@ -228,13 +228,16 @@ class RunDir:
     def read_record(self) -> RunRecord:
         """The run's record, from its config.toml, with its provenance; RunDirError where there is no config,
         DamagedFileError where it is not a run's resolved config or its provenance.toml does not read."""
+        return replace(self._config_record(), provenance=self.read_provenance())
+
+    def _config_record(self) -> RunRecord:
+        """The record of config.toml alone, for a reader that needs no provenance (an actor to play)."""
         if not self.config_path.is_file():
             raise RunDirError(f"{self.path}: not a train-ego run directory (no {CONFIG_FILE})")
         try:
-            record = RunRecord.from_dict(self.read_config(), str(self.config_path))
+            return RunRecord.from_dict(self.read_config(), str(self.config_path))
         except ConfigError as err:
             raise DamagedFileError(str(err)) from None
-        return replace(record, provenance=self.read_provenance())
 
     def read_provenance(self) -> tuple[Segment, ...]:
         """Where and how the run trained, a segment per start or resume, oldest first; none where it has no
@@ -322,7 +325,7 @@ class RunDir:
         """The run's trained actor: a finished run's ``actor.pt``, else its checkpoint's (where training
         stands), with the arena of its ``config.toml``. RunDirError for a directory that has neither
         file or no config, DamagedFileError for a file that does not read."""
-        record = self.read_record()
+        record = self._config_record()   # a damaged provenance.toml does not keep an actor from playing
         layout: Any   # as read from the file: checked by building the network
         weights: Any
         episodes: Any
