@@ -31,6 +31,7 @@ from duel2d.physics import DuelConfig
 from study import stats
 from study.report.window import run_length
 from study.studydir import (
+    RunData,
     Study,
     StudyError,
     check_comparable,
@@ -67,6 +68,13 @@ def _arena(changes: dict[str, Any] | None) -> dict[str, Any]:
     return {**default, **(changes or {})}
 
 
+def run_config_differences(a: RunData, b: RunData) -> list[tuple[str, Any, Any]]:
+    """(``table.key``, value in a, value in b) of every key of two runs' config.toml that differs,
+    besides the ones that differ by design (OWN_KEYS); the arena compared whole."""
+    config_a, config_b = ({**run.config, "env": _arena(run.config.get("env"))} for run in (a, b))
+    return [(key, va, vb) for key, va, vb in _differences(config_a, config_b) if key not in OWN_KEYS]
+
+
 def _precision(study: Study) -> list[str]:
     found = {r.config["precision"] for g in study.groups for r in study.finished(g).values()
              if isinstance(r.config.get("precision"), str)}
@@ -101,11 +109,8 @@ def mismatches(first: Study, second: Study, episodes: int | None) -> list[str]:
     for group in [g for g in first.groups if g in second.groups]:
         runs_a, runs_b = first.finished(group), second.finished(group)
         for seed in sorted(set(runs_a) & set(runs_b)):
-            config_a, config_b = ({**run.config, "env": _arena(run.config.get("env"))}
-                                  for run in (runs_a[seed], runs_b[seed]))
-            for key, va, vb in _differences(config_a, config_b):
-                if key not in OWN_KEYS:
-                    config.setdefault(f"config.toml {key}", (va, vb))
+            for key, va, vb in run_config_differences(runs_a[seed], runs_b[seed]):
+                config.setdefault(f"config.toml {key}", (va, vb))
     found += [f"{key} (A {va!r}, B {vb!r})" for key, (va, vb) in config.items()]
     return found
 
@@ -139,7 +144,7 @@ def compare(a: str, b: str, episodes: int | None = None, allow_mismatch: bool = 
             vb = [float(measure(_upto(runs_b[s].columns, column, episodes))) for s in seeds]
             pooled[name][0].extend(va)
             pooled[name][1].extend(vb)
-            lines.append(f"| `{group}` | {name} | " + _cells(va, vb) + " |")
+            lines.append(f"| `{group}` | {name} | " + paired_cells(va, vb) + " |")
     pairs = len(pooled[MEASURES[0][0]][0])
     if pairs:
         tests = {name: stats.paired_test(vb, va) for name, (va, vb) in pooled.items()}
@@ -150,11 +155,11 @@ def compare(a: str, b: str, episodes: int | None = None, allow_mismatch: bool = 
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for name, (va, vb) in pooled.items():
             holm = "n/a" if np.isnan(adjusted[name]) else f"{adjusted[name]:.4g}"
-            lines.append(f"| {name} | " + _cells(va, vb) + f" | {holm} |")
+            lines.append(f"| {name} | " + paired_cells(va, vb) + f" | {holm} |")
     return "\n".join(lines)
 
 
-def _cells(va: list[float], vb: list[float]) -> str:
+def paired_cells(va: list[float], vb: list[float]) -> str:
     """pairs | mean A | mean B | mean difference | p | d_z | 95% CI, of paired values (B - A)."""
     test = stats.paired_test(vb, va)
     p = f"{test.p_value:.4g}" if test.reason is None else f"n/a ({test.reason})"

@@ -27,7 +27,13 @@ def build_parser() -> argparse.ArgumentParser:
     from study.cli.ego import add_train_ego_parser
     from study.cli.league import add_mix_parser, add_play_parser, add_tournament_parser, add_train_opponent_parser
     from study.cli.report import add_gifs_parser, add_report_parser
-    from study.cli.study import add_compare_parser, add_crossplay_parser, add_quickstart_parser, add_sweep_parser
+    from study.cli.study import (
+        add_compare_parser,
+        add_crossplay_parser,
+        add_paired_parser,
+        add_quickstart_parser,
+        add_sweep_parser,
+    )
 
     parser = argparse.ArgumentParser(prog=PROG, description=(__doc__ or "").split("\n\n")[0])
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -41,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_report_parser(subparsers)
     add_gifs_parser(subparsers)
     add_compare_parser(subparsers)
+    add_paired_parser(subparsers)
     add_crossplay_parser(subparsers)
     return parser
 

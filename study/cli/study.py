@@ -1,5 +1,5 @@
-"""The study's subcommands: ``sweep`` (study.sweep), ``compare`` (study.compare), ``crossplay``
-(study.crossplay) and ``quickstart`` (study.quickstart)."""
+"""The study's subcommands: ``sweep`` (study.sweep), ``compare`` (study.compare), ``paired``
+(study.paired), ``crossplay`` (study.crossplay) and ``quickstart`` (study.quickstart)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from agents.config import TrainConfig
 from agents.methods import METHODS, RunSpec
 from agents.vbrs import VBRSConfig
 from duel2d.scripted import SCRIPTED
-from study import compare, crossplay, quickstart, sweep
+from study import compare, crossplay, paired, quickstart, stats, sweep
 from study.cli.options import config_option, count, names, parse_seeds, seed_option
 from study.grid import BETA_PREFIX, PRESETS, make_grid
 from study.report import crossplay as report_crossplay
@@ -99,6 +99,26 @@ def add_compare_parser(subparsers) -> None:
 
 def run_compare(args: argparse.Namespace) -> int:
     print(compare.compare(args.a, args.b, args.episodes, args.allow_mismatch))
+    return 0
+
+
+def add_paired_parser(subparsers) -> None:
+    parser = subparsers.add_parser("paired", help="one seed-paired test of two groups over several studies of one grid",
+                                   description=(paired.__doc__ or "").split("\n\n")[0])
+    parser.add_argument("studies", nargs="+", metavar="STUDY", help="study directories of one grid")
+    parser.add_argument("--method", required=True, help="the group tested, e.g. vbrs")
+    parser.add_argument("--baseline", required=True, help="the group it is set against, e.g. ppo-rerun")
+    parser.add_argument("--last", type=count(1), default=stats.FINAL_POINTS,
+                        help=f"evaluation points averaged into a run's final win rate (default {stats.FINAL_POINTS})")
+    parser.add_argument("--out", default=None, metavar="FILE", help="also write the markdown to FILE")
+    parser.set_defaults(handler=run_paired)
+
+
+def run_paired(args: argparse.Namespace) -> int:
+    text = paired.paired(args.studies, args.method, args.baseline, args.last)
+    if args.out is not None:
+        Path(args.out).write_text(text)
+    print(text, end="")
     return 0
 
 

@@ -242,7 +242,7 @@ def render_machines(study: Study) -> list[str]:
                     commit = f"unknown (published in {entry.published_in[:12]})"
                 commits.add(commit)
                 sizes.add(str(entry.cohort_size))
-        rows += [f"| `{group}` | {_seed_list(sorted(seeds))} | {where} | {', '.join(sorted(commits))} | "
+        rows += [f"| `{group}` | {seed_list(sorted(seeds))} | {where} | {', '.join(sorted(commits))} | "
                  f"{', '.join(sorted(sizes, key=lambda size: (len(size), size)))} |"
                  for where, (seeds, commits, sizes) in seen.items()]
     if not rows:
@@ -254,7 +254,7 @@ def render_machines(study: Study) -> list[str]:
                 "recorded. A run retrains bit for bit only on the CPU kind, torch and bf16 path that made it."]
 
 
-def _seed_list(seeds: list[int]) -> str:
+def seed_list(seeds: list[int]) -> str:
     """0-9, 12, 14-15: runs of consecutive seeds as ranges."""
     parts: list[str] = []
     for seed in seeds:

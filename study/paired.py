@@ -1,0 +1,105 @@
+"""``duel2d-league paired STUDY... --method M --baseline B``: one seed-paired test of two groups whose
+seeds are spread over several studies of one grid.
+
+A study that grows past its registered seeds keeps its tables as registered and trains the extra
+seeds into a study directory of their own (results/hard's primary test: seeds 0-9 of `vbrs` and
+`ppo-rerun` in results/hard, seeds 10-29 in results/hard-primary). This pools the finished runs of
+the two groups over the studies, pairs them by seed, and gives the two-sided Wilcoxon signed-rank
+test of the differences (method - baseline) of final win rate (the mean of the last 10 evaluation
+points, docs/model.md §4), Cohen's d_z and the 95% t interval of the mean difference; then the same
+by machine (the CPU kind and bf16 path of both runs' provenance.toml), since a run retrains bit for
+bit only where it trained; and each seed's pair.
+
+Refused, as by ``compare``: a damaged run, studies of two grids (opponent, episodes, precision,
+hyperparameters, arena), a run of a group whose config.toml differs from the group's other runs'
+(besides its seed), and a seed of a group found in two studies.
+"""
+
+from __future__ import annotations
+
+from study import stats
+from study.compare import mismatches, paired_cells, run_config_differences
+from study.report.tables import machine, seed_list
+from study.studydir import RunData, StudyError, check_comparable, load_study, refuse_damage
+from study.text import plural
+
+MIXED = "(the two runs trained on different machines, or one across machines)"
+
+
+def machine_of(run: RunData) -> str:
+    """The CPU kind and bf16 path a run trained on: one phrase, or several joined where it resumed elsewhere."""
+    kinds = dict.fromkeys(" | ".join(machine(entry).split(" | ")[:2]) for entry in run.provenance)
+    return "; ".join(kinds) or "unknown"
+
+
+def pooled_runs(roots: list[str], groups: tuple[str, ...], last: int) -> dict[str, dict[int, tuple[str, RunData]]]:
+    """Group -> seed -> (its study, its finished run), over every study; StudyError as the module says."""
+    studies = [load_study(root) for root in roots]
+    for study in studies:
+        refuse_damage(study, "nothing tested", "repair or delete them")
+        check_comparable(study)
+    for root, study in zip(roots[1:], studies[1:]):
+        found = mismatches(studies[0], study, None)
+        if found:
+            raise StudyError(f"{roots[0]} and {root} are not studies of the same grid: they differ in "
+                             + "; ".join(found))
+    pooled: dict[str, dict[int, tuple[str, RunData]]] = {group: {} for group in groups}
+    for root, study in zip(roots, studies):
+        for group in groups:
+            for seed, run in study.finished(group).items():
+                if seed in pooled[group]:
+                    raise StudyError(f"`{group}` seed {seed} is in both {pooled[group][seed][0]} and {root}: "
+                                     "a seed pairs once")
+                if run.episodes.size < last:
+                    raise StudyError(f"{run.path}: {run.episodes.size} evaluation points, fewer than the "
+                                     f"{last} a final win rate averages")
+                pooled[group][seed] = (root, run)
+    for group, runs in pooled.items():
+        if not runs:
+            raise StudyError(f"`{group}`: no finished run in " + ", ".join(roots))
+        _, reference = next(iter(runs.values()))
+        for _, run in runs.values():
+            differences = run_config_differences(reference, run)
+            if differences:
+                raise StudyError(f"{run.path} and {reference.path}, two runs of `{group}`, differ in "
+                                 + "; ".join(f"{key} ({a!r}, {b!r})" for key, a, b in differences))
+    return pooled
+
+
+def paired(roots: list[str], method: str, baseline: str, last: int = stats.FINAL_POINTS) -> str:
+    """The markdown of the test (module docstring) of ``method`` against ``baseline`` over ``roots``."""
+    if method == baseline:
+        raise StudyError(f"--method and --baseline are both `{method}`")
+    pooled = pooled_runs(roots, (method, baseline), last)
+    seeds = sorted(set(pooled[method]) & set(pooled[baseline]))
+    if len(seeds) < 2:
+        raise StudyError(f"{plural(len(seeds), 'seed')} of `{method}` and `{baseline}` paired: a test needs 2")
+    final = {group: {s: stats.final_value(run.columns["win_rate"], last) for s, (_, run) in runs.items()}
+             for group, runs in pooled.items()}
+    head = f"| pairs | mean `{baseline}` | mean `{method}` | mean difference | Wilcoxon p | d_z | 95% t interval |"
+    rule = "| --- | --- | --- | --- | --- | --- | --- |"
+    where = {root: seed_list([s for s in seeds if pooled[method][s][0] == root]) or "none" for root in roots}
+    lines = [f"# `{method}` against `{baseline}`, paired by seed", "",
+             "Studies: " + "; ".join(f"`{root}` (seeds {listed})" for root, listed in where.items()) + ".",
+             f"Final win rate: the mean of a run's last {last} evaluation points. Difference `{method}` - "
+             f"`{baseline}`; two-sided Wilcoxon signed-rank test, one test.", "", head, rule,
+             "| " + paired_cells([final[baseline][s] for s in seeds], [final[method][s] for s in seeds]) + " |"]
+    unpaired = {group: sorted(set(final[group]) - set(seeds)) for group in (method, baseline)}
+    lines += [f"\nUnpaired, left out: `{group}` seeds {seed_list(left)}." for group, left in unpaired.items() if left]
+    by_machine: dict[str, list[int]] = {}
+    for seed in seeds:
+        kinds = {machine_of(pooled[group][seed][1]) for group in (method, baseline)}
+        by_machine.setdefault(kinds.pop() if len(kinds) == 1 else MIXED, []).append(seed)
+    lines += ["", "## By machine", "", "| CPU of both runs | bf16 path | seeds | " + head[2:],
+              "| --- | --- | --- " + rule]
+    for kind, group_seeds in by_machine.items():
+        cpu, _, path = kind.partition(" | ")
+        cells = (paired_cells([final[baseline][s] for s in group_seeds], [final[method][s] for s in group_seeds])
+                 if len(group_seeds) > 1 else f"1 | {final[baseline][group_seeds[0]]:.3f} | "
+                 f"{final[method][group_seeds[0]]:.3f} | - | - | - | -")
+        lines.append(f"| {cpu} | {path or '-'} | {seed_list(group_seeds)} | {cells} |")
+    lines += ["", "## Per seed", "", f"| seed | study | `{baseline}` | `{method}` | difference |",
+              "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {s} | `{pooled[method][s][0]}` | {final[baseline][s]:.3f} | {final[method][s]:.3f} | "
+              f"{final[method][s] - final[baseline][s]:+.3f} |" for s in seeds]
+    return "\n".join(lines) + "\n"
