@@ -33,7 +33,9 @@ from league.policy import load_opponent, load_policy
 from study import stats
 from study.crossplay import CSV_FILE, field_rates, read_played
 from study.report import write_report
+from study.report.speed import speed_measures
 from study.report.tables import BASELINE, final_rates
+from study.report.window import early_window
 from study.studydir import Study, load_study
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -517,6 +519,63 @@ def test_the_hard_study_page_prose_is_its_reports_and_data():
     wall = by_method(table(section(report, "## Wall time"), "method"))
     for time, method in claims(r"(\d+:\d\d:\d\d) for `([^`]+)`", text):
         assert time == wall[method]["wall time of its slowest run"], method
+
+
+CLAIMS_HEADING = "## The paper's claims at 10 seeds"   # docs/studies/hard.md: a test per claim
+REPORT_FAMILIES = {"Table 3": ("## Table 3:", BASELINE), "Table 3b": ("## Table 3b", "vbrs"),
+                   "Table 4": ("## Table 4", BASELINE), "Table 5": ("## Table 5", BASELINE)}
+
+
+def per_run(root: Path, measure: str) -> dict[str, dict[int, float]]:
+    """Group -> seed -> a run's value of one measure as the claims table names it (the report's definitions)."""
+    if measure == "final win rate":
+        return finals(root)
+    if measure == "final J_hat":
+        return finals(root, "j_hat")
+    study = study_data(root)
+    window = early_window(study).width
+    names = {f"mean win rate, first {window:,.0f} episodes": "auc_first", "mean win rate, whole run": "auc_all",
+             "episodes to a win rate of 0.95": "to_0.95"}
+    return speed_measures(study, window)[names[measure]]
+
+
+def test_the_hard_study_claims_table_is_its_runs():
+    """Each row of the claims table: the seed-paired difference of its measure with its 95% t interval and
+    the raw Wilcoxon p, computed again from the runs; the Holm p of a report row is that table's, whose
+    baseline is the row's; a row outside the report sets no group against a report table's baseline."""
+    rows = table(page_section(CLAIMS_HEADING), "claim")
+    assert len(rows) >= 10
+    for row in rows:
+        a, b, where = matched(r"`([^`]+)` - `([^`]+)`(, the paper study)?$", row["comparison"])
+        root = RESULTS / "paper" if where else HARD
+        values = per_run(root, row["measure"])
+        difference, low, high = matched(rf"{INTERVAL}$", row["difference [95% t]"])
+        assert_all_read((difference, low, high), paired(values[a], values[b]), row["claim"])
+        seeds = sorted(values[b])
+        test = stats.paired_test([values[a][s] for s in seeds], [values[b][s] for s in seeds])
+        assert_reads(row["p"], test.p_value, (row["claim"], "p"))
+        if row["p (Holm)"] == "not in the report":
+            assert b not in (BASELINE, "vbrs"), row["claim"]
+            continue
+        holm, family = matched(rf"({NUMBER}) \((?:its )?(Table \w+)\)$", row["p (Holm)"])
+        heading, baseline = REPORT_FAMILIES[family]
+        assert b == baseline, row["claim"]
+        report_rows = table(section(sections((root / "REPORT.md").read_text()), heading), "method")
+        [reported] = [r for r in report_rows if named(r["method"]) == a
+                      and r.get("measure", row["measure"]) == row["measure"]]
+        assert_reads(holm, float(reported["p (Holm)"]), (row["claim"], "Holm p"))
+
+
+def test_the_hard_study_claims_name_the_schedules_the_report_measured():
+    """The claims' mean c_k over the run of each dynamic group: the report's table of the schedule."""
+    text = flat(page_section(CLAIMS_HEADING))
+    schedule = by_method(table(section(hard_report(), "## The dynamic schedule"), "method"))
+    [(plain, l0_1, l0_03)] = claims(rf"its mean over the run is ({NUMBER}) for `vbrs`, ({NUMBER}) with L_0 = 0.1 "
+                                    rf"and ({NUMBER}) with L_0 = 0.03", text)
+    [(ramp,)] = claims(rf"Starting beta at beta_max \(c_k averaging ({NUMBER})\)", text)
+    quoted = {"vbrs": plain, "vbrs-l0=0.1": l0_1, "vbrs-l0=0.03": l0_03, "vbrs-beta0=beta_max": ramp}
+    for group, claimed in quoted.items():
+        assert claimed == schedule[group]["mean c_k, whole run"], group
 
 
 def test_the_pages_quote_the_hard_ppo_group_as_published():
