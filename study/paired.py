@@ -79,7 +79,9 @@ def paired(roots: list[str], method: str, baseline: str, last: int = stats.FINAL
     head = f"| pairs | mean `{baseline}` | mean `{method}` | mean difference | Wilcoxon p | d_z | 95% t interval |"
     rule = "| --- | --- | --- | --- | --- | --- | --- |"
     where = {root: seed_list([s for s in seeds if pooled[method][s][0] == root]) or "none" for root in roots}
-    lines = [f"# `{method}` against `{baseline}`, paired by seed", "",
+    command = " ".join(["duel2d-league paired", *roots, "--method", method, "--baseline", baseline]
+                       + ([] if last == stats.FINAL_POINTS else ["--last", str(last)]))
+    lines = [f"# `{method}` against `{baseline}`, paired by seed", "", f"Written by `{command}`.",
              "Studies: " + "; ".join(f"`{root}` (seeds {listed})" for root, listed in where.items()) + ".",
              f"Final win rate: the mean of a run's last {last} evaluation points. Difference `{method}` - "
              f"`{baseline}`; two-sided Wilcoxon signed-rank test, one test.", "", head, rule,

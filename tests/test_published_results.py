@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import functools
 import itertools
@@ -178,6 +179,29 @@ def test_a_published_comparison_is_what_compare_writes_of_the_studies_it_names(p
     written = compare(a, b, episodes=int(episodes.replace(",", "")) if episodes else None,
                       allow_mismatch=committed.startswith("Mismatches allowed"))
     assert written + "\n" == committed
+
+
+PAIRED_TESTS = sorted(RESULTS.glob("**/PRIMARY.md"))
+
+
+def test_the_hard_study_has_its_primary_test():
+    assert RESULTS / "hard-primary" / "PRIMARY.md" in PAIRED_TESTS
+
+
+@pytest.mark.parametrize("path", PAIRED_TESTS, ids=[str(p.relative_to(RESULTS)) for p in PAIRED_TESTS])
+def test_a_published_paired_test_is_what_paired_writes_of_the_studies_it_names(path, monkeypatch):
+    """PRIMARY.md is ``duel2d-league paired`` of the studies and groups it names, written again from their
+    committed CSVs."""
+    from study.cli.study import add_paired_parser
+    from study.paired import paired as paired_test
+
+    committed = path.read_text()
+    [(command,)] = claims(r"Written by `duel2d-league paired ([^`]+)`\.", committed)
+    parser = argparse.ArgumentParser()
+    add_paired_parser(parser.add_subparsers())
+    args = parser.parse_args(["paired", *command.split()])
+    monkeypatch.chdir(ROOT)   # the studies are named from the repository's root
+    assert paired_test(args.studies, args.method, args.baseline, args.last) == committed
 
 
 CROSSPLAYS = sorted(RESULTS.glob("**/crossplay/CROSSPLAY.md"))
