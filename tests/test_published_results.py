@@ -664,6 +664,45 @@ def test_the_hard_study_page_tournament_is_its_payoff_and_ratings():
     plays("strong/b_01", "b_02", won, lost)
 
 
+METAGAME = OPPONENTS / "mixture" / "metagame.csv"   # every best response against each B, 200 games a row
+META_ROWS = ("uniform/b_02", "strong/b_01")          # the Bs, as rows (their best responses) and as columns
+
+
+def test_the_meta_game_is_its_plays_and_its_minimax_mixture():
+    """The hard study page's meta-game: each entry the pooled win rate of 10 committed best responses x 200
+    games against a B (metagame.csv), and the columns' minimax mixture and value by linear programming."""
+    from scipy.optimize import linprog
+
+    with METAGAME.open() as fh:
+        rows = list(csv.DictReader(fh))
+    entries = np.zeros((2, 2))
+    for i, responses in enumerate(META_ROWS):
+        for j, column in enumerate(META_ROWS):
+            opponent = str((OPPONENTS / f"{column}.pt").relative_to(ROOT))
+            cell = [r for r in rows if r["responses_to"] == responses and r["opponent"] == opponent]
+            assert len({r["actor"] for r in cell}) == len(cell) == 10, (responses, column)
+            assert all((ROOT / r["actor"] / "actor.pt").is_file() for r in cell)
+            assert all(int(r["games"]) == 200 == sum(int(r[k]) for k in ("wins", "losses", "draws")) for r in cell)
+            entries[i, j] = sum(int(r["wins"]) for r in cell) / sum(int(r["games"]) for r in cell)
+    text = flat(page_section(HARDENED_HEADING)).split("- **The meta-game, played again", 1)[1].split(" - **")[0]
+    [claimed] = claims(rf"The meta-game is now ({NUMBER}), ({NUMBER}) / ({NUMBER}), ({NUMBER})", text)
+    assert_all_read(claimed, entries.ravel(), "meta-game entries")
+    solved = linprog([0, 0, 1], A_ub=np.hstack([entries, -np.ones((2, 1))]), b_ub=np.zeros(2),
+                     A_eq=[[1, 1, 0]], b_eq=[1], bounds=[(0, 1), (0, 1), (None, None)])
+    [mixture] = claims(rf"minimax mixture for the columns is ({NUMBER}) / ({NUMBER}) with value ({NUMBER})", text)
+    assert_all_read(mixture, solved.x, "minimax mixture and value")
+    stopped, rerun = (OPPONENTS / "judge" / name for name in ("gate-strong-b01-stopped", "gate-strong-b01-rerun"))
+    [(upto, win_rerun, win_stopped, *difference)] = claims(
+        rf"Up to episode ([\d,]+) \(where the shortest stopped run ends\) they win ({NUMBER}) against ({NUMBER}) for "
+        rf"the stopped runs, seed-paired {INTERVAL}", text)
+    upto_episode = int(upto.replace(",", ""))
+    assert upto_episode == min(int(run.episodes[-1]) for run in study_data(stopped).runs[BASELINE].values())
+    early = [{seed: stats.final_value(run.columns["win_rate"][run.episodes <= upto_episode])
+              for seed, run in study_data(root).runs[BASELINE].items()} for root in (rerun, stopped)]
+    assert_all_read((win_rerun, win_stopped, *difference), (mean(early[0]), mean(early[1]), *paired(*early)),
+                    "the rerun best responses against the stopped ones")
+
+
 JUDGED_EPISODES = 8000   # the hard study page's judges: fresh PPO over 8,000 episodes against each B
 
 
