@@ -19,17 +19,17 @@ from __future__ import annotations
 
 from study import stats
 from study.compare import mismatches, paired_cells, run_config_differences
-from study.report.tables import machine, seed_list
+from study.report.tables import cpu, seed_list
 from study.studydir import RunData, StudyError, check_comparable, load_study, refuse_damage
 from study.text import plural
 
-MIXED = "(the two runs trained on different machines, or one across machines)"
+MIXED = ("(the two runs trained on different machines, or one across machines)", "-")
 
 
-def machine_of(run: RunData) -> str:
-    """The CPU kind and bf16 path a run trained on: one phrase, or several joined where it resumed elsewhere."""
-    kinds = dict.fromkeys(" | ".join(machine(entry).split(" | ")[:2]) for entry in run.provenance)
-    return "; ".join(kinds) or "unknown"
+def machine_of(run: RunData) -> tuple[str, str]:
+    """The CPU kind and bf16 path a run trained on, each joined over its segments where it resumed elsewhere."""
+    kinds = dict.fromkeys((cpu(entry), entry.bf16_path) for entry in run.provenance)
+    return "; ".join(kind[0] for kind in kinds) or "unknown", "; ".join(kind[1] for kind in kinds) or "-"
 
 
 def pooled_runs(roots: list[str], groups: tuple[str, ...], last: int) -> dict[str, dict[int, tuple[str, RunData]]]:
@@ -88,18 +88,15 @@ def paired(roots: list[str], method: str, baseline: str, last: int = stats.FINAL
              "| " + paired_cells([final[baseline][s] for s in seeds], [final[method][s] for s in seeds]) + " |"]
     unpaired = {group: sorted(set(final[group]) - set(seeds)) for group in (method, baseline)}
     lines += [f"\nUnpaired, left out: `{group}` seeds {seed_list(left)}." for group, left in unpaired.items() if left]
-    by_machine: dict[str, list[int]] = {}
+    by_machine: dict[tuple[str, str], list[int]] = {}
     for seed in seeds:
         kinds = {machine_of(pooled[group][seed][1]) for group in (method, baseline)}
         by_machine.setdefault(kinds.pop() if len(kinds) == 1 else MIXED, []).append(seed)
     lines += ["", "## By machine", "", "| CPU of both runs | bf16 path | seeds | " + head[2:],
               "| --- | --- | --- " + rule]
-    for kind, group_seeds in by_machine.items():
-        cpu, _, path = kind.partition(" | ")
-        cells = (paired_cells([final[baseline][s] for s in group_seeds], [final[method][s] for s in group_seeds])
-                 if len(group_seeds) > 1 else f"1 | {final[baseline][group_seeds[0]]:.3f} | "
-                 f"{final[method][group_seeds[0]]:.3f} | - | - | - | -")
-        lines.append(f"| {cpu} | {path or '-'} | {seed_list(group_seeds)} | {cells} |")
+    for (cpu_kind, path), group_seeds in by_machine.items():
+        cells = paired_cells([final[baseline][s] for s in group_seeds], [final[method][s] for s in group_seeds])
+        lines.append(f"| {cpu_kind} | {path} | {seed_list(group_seeds)} | {cells} |")
     lines += ["", "## Per seed", "", f"| seed | study | `{baseline}` | `{method}` | difference |",
               "| --- | --- | --- | --- | --- |"]
     lines += [f"| {s} | `{pooled[method][s][0]}` | {final[baseline][s]:.3f} | {final[method][s]:.3f} | "

@@ -218,13 +218,17 @@ def render_wall_time(study: Study) -> list[str]:
     return out
 
 
+def cpu(entry: Segment) -> str:
+    """A provenance segment's CPU in words: its name (family, model; flags)."""
+    if entry.cpu == UNKNOWN:
+        return entry.cpu
+    return (f"{entry.cpu} (family {entry.cpu_family or '?'}, model {entry.cpu_model or '?'}; "
+            f"{' '.join(entry.cpu_flags or ()) or 'none of amx_tile, avx512_bf16, avx2'})")
+
+
 def machine(entry: Segment) -> str:
     """A provenance segment's machine in words: CPU (family, model; flags), bf16 path, torch, numpy."""
-    name = entry.cpu
-    if name != UNKNOWN:
-        name += (f" (family {entry.cpu_family or '?'}, model {entry.cpu_model or '?'}; "
-                 f"{' '.join(entry.cpu_flags or ()) or 'none of amx_tile, avx512_bf16, avx2'})")
-    return f"{name} | {entry.bf16_path} | {entry.torch} | {entry.numpy}"
+    return f"{cpu(entry)} | {entry.bf16_path} | {entry.torch} | {entry.numpy}"
 
 
 def render_machines(study: Study) -> list[str]:
