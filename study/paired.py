@@ -8,7 +8,7 @@ the two groups over the studies, pairs them by seed, and gives the two-sided Wil
 test of the differences (method - baseline) of final win rate (the mean of the last 10 evaluation
 points, docs/model.md §4), Cohen's d_z and the 95% t interval of the mean difference; then the same
 by machine (the CPU kind and bf16 path of both runs' provenance.toml), since a run retrains bit for
-bit only where it trained; and each seed's pair.
+bit only where it trained; and each seed's pair. ``--plot FILE`` draws the pairs and their differences.
 
 Refused, as by ``compare``: a damaged run, studies of two grids (opponent, episodes, precision,
 hyperparameters, arena), a run of a group whose config.toml differs from the group's other runs'
@@ -16,6 +16,11 @@ hyperparameters, arena), a run of a group whose config.toml differs from the gro
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
 
 from study import stats
 from study.compare import mismatches, paired_cells, run_config_differences
@@ -66,8 +71,24 @@ def pooled_runs(roots: list[str], groups: tuple[str, ...], last: int) -> dict[st
     return pooled
 
 
-def paired(roots: list[str], method: str, baseline: str, last: int = stats.FINAL_POINTS) -> str:
-    """The markdown of the test (module docstring) of ``method`` against ``baseline`` over ``roots``."""
+@dataclass(frozen=True)
+class PairedRuns:
+    """Two groups' finished runs pooled over ``roots`` and paired by seed."""
+
+    roots: list[str]
+    method: str
+    baseline: str
+    last: int
+    pooled: dict[str, dict[int, tuple[str, RunData]]]
+    seeds: list[int]                       # the seeds both groups have
+    final: dict[str, dict[int, float]]     # group -> seed -> final win rate
+
+    def values(self, group: str, seeds: list[int] | None = None) -> list[float]:
+        return [self.final[group][s] for s in (self.seeds if seeds is None else seeds)]
+
+
+def pair_runs(roots: list[str], method: str, baseline: str, last: int = stats.FINAL_POINTS) -> PairedRuns:
+    """The runs of the test (module docstring); StudyError where it cannot be made."""
     if method == baseline:
         raise StudyError(f"--method and --baseline are both `{method}`")
     pooled = pooled_runs(roots, (method, baseline), last)
@@ -76,6 +97,18 @@ def paired(roots: list[str], method: str, baseline: str, last: int = stats.FINAL
         raise StudyError(f"{plural(len(seeds), 'seed')} of `{method}` and `{baseline}` paired: a test needs 2")
     final = {group: {s: stats.final_value(run.columns["win_rate"], last) for s, (_, run) in runs.items()}
              for group, runs in pooled.items()}
+    return PairedRuns(roots, method, baseline, last, pooled, seeds, final)
+
+
+def paired(roots: list[str], method: str, baseline: str, last: int = stats.FINAL_POINTS) -> str:
+    """The markdown of the test (module docstring) of ``method`` against ``baseline`` over ``roots``."""
+    return markdown(pair_runs(roots, method, baseline, last))
+
+
+def markdown(runs: PairedRuns) -> str:
+    """PRIMARY.md's text: the test, the same by machine, each seed's pair."""
+    roots, method, baseline, last, pooled, seeds, final = (runs.roots, runs.method, runs.baseline, runs.last,
+                                                           runs.pooled, runs.seeds, runs.final)
     head = f"| pairs | mean `{baseline}` | mean `{method}` | mean difference | Wilcoxon p | d_z | 95% t interval |"
     rule = "| --- | --- | --- | --- | --- | --- | --- |"
     where = {root: seed_list([s for s in seeds if pooled[method][s][0] == root]) or "none" for root in roots}
@@ -85,7 +118,7 @@ def paired(roots: list[str], method: str, baseline: str, last: int = stats.FINAL
              "Studies: " + "; ".join(f"`{root}` (seeds {listed})" for root, listed in where.items()) + ".",
              f"Final win rate: the mean of a run's last {last} evaluation points. Difference `{method}` - "
              f"`{baseline}`; two-sided Wilcoxon signed-rank test, one test.", "", head, rule,
-             "| " + paired_cells([final[baseline][s] for s in seeds], [final[method][s] for s in seeds]) + " |"]
+             "| " + paired_cells(runs.values(baseline), runs.values(method)) + " |"]
     unpaired = {group: sorted(set(final[group]) - set(seeds)) for group in (method, baseline)}
     lines += [f"\nUnpaired, left out: `{group}` seeds {seed_list(left)}." for group, left in unpaired.items() if left]
     by_machine: dict[tuple[str, str], list[int]] = {}
@@ -95,10 +128,46 @@ def paired(roots: list[str], method: str, baseline: str, last: int = stats.FINAL
     lines += ["", "## By machine", "", "| CPU of both runs | bf16 path | seeds | " + head[2:],
               "| --- | --- | --- " + rule]
     for (cpu_kind, path), group_seeds in by_machine.items():
-        cells = paired_cells([final[baseline][s] for s in group_seeds], [final[method][s] for s in group_seeds])
+        cells = paired_cells(runs.values(baseline, group_seeds), runs.values(method, group_seeds))
         lines.append(f"| {cpu_kind} | {path} | {seed_list(group_seeds)} | {cells} |")
     lines += ["", "## Per seed", "", f"| seed | study | `{baseline}` | `{method}` | difference |",
               "| --- | --- | --- | --- | --- |"]
     lines += [f"| {s} | `{pooled[method][s][0]}` | {final[baseline][s]:.3f} | {final[method][s]:.3f} | "
               f"{final[method][s] - final[baseline][s]:+.3f} |" for s in seeds]
     return "\n".join(lines) + "\n"
+
+
+def draw_paired(runs: PairedRuns, path: str | Path) -> None:
+    """A PNG of the test: each seed's two final win rates joined by a line (left), and the differences with
+    their mean and 95% t interval (right)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    base, tested = np.array(runs.values(runs.baseline)), np.array(runs.values(runs.method))
+    differences = tested - base
+    test = stats.paired_test(tested, base)
+    low, high = stats.t_interval(differences)
+    figure = Figure(figsize=(9.0, 4.5), layout="constrained")
+    FigureCanvasAgg(figure)
+    pairs, spread = figure.subplots(1, 2, width_ratios=(1.2, 1.0))
+    colours = np.where(differences > 0, "tab:green", np.where(differences < 0, "tab:red", "0.5"))
+    for b, t, colour in zip(base, tested, colours):
+        pairs.plot([0, 1], [b, t], color=colour, alpha=0.6, marker="o", markersize=3)
+    pairs.plot([0, 1], [base.mean(), tested.mean()], color="black", marker="D", linewidth=2.5, label="mean")
+    pairs.set_xticks([0, 1], [runs.baseline, runs.method])
+    pairs.set_xlim(-0.3, 1.3)
+    pairs.set_ylabel(f"final win rate (mean of the last {runs.last} evaluations)")
+    pairs.set_title("each seed's two runs")
+    pairs.legend(loc="lower left")
+    jitter = np.linspace(-0.15, 0.15, differences.size)[np.argsort(np.argsort(differences))]
+    spread.axhline(0.0, color="0.5", linewidth=1)
+    spread.scatter(jitter, differences, c=list(colours), s=18, alpha=0.8)
+    spread.errorbar([0.4], [differences.mean()], yerr=[[differences.mean() - low], [high - differences.mean()]],
+                    fmt="D", color="black", capsize=6, label="mean, 95% t interval")
+    spread.set_xticks([])
+    spread.set_xlim(-0.3, 0.6)
+    spread.set_ylabel(f"{runs.method} - {runs.baseline}, same seed")
+    spread.set_title(f"{differences.mean():+.3f} [{low:+.3f}, {high:+.3f}], Wilcoxon p {test.p_value:.2g}")
+    spread.legend(loc="lower center")
+    figure.suptitle(f"{runs.method} against {runs.baseline}: {plural(len(runs.seeds), 'seed pair')}")
+    figure.savefig(path, dpi=110)

@@ -69,6 +69,18 @@ def test_pairs_are_split_by_the_machine_both_runs_trained_on(tmp_path, capsys):
     assert "| 8-9 | 2 |" in rows["8-9"] and "Platinum 8480+" in rows["8-9"]
 
 
+def test_the_plot_is_a_png_of_the_pairs(tmp_path, capsys):
+    import matplotlib.image
+
+    a, b = two_studies(tmp_path)
+    plot = tmp_path / "primary.png"
+    assert main(["paired", str(a), str(b), "--method", "vbrs", "--baseline", "ppo", "--plot", str(plot)]) == 0
+    image = matplotlib.image.imread(plot)
+    assert image.shape[:2] == (495, 990)                        # 9 x 4.5 inches at 110 dpi
+    assert (image[..., :3] < 0.5).any() and (image[..., :3] > 0.9).any()   # drawn on, not blank
+    assert result_row(capsys.readouterr().out)[0] == "10"       # the markdown is written all the same
+
+
 def test_unpaired_seeds_are_named_and_left_out(tmp_path, capsys):
     a, b = two_studies(tmp_path)
     write_run(b, "vbrs", 12, 0.5)

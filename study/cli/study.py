@@ -111,11 +111,16 @@ def add_paired_parser(subparsers) -> None:
     parser.add_argument("--last", type=count(1), default=stats.FINAL_POINTS,
                         help=f"evaluation points averaged into a run's final win rate (default {stats.FINAL_POINTS})")
     parser.add_argument("--out", default=None, metavar="FILE", help="also write the markdown to FILE")
+    parser.add_argument("--plot", default=None, metavar="FILE",
+                        help="also draw the pairs and their differences into FILE (a PNG)")
     parser.set_defaults(handler=run_paired)
 
 
 def run_paired(args: argparse.Namespace) -> int:
-    text = paired.paired(args.studies, args.method, args.baseline, args.last)
+    runs = paired.pair_runs(args.studies, args.method, args.baseline, args.last)
+    text = paired.markdown(runs)
+    if args.plot is not None:
+        paired.draw_paired(runs, args.plot)
     if args.out is not None:
         Path(args.out).write_text(text)
     print(text, end="")
