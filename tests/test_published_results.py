@@ -247,6 +247,7 @@ def test_a_published_crossplay_is_its_csv_and_the_command_it_names(path, tmp_pat
 
 HARDENING = sorted(p.parent for p in OPPONENTS.glob("*/rounds.csv"))
 RATES = ("win_rate", "loss_rate", "draw_rate")
+CONTROL = "ppo-rerun"   # docs/model.md §4.1's fourth amendment: ppo trained again, the null check of the procedure
 PARTNERS = ("start", "stationary", "bouncing")   # league.harden_table.PARTNERS
 
 
@@ -420,7 +421,8 @@ def test_a_study_names_its_opponent_by_the_weights_it_trained_against(study):
 
 # --- the hard study's page (docs/studies/hard.md) -------------------------------------------------
 
-HARD_HEADING = "## The results so far"          # docs/studies/hard.md: the study's groups as they come in
+HARD_HEADING = "## The groups"                  # docs/studies/hard.md: the study's groups and how they trained
+CROSSPLAY_HEADING = "## Cross-play"             # docs/studies/hard.md: the groups against the field
 HARDENED_HEADING = "## The hardened opponent"   # docs/studies/hard.md: its opponent's rounds, judges, tournament
 
 
@@ -480,7 +482,7 @@ def method_bullets(text: str) -> dict[str, str]:
     """A page section's bullets that open with a method's name in bold (``**PBRS ...**``), by method."""
     found = {}
     for bullet in flat(text).split(" - **")[1:]:
-        method = bullet.split()[0].lower()
+        method = named(bullet.split()[0]).lower()
         if method in study_data(HARD).groups:
             found[method] = bullet
     return found
@@ -489,11 +491,10 @@ def method_bullets(text: str) -> dict[str, str]:
 def test_the_hard_study_page_prose_is_its_reports_and_data():
     """The hard study's bullets: PPO's own final rates; each method's difference to ``ppo`` with the 95% t
     interval of its seed-paired differences (from the runs' eval.csv) and Table 3's p, and the whole-run
-    win rate (Table 4) and draw rate (Table 5) against ``ppo``'s; cross-play's field (the players every
-    run played, those left out) and each method's field rates against ``ppo``'s with their paired
-    interval (from crossplay.csv) and CROSSPLAY.md's p; the report's wall times."""
+    win rate (Table 4) and draw rate (Table 5) against ``ppo``'s; the table of how they trained: the
+    report's wall times."""
     text = flat(page_section(HARD_HEADING))
-    report, crossplay = hard_report(), crossplay_report()
+    report = hard_report()
     win, loss, draw = (finals(HARD, rate) for rate in RATES)
     against = by_method(table(section(report, "## Table 3:"), "method"))
 
@@ -519,6 +520,20 @@ def test_the_hard_study_page_prose_is_its_reports_and_data():
                 assert value == rows[method]["mean"] and baseline == rows[BASELINE]["mean"], (method, phrase)
                 assert_reads(p, float(rows[method]["p"]), (method, phrase, "p"))
 
+    trained = by_method(table(page_section("### How they trained"), "method"))
+    wall = by_method(table(section(report, "## Wall time"), "method"))
+    assert sorted(trained) == sorted(wall)
+    for method, row in trained.items():
+        assert row["wall time of the slowest run"] == wall[method]["wall time of its slowest run"], method
+
+
+def test_the_hard_study_crossplay_is_its_reports_and_data():
+    """The cross-play section: the field (the players every run played, those left out), PPO's field rates,
+    and its table: each method's field win and loss rate (CROSSPLAY.md), the seed-paired difference from
+    ``ppo``'s with its 95% t interval (from crossplay.csv) and CROSSPLAY.md's raw and Holm p, and, outside
+    the registered family, the same against the control ``ppo-rerun`` with its raw Wilcoxon p."""
+    text = flat(page_section(CROSSPLAY_HEADING))
+    crossplay = crossplay_report()
     runs = table(section(crossplay, "## What each run played"), "run")
     [(plays, size, left_out)] = claims(r"each final actor against the (\d+) players of the (\d+)-player field "
                                        r"that it never trained against, the mixture's two members, (.*?), left out",
@@ -533,16 +548,40 @@ def test_the_hard_study_page_prose_is_its_reports_and_data():
                                                rf"lose ({NUMBER}) of those games", text)
     assert_reads(ppo_field_win, mean(field["win_rate"][BASELINE]), "ppo's field win rate")
     assert_reads(ppo_field_loss, mean(field["loss_rate"][BASELINE]), "ppo's field loss rate")
-    for rate, listed in claims(r"field (win|loss) rate (`.*?)(?:; |\. )", text):
+
+    rows = by_method(table(page_section(CROSSPLAY_HEADING), "method"))
+    assert sorted(rows) == sorted(field["win_rate"])
+    for rate in ("win", "loss"):
+        means = by_method(table(crossplay[f"## Field {rate} rate"], "method"))
         tests = by_method(table(crossplay[f"## Field {rate} rate: each method against `{BASELINE}`"], "method"))
         by_seed = field[f"{rate}_rate"]
-        for method, difference, low, high, p in claims(rf"`([^`]+)` {INTERVAL} \(p = ({NUMBER})\)", listed):
-            assert_all_read((difference, low, high), paired(by_seed[method], by_seed[BASELINE]), (method, rate))
-            assert_reads(p, float(tests[method]["p (two-sided)"]), (method, rate, "p"))
-
-    wall = by_method(table(section(report, "## Wall time"), "method"))
-    for time, method in claims(r"(\d+:\d\d:\d\d) for `([^`]+)`", text):
-        assert time == wall[method]["wall time of its slowest run"], method
+        for method, row in rows.items():
+            assert row[f"field {rate} rate"] == means[method]["mean"], (method, rate)
+            for baseline, column in ((BASELINE, f"{rate}: - `{BASELINE}` [95% t], p (Holm)"),
+                                     (CONTROL, f"{rate}: - `{CONTROL}` [95% t], p")):
+                if method == baseline:
+                    assert row[column] == "", (method, column)
+                    continue
+                difference, low, high, p, *holm = matched(rf"{INTERVAL}, ({NUMBER})(?: \(({NUMBER})\))?$",
+                                                          row[column])
+                assert_all_read((difference, low, high), paired(by_seed[method], by_seed[baseline]), (method, column))
+                if baseline == BASELINE:
+                    assert_reads(p, float(tests[method]["p (two-sided)"]), (method, column))
+                    assert_reads(holm[0], float(tests[method]["p (Holm)"]), (method, column, "Holm"))
+                else:
+                    seeds = sorted(by_seed[baseline])
+                    test = stats.paired_test([by_seed[method][s] for s in seeds], [by_seed[baseline][s] for s in seeds])
+                    assert_reads(p, test.p_value, (method, column))
+                    assert holm == [None], (method, column, "outside the registered family: no Holm p")
+    [(low, high)] = claims(rf"The field loss rates lie within ({NUMBER})-({NUMBER})", text)
+    losses = [mean(by_seed) for by_seed in field["loss_rate"].values()]
+    assert_all_read((low, high), (min(losses), max(losses)), "the field loss rates' range")
+    lead = verdicts("hard.md")[1]
+    [(vbrs, ppo, *difference)] = claims(rf"dynamic VBRS's field win rate is ({NUMBER}) against PPO's ({NUMBER}) "
+                                        rf"\(seed-paired {INTERVAL}\)", lead)
+    by_seed = field["win_rate"]
+    assert_all_read((vbrs, ppo), (mean(by_seed["vbrs"]), mean(by_seed[BASELINE])), "the lead's field win rates")
+    assert_all_read(difference, paired(by_seed["vbrs"], by_seed[BASELINE]), "the lead's field win rate difference")
 
 
 CLAIMS_HEADING = "## The paper's claims at 10 seeds"   # docs/studies/hard.md: a test per claim
@@ -791,6 +830,69 @@ def test_the_hard_study_verdicts_are_its_runs():
         assert sorted(group for group, *_ in quoted) == complete
         for group, *interval in quoted:
             assert_all_read(interval, paired(win[group], win[BASELINE]), (group, "against ppo"))
+
+
+PRIMARY_HEADING = "## The primary test"   # docs/studies/hard.md: docs/model.md §4.1's registered test
+
+
+def test_the_hard_study_primary_test_is_quoted_as_published():
+    """The primary test's table on the hard study's page is PRIMARY.md's (which the test above writes again
+    from the runs), and the verdicts (the page's lead, the README's bullet) and docs/model.md's outcome of
+    the amendment that registered it quote its pairs, mean difference, interval and p."""
+    primary = (RESULTS / "hard-primary" / "PRIMARY.md").read_text()
+    [published] = table(primary, "pairs")
+    [on_page] = table(page_section(PRIMARY_HEADING), "pairs")
+    assert on_page == published
+    for text in verdicts("hard.md"):
+        [(pairs, *interval, p)] = claims(rf"[Tt]he primary test \(`vbrs` - `ppo-rerun`, (\d+) seed pairs\): "
+                                         rf"{INTERVAL}, Wilcoxon p = ({NUMBER})", text)
+        assert pairs == published["pairs"]
+        assert_all_read(interval, (float(published["mean difference"]),
+                                   *(float(x) for x in published["95% t interval"].strip("[]").split(", "))),
+                        "the primary test's difference and interval")
+        assert_reads(p, float(published["Wilcoxon p"]), "the primary test's p")
+    model = flat((ROOT / "docs" / "model.md").read_text())
+    [(pairs, *interval, p)] = claims(rf"Outcome \([\d-]+, (\d+) pairs, [^)]*\): ({NUMBER}), 95% interval "
+                                     rf"\[({NUMBER}), ({NUMBER})\], Wilcoxon p = ({NUMBER})", model)
+    assert pairs == published["pairs"]
+    assert_all_read((*interval, p), (float(published["mean difference"]),
+                                     *(float(x) for x in published["95% t interval"].strip("[]").split(", ")),
+                                     float(published["Wilcoxon p"])), "docs/model.md's outcome of the primary test")
+
+
+def test_the_hard_study_primary_test_bullets_are_its_runs():
+    """What the primary test's section says of its pairs: how many favour each side, the medians, the VBRS
+    runs that end high and those that end below 0.5 (with their draw rates), and the paired SD with the
+    difference that 30 pairs detect at 80% power and alpha 0.05 (normal approximation)."""
+    from scipy.stats import norm
+
+    text = flat(page_section(PRIMARY_HEADING))
+    win = {group: finals(HARD)[group] | finals(RESULTS / "hard-primary")[group] for group in ("vbrs", CONTROL)}
+    draw = finals(HARD, "draw_rate")["vbrs"] | finals(RESULTS / "hard-primary", "draw_rate")["vbrs"]
+    seeds = sorted(win[CONTROL])
+    differences = np.array([win["vbrs"][s] - win[CONTROL][s] for s in seeds])
+    [(ahead, behind, tied)] = claims(r"(\d+) of the 30 pairs favour `vbrs`, (\d+) the control and (\d+) tie", text)
+    assert (int(ahead), int(behind), int(tied)) == (sum(differences > 0), sum(differences < 0), sum(differences == 0))
+    [medians] = claims(rf"medians are further apart than the means \(({NUMBER}) against ({NUMBER})\)", text)
+    assert_all_read(medians, (np.median(list(win["vbrs"].values())), np.median(list(win[CONTROL].values()))), "medians")
+    [(high, bound)] = claims(rf"\((\d+) of 30 at ({NUMBER}) or above\)", text)
+    assert int(high) == sum(v >= float(bound) for v in win["vbrs"].values())
+    assert float(bound) in [round(v, 3) for v in win["vbrs"].values()], "the bound is a run's"
+    [(low, listed, lowest, highest, draw_low, draw_high, control_low)] = claims(
+        rf"while (\d+) end below 0.5 \(seeds ([\d, and]+), at ({NUMBER})-({NUMBER}), each drawing "
+        rf"({NUMBER})-({NUMBER}) of its final games\), against (\d+) of the control's", text)
+    below = sorted(s for s in seeds if win["vbrs"][s] < 0.5)
+    assert int(low) == len(below) and [int(x) for x in re.findall(r"\d+", listed)] == below
+    assert_all_read((lowest, highest), (min(win["vbrs"][s] for s in below), max(win["vbrs"][s] for s in below)),
+                    "the low runs' final win rates")
+    assert_all_read((draw_low, draw_high), (min(draw[s] for s in below), max(draw[s] for s in below)),
+                    "the low runs' final draw rates")
+    assert int(control_low) == sum(win[CONTROL][s] < 0.5 for s in seeds)
+    [(sd, detectable)] = claims(rf"paired SD is ({NUMBER}), so 30 seeds detect at 80% power a difference of about "
+                                rf"({NUMBER})", text)
+    assert_reads(sd, float(np.std(differences, ddof=1)), "the paired SD")
+    assert_reads(detectable, (norm.ppf(0.975) + norm.ppf(0.8)) * float(np.std(differences, ddof=1)) / len(seeds) ** 0.5,
+                 "the detectable difference")
 
 
 def test_the_paper_study_verdicts_are_its_runs():
