@@ -843,21 +843,19 @@ def test_the_hard_study_primary_test_is_quoted_as_published():
     [published] = table(primary, "pairs")
     [on_page] = table(page_section(PRIMARY_HEADING), "pairs")
     assert on_page == published
+    difference = (float(published["mean difference"]),
+                  *(float(x) for x in published["95% t interval"].strip("[]").split(", ")),
+                  float(published["Wilcoxon p"]))
     for text in verdicts("hard.md"):
-        [(pairs, *interval, p)] = claims(rf"[Tt]he primary test \(`vbrs` - `ppo-rerun`, (\d+) seed pairs\): "
-                                         rf"{INTERVAL}, Wilcoxon p = ({NUMBER})", text)
+        [(pairs, *claimed)] = claims(rf"[Tt]he primary test \(`vbrs` - `ppo-rerun`, (\d+) seed pairs\): "
+                                     rf"{INTERVAL}, Wilcoxon p = ({NUMBER})", text)
         assert pairs == published["pairs"]
-        assert_all_read(interval, (float(published["mean difference"]),
-                                   *(float(x) for x in published["95% t interval"].strip("[]").split(", "))),
-                        "the primary test's difference and interval")
-        assert_reads(p, float(published["Wilcoxon p"]), "the primary test's p")
+        assert_all_read(claimed, difference, "the primary test's difference, interval and p")
     model = flat((ROOT / "docs" / "model.md").read_text())
-    [(pairs, *interval, p)] = claims(rf"Outcome \([\d-]+, (\d+) pairs, [^)]*\): ({NUMBER}), 95% interval "
-                                     rf"\[({NUMBER}), ({NUMBER})\], Wilcoxon p = ({NUMBER})", model)
+    [(pairs, *claimed)] = claims(rf"Outcome \([\d-]+, (\d+) pairs, [^)]*\): ({NUMBER}), 95% interval "
+                                 rf"\[({NUMBER}), ({NUMBER})\], Wilcoxon p = ({NUMBER})", model)
     assert pairs == published["pairs"]
-    assert_all_read((*interval, p), (float(published["mean difference"]),
-                                     *(float(x) for x in published["95% t interval"].strip("[]").split(", ")),
-                                     float(published["Wilcoxon p"])), "docs/model.md's outcome of the primary test")
+    assert_all_read(claimed, difference, "docs/model.md's outcome of the primary test")
 
 
 def test_the_hard_study_primary_test_bullets_are_its_runs():
@@ -890,8 +888,9 @@ def test_the_hard_study_primary_test_bullets_are_its_runs():
     assert int(control_low) == sum(win[CONTROL][s] < 0.5 for s in seeds)
     [(sd, detectable)] = claims(rf"paired SD is ({NUMBER}), so 30 seeds detect at 80% power a difference of about "
                                 rf"({NUMBER})", text)
-    assert_reads(sd, float(np.std(differences, ddof=1)), "the paired SD")
-    assert_reads(detectable, (norm.ppf(0.975) + norm.ppf(0.8)) * float(np.std(differences, ddof=1)) / len(seeds) ** 0.5,
+    paired_sd = float(np.std(differences, ddof=1))
+    assert_reads(sd, paired_sd, "the paired SD")
+    assert_reads(detectable, (norm.ppf(0.975) + norm.ppf(0.8)) * paired_sd / len(seeds) ** 0.5,
                  "the detectable difference")
 
 
